@@ -1,0 +1,51 @@
+//! Command-line interface (clap derive). One file per command; each parses its arguments into
+//! library calls and prints results. Nothing physical happens here.
+mod preview;
+
+use clap::{Parser, Subcommand};
+
+/// derma: a spectral renderer of human skin.
+#[derive(Parser, Debug)]
+#[command(name = "derma", version, about, long_about = None)]
+pub struct Cli {
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long, global = true)]
+    pub threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Ray-cast a mesh with Embree and write a shaded-normal picture.
+    Preview(preview::Args),
+}
+
+/// Parses the process arguments and runs the command.
+pub fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    if let Some(t) = cli.threads {
+        if t == 0 {
+            anyhow::bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .map_err(|e| anyhow::anyhow!("cannot set up {t} threads: {e}"))?;
+    }
+    match cli.command {
+        Command::Preview(a) => preview::run(&a),
+    }
+}
+
+/// The error and its causes on one line.
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for c in e.chain() {
+        let s = c.to_string();
+        if !parts.iter().any(|p| p.contains(&s)) {
+            parts.push(s);
+        }
+    }
+    parts.join(": ")
+}

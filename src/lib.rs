@@ -1,0 +1,16 @@
+//! derma: a spectral renderer of human skin by volumetric (progressive) photon mapping over a
+//! hybrid surface–volume model. Start at `docs/ARCHITECTURE.md`.
+//!
+//! Units everywhere: lengths in mm, coefficients in 1/mm, wavelengths in nm.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod camera;
+pub mod cli;
+pub mod error;
+pub mod film;
+pub mod geometry;
+pub mod output;
+pub mod spectrum;
+
+pub use error::{Error, Result};
