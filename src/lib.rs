@@ -14,3 +14,5 @@ pub mod output;
 pub mod spectrum;
 
 pub use error::{Error, Result};
+pub mod model;
+pub mod optics;

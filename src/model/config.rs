@@ -1,0 +1,214 @@
+//! The `[model]` part of a scene: site preset, surface source, patch and voxel sizes, and
+//! per-layer overrides. Lengths in mm. Unknown keys are rejected.
+use super::heightfield::TextFormat;
+use super::relief::ReliefSpec;
+use super::site::{JunctionSpec, Site, LAYER_NAMES};
+use crate::error::{Error, Result};
+use crate::optics::{LayerSpec, Scattering};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// Where the skin surface comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "source", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SurfaceSource {
+    /// The site's synthetic micro-relief (seeded by `model.seed`).
+    Synthetic,
+    /// A flat surface (laterally uniform layers: validation against slab methods).
+    Flat,
+    /// A grayscale PNG height map (16-bit): height = value × `height_scale_mm`.
+    Heightmap {
+        /// PNG file (relative to the scene file).
+        path: PathBuf,
+        /// Distance between pixels [mm].
+        pixel_pitch_mm: f64,
+        /// Height per grey level [mm].
+        height_scale_mm: f64,
+    },
+    /// A plain-text height map: a matrix of heights, or `x y z` rows.
+    Text {
+        /// Text file (relative to the scene file).
+        path: PathBuf,
+        /// Layout of the file.
+        #[serde(default = "auto")]
+        format: TextFormat,
+        /// Distance between matrix samples [mm] (matrix only).
+        #[serde(default)]
+        pixel_pitch_mm: f64,
+        /// Millimetres per unit of the x and y columns (`x y z` only).
+        #[serde(default = "one")]
+        xy_scale_mm: f64,
+        /// Millimetres per unit of height.
+        height_scale_mm: f64,
+    },
+    /// A triangle mesh given directly (OBJ, mm, +z out of the skin).
+    Obj {
+        /// OBJ file (relative to the scene file).
+        path: PathBuf,
+    },
+}
+
+fn auto() -> TextFormat {
+    TextFormat::Auto
+}
+fn one() -> f64 {
+    1.0
+}
+
+/// What happens to light that reaches the patch's lateral sides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Lateral {
+    /// It leaves the model and is lost (counted as escaped laterally).
+    Escape,
+}
+
+/// Overrides of one layer's parameters; absent fields keep the preset's value.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayerOverride {
+    /// Thickness [mm].
+    pub thickness_mm: Option<f64>,
+    /// Mean melanosome volume fraction.
+    pub melanin: Option<f64>,
+    /// Share of the melanin in the basal band.
+    pub melanin_basal_share: Option<f64>,
+    /// Basal band thickness [mm].
+    pub basal_thickness_mm: Option<f64>,
+    /// Whole-blood volume fraction.
+    pub blood: Option<f64>,
+    /// Oxygen saturation.
+    pub saturation: Option<f64>,
+    /// Water volume fraction.
+    pub water: Option<f64>,
+    /// Fat volume fraction.
+    pub fat: Option<f64>,
+    /// Refractive index.
+    pub n: Option<f64>,
+    /// Scattering model (replaces the preset's whole).
+    pub scattering: Option<Scattering>,
+}
+
+impl LayerOverride {
+    fn apply(&self, l: &mut LayerSpec) {
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = &self.$f { l.$f = v.clone(); } )* };
+        }
+        set!(
+            thickness_mm,
+            melanin,
+            melanin_basal_share,
+            basal_thickness_mm,
+            blood,
+            saturation,
+            water,
+            fat,
+            n,
+            scattering
+        );
+    }
+}
+
+/// The skin model of a scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Body-site preset.
+    pub site: Site,
+    /// Side of the square patch [mm] (synthetic and flat surfaces; a measured map keeps its own).
+    pub size_mm: f64,
+    /// Modelled depth below the lowest surface point [mm]; deeper light is treated as escaped.
+    pub depth_mm: f64,
+    /// Spacing of the interface meshes' grid [mm].
+    pub mesh_resolution_mm: f64,
+    /// Edge of a voxel of the media grid [mm].
+    pub voxel_mm: f64,
+    /// Seed of the synthetic relief and junction.
+    pub seed: u64,
+    /// The skin surface.
+    pub surface: SurfaceSource,
+    /// Override of the epidermis–dermis junction's waviness.
+    pub junction: Option<JunctionSpec>,
+    /// Override of the synthetic relief statistics.
+    pub relief: Option<ReliefSpec>,
+    /// Lateral boundary behaviour.
+    pub lateral: Lateral,
+    /// Per-layer overrides, keyed by layer name (see `LAYER_NAMES`).
+    pub layer: BTreeMap<String, LayerOverride>,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            site: Site::Forearm,
+            size_mm: 10.0,
+            depth_mm: 3.0,
+            mesh_resolution_mm: 0.0625,
+            voxel_mm: 0.02,
+            seed: 1,
+            surface: SurfaceSource::Synthetic,
+            junction: None,
+            relief: None,
+            lateral: Lateral::Escape,
+            layer: BTreeMap::new(),
+        }
+    }
+}
+
+impl ModelConfig {
+    /// The layer stack: the preset with the overrides applied, each layer validated.
+    pub fn layers(&self) -> Result<Vec<LayerSpec>> {
+        let mut layers = self.site.preset().layers;
+        for (name, o) in &self.layer {
+            let l = layers.iter_mut().find(|l| &l.name == name).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "model.layer.{name}: unknown layer (layers are {})",
+                    LAYER_NAMES.join(", ")
+                ))
+            })?;
+            o.apply(l);
+        }
+        for l in &layers {
+            l.validate()
+                .map_err(|e| Error::Invalid(format!("model.layer.{}: {e}", l.name)))?;
+        }
+        Ok(layers)
+    }
+
+    /// Checks sizes and resolutions.
+    pub fn validate(&self) -> Result<()> {
+        let chk = |what: &str, v: f64, lo: f64, hi: f64| -> Result<()> {
+            if !v.is_finite() || v < lo || v > hi {
+                return Err(Error::Invalid(format!(
+                    "model.{what} = {v} is outside [{lo}, {hi}]"
+                )));
+            }
+            Ok(())
+        };
+        chk("size_mm", self.size_mm, 0.01, 100.0)?;
+        chk("depth_mm", self.depth_mm, 0.01, 50.0)?;
+        chk("mesh_resolution_mm", self.mesh_resolution_mm, 1e-4, 1.0)?;
+        chk("voxel_mm", self.voxel_mm, 1e-3, 1.0)?;
+        if self.size_mm / self.mesh_resolution_mm > 8192.0 {
+            return Err(Error::Invalid(format!(
+                "model.mesh_resolution_mm = {} gives more than 8192 samples across the patch",
+                self.mesh_resolution_mm
+            )));
+        }
+        let voxels = (self.size_mm / self.voxel_mm).powi(2) * (self.depth_mm / self.voxel_mm);
+        if voxels > 2e9 {
+            return Err(Error::Invalid(format!(
+                "model.voxel_mm = {} gives {voxels:.2e} voxels (limit 2e9); use larger voxels",
+                self.voxel_mm
+            )));
+        }
+        if let Some(j) = &self.junction {
+            chk("junction.amplitude_mm", j.amplitude_mm, 0.0, 1.0)?;
+            chk("junction.period_mm", j.period_mm, 1e-3, 10.0)?;
+            chk("junction.jitter", j.jitter, 0.0, 0.5)?;
+        }
+        self.layers()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,563 @@
+//! Height fields: a regular grid of surface heights [mm], its triangulation, and the importers
+//! for measured data (16-bit grayscale PNG, text matrix, `x y z` rows).
+use crate::error::{Error, Result};
+use crate::geometry::TriMesh;
+use glam::Vec3;
+use std::path::Path;
+
+/// Heights `z[j·nx + i]` at `(x0 + i·dx, y0 + j·dx)`, all in mm.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HeightField {
+    /// Samples along x.
+    pub nx: usize,
+    /// Samples along y.
+    pub ny: usize,
+    /// Sample spacing [mm] (the same along x and y).
+    pub dx: f64,
+    /// x of the first sample [mm].
+    pub x0: f64,
+    /// y of the first sample [mm].
+    pub y0: f64,
+    /// Heights [mm], row-major in y.
+    pub z: Vec<f32>,
+}
+
+impl HeightField {
+    /// A flat field at height `z` covering `[x0, x0 + (nx−1)dx] × [y0, …]`.
+    pub fn flat(nx: usize, ny: usize, dx: f64, x0: f64, y0: f64, z: f32) -> Self {
+        HeightField {
+            nx,
+            ny,
+            dx,
+            x0,
+            y0,
+            z: vec![z; nx * ny],
+        }
+    }
+
+    /// A field centred on the origin with `n × n` samples spanning `size_mm`.
+    pub fn centred(n: usize, size_mm: f64, f: impl Fn(f64, f64) -> f64) -> Self {
+        let dx = size_mm / (n - 1) as f64;
+        let x0 = -0.5 * size_mm;
+        let mut z = Vec::with_capacity(n * n);
+        for j in 0..n {
+            for i in 0..n {
+                z.push(f(x0 + i as f64 * dx, x0 + j as f64 * dx) as f32);
+            }
+        }
+        HeightField {
+            nx: n,
+            ny: n,
+            dx,
+            x0,
+            y0: x0,
+            z,
+        }
+    }
+
+    /// Checks sizes and values; `name` labels errors.
+    pub fn validate(&self, name: &str) -> Result<()> {
+        if self.nx < 2 || self.ny < 2 {
+            return Err(Error::data(
+                name,
+                format!("height map is {}×{}, needs at least 2×2", self.nx, self.ny),
+            ));
+        }
+        if self.z.len() != self.nx * self.ny {
+            return Err(Error::data(name, "sample count does not match nx × ny"));
+        }
+        if !(self.dx.is_finite() && self.dx >= 1e-5 && self.dx <= 1.0) {
+            return Err(Error::data(
+                name,
+                format!("pixel pitch {} mm is absurd (expected 1e-5..1 mm)", self.dx),
+            ));
+        }
+        if let Some(k) = self.z.iter().position(|v| !v.is_finite()) {
+            return Err(Error::data(
+                name,
+                format!(
+                    "height at column {}, row {} is not finite",
+                    k % self.nx + 1,
+                    k / self.nx + 1
+                ),
+            ));
+        }
+        let (lo, hi) = self.range();
+        if hi - lo > 5.0 {
+            return Err(Error::data(
+                name,
+                format!(
+                    "height range {:.3} mm is absurd for skin relief (> 5 mm); check the height scale",
+                    hi - lo
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Width along x [mm].
+    pub fn width(&self) -> f64 {
+        (self.nx - 1) as f64 * self.dx
+    }
+    /// Depth along y [mm].
+    pub fn height_span(&self) -> f64 {
+        (self.ny - 1) as f64 * self.dx
+    }
+
+    /// (min, max) height.
+    pub fn range(&self) -> (f32, f32) {
+        self.z
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            })
+    }
+
+    /// Mean height.
+    pub fn mean(&self) -> f64 {
+        self.z.iter().map(|&v| v as f64).sum::<f64>() / self.z.len() as f64
+    }
+
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> f32 {
+        self.z[j * self.nx + i]
+    }
+
+    /// Height at (x, y), interpolated on the same triangles as [`HeightField::to_mesh`]
+    /// (so it is exactly the mesh's height). Outside the grid the edge is extended.
+    pub fn height(&self, x: f64, y: f64) -> f32 {
+        let fx = ((x - self.x0) / self.dx).clamp(0.0, (self.nx - 1) as f64);
+        let fy = ((y - self.y0) / self.dx).clamp(0.0, (self.ny - 1) as f64);
+        let i = (fx.floor() as usize).min(self.nx - 2);
+        let j = (fy.floor() as usize).min(self.ny - 2);
+        let (u, v) = ((fx - i as f64) as f32, (fy - j as f64) as f32);
+        let a = self.at(i, j);
+        let b = self.at(i + 1, j);
+        let c = self.at(i, j + 1);
+        let d = self.at(i + 1, j + 1);
+        if u >= v {
+            a + u * (b - a) + v * (d - b)
+        } else {
+            a + v * (c - a) + u * (d - c)
+        }
+    }
+
+    /// Upward unit normal of the smooth surface at (x, y), from central differences of the
+    /// grid interpolated bilinearly.
+    pub fn normal(&self, x: f64, y: f64) -> Vec3 {
+        let h = self.dx;
+        let zx = (self.height(x + h, y) - self.height(x - h, y)) as f64 / (2.0 * h);
+        let zy = (self.height(x, y + h) - self.height(x, y - h)) as f64 / (2.0 * h);
+        Vec3::new(-zx as f32, -zy as f32, 1.0).normalize()
+    }
+
+    /// Triangulates the grid: two triangles per cell, split along the (i,j)–(i+1,j+1) diagonal,
+    /// counter-clockwise seen from +z (normals point up, out of the skin).
+    pub fn to_mesh(&self) -> TriMesh {
+        let mut m = TriMesh::default();
+        m.positions.reserve(self.nx * self.ny);
+        for j in 0..self.ny {
+            for i in 0..self.nx {
+                m.positions.push(Vec3::new(
+                    (self.x0 + i as f64 * self.dx) as f32,
+                    (self.y0 + j as f64 * self.dx) as f32,
+                    self.at(i, j),
+                ));
+            }
+        }
+        for j in 0..self.ny - 1 {
+            for i in 0..self.nx - 1 {
+                let a = (j * self.nx + i) as u32;
+                let b = a + 1;
+                let c = a + self.nx as u32;
+                let d = c + 1;
+                m.indices.push([a, b, d]);
+                m.indices.push([a, d, c]);
+            }
+        }
+        m
+    }
+
+    /// The same field resampled on an `n × n`-style grid of spacing `dx` over the same extent.
+    pub fn resample(&self, dx: f64) -> HeightField {
+        let nx = ((self.width() / dx).round() as usize).max(1) + 1;
+        let ny = ((self.height_span() / dx).round() as usize).max(1) + 1;
+        let dxx = self.width() / (nx - 1) as f64;
+        let mut z = Vec::with_capacity(nx * ny);
+        for j in 0..ny {
+            for i in 0..nx {
+                z.push(self.height(self.x0 + i as f64 * dxx, self.y0 + j as f64 * dxx));
+            }
+        }
+        HeightField {
+            nx,
+            ny,
+            dx: dxx,
+            x0: self.x0,
+            y0: self.y0,
+            z,
+        }
+    }
+}
+
+/// How a text height map is laid out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TextFormat {
+    /// `x y z` rows when every row has three numbers and (x, y) form a grid, else a matrix.
+    Auto,
+    /// One row of heights per line (rows along y).
+    Matrix,
+    /// One `x y z` sample per line on a uniform grid.
+    Xyz,
+}
+
+/// Reads a 16-bit (or 8-bit) grayscale PNG: height = value × `height_scale_mm`, spacing
+/// `pixel_pitch_mm`, centred on the origin. Image rows run along −y (top row is +y).
+pub fn load_png(path: &Path, pixel_pitch_mm: f64, height_scale_mm: f64) -> Result<HeightField> {
+    let name = path.display().to_string();
+    check_scales(&name, pixel_pitch_mm, height_scale_mm)?;
+    if !path.exists() {
+        return Err(Error::data(&name, "file not found"));
+    }
+    let img = image::open(path).map_err(|e| Error::data(&name, format!("cannot read PNG: {e}")))?;
+    let gray: Vec<f32> = match &img {
+        image::DynamicImage::ImageLuma16(b) => b.pixels().map(|p| p.0[0] as f32).collect(),
+        image::DynamicImage::ImageLuma8(b) => b.pixels().map(|p| p.0[0] as f32).collect(),
+        other => {
+            return Err(Error::data(
+                &name,
+                format!(
+                    "expected a grayscale height map (16-bit), got {:?}",
+                    other.color()
+                ),
+            ))
+        }
+    };
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let mut z = vec![0f32; w * h];
+    for r in 0..h {
+        for c in 0..w {
+            // Image row r = 0 is the top (+y); the field's row j = 0 is −y.
+            z[(h - 1 - r) * w + c] = (gray[r * w + c] as f64 * height_scale_mm) as f32;
+        }
+    }
+    finish(&name, w, h, pixel_pitch_mm, z)
+}
+
+/// Writes a height field as a 16-bit grayscale PNG with `height_scale_mm` per count, the minimum
+/// at 0. Returns the offset [mm] that was subtracted.
+pub fn save_png(path: &Path, hf: &HeightField, height_scale_mm: f64) -> Result<f32> {
+    let (lo, _) = hf.range();
+    let mut img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(hf.nx as u32, hf.ny as u32);
+    for j in 0..hf.ny {
+        for i in 0..hf.nx {
+            let v = ((hf.at(i, j) - lo) as f64 / height_scale_mm).round();
+            let v = v.clamp(0.0, 65535.0) as u16;
+            img.put_pixel(i as u32, (hf.ny - 1 - j) as u32, image::Luma([v]));
+        }
+    }
+    let mut buf = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut buf, image::ImageFormat::Png)
+        .map_err(|e| Error::image(path, e.to_string()))?;
+    crate::output::write_atomic(path, buf.get_ref())?;
+    Ok(lo)
+}
+
+/// Reads a plain-text height map (whitespace- or comma-separated; `#` comments). Heights and
+/// coordinates are multiplied by `height_scale_mm`; a matrix needs `pixel_pitch_mm`, `x y z`
+/// rows carry their own spacing (also scaled by `xy_scale_mm`).
+pub fn load_text(
+    path: &Path,
+    format: TextFormat,
+    pixel_pitch_mm: f64,
+    xy_scale_mm: f64,
+    height_scale_mm: f64,
+) -> Result<HeightField> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for (ln, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let vals = line
+            .split(|c: char| c.is_whitespace() || c == ',' || c == ';')
+            .filter(|s| !s.is_empty())
+            .map(|s| {
+                s.parse::<f64>()
+                    .map_err(|_| Error::data(&name, format!("line {}: bad number {s:?}", ln + 1)))
+            })
+            .collect::<Result<Vec<f64>>>()?;
+        if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
+            return Err(Error::data(
+                &name,
+                format!("line {}: value {v} is not finite", ln + 1),
+            ));
+        }
+        rows.push(vals);
+    }
+    if rows.is_empty() {
+        return Err(Error::data(&name, "no data"));
+    }
+    let is_xyz = match format {
+        TextFormat::Xyz => true,
+        TextFormat::Matrix => false,
+        TextFormat::Auto => {
+            rows.len() > 4 && rows.iter().all(|r| r.len() == 3) && looks_like_grid(&rows)
+        }
+    };
+    if is_xyz {
+        xyz_to_field(&name, &rows, xy_scale_mm, height_scale_mm)
+    } else {
+        check_scales(&name, pixel_pitch_mm, height_scale_mm)?;
+        let w = rows[0].len();
+        if let Some((k, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != w) {
+            return Err(Error::data(
+                &name,
+                format!("matrix row {} has {} values, row 1 has {w}", k + 1, r.len()),
+            ));
+        }
+        let h = rows.len();
+        let mut z = vec![0f32; w * h];
+        for (r, row) in rows.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                z[(h - 1 - r) * w + c] = (v * height_scale_mm) as f32;
+            }
+        }
+        finish(&name, w, h, pixel_pitch_mm, z)
+    }
+}
+
+fn looks_like_grid(rows: &[Vec<f64>]) -> bool {
+    let mut xs: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    xs.len() > 1 && xs.len() < rows.len() && rows.len() % xs.len() == 0
+}
+
+fn xyz_to_field(name: &str, rows: &[Vec<f64>], xy_scale: f64, z_scale: f64) -> Result<HeightField> {
+    if let Some(k) = rows.iter().position(|r| r.len() != 3) {
+        return Err(Error::data(
+            name,
+            format!("data row {} does not have 3 values (x y z)", k + 1),
+        ));
+    }
+    let uniq = |col: usize| {
+        let mut v: Vec<f64> = rows.iter().map(|r| r[col]).collect();
+        v.sort_by(f64::total_cmp);
+        v.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * (1.0 + b.abs()));
+        v
+    };
+    let (xs, ys) = (uniq(0), uniq(1));
+    let (nx, ny) = (xs.len(), ys.len());
+    if nx < 2 || ny < 2 || nx * ny != rows.len() {
+        return Err(Error::data(
+            name,
+            format!(
+                "x y z rows are not a full grid: {} distinct x, {} distinct y, {} rows",
+                nx,
+                ny,
+                rows.len()
+            ),
+        ));
+    }
+    let step = |v: &[f64], axis: &str| -> Result<f64> {
+        let d = (v[v.len() - 1] - v[0]) / (v.len() - 1) as f64;
+        for w in v.windows(2) {
+            if ((w[1] - w[0]) - d).abs() > 1e-3 * d.abs() {
+                return Err(Error::data(
+                    name,
+                    format!(
+                        "non-uniform {axis} grid: step {} where {} expected",
+                        w[1] - w[0],
+                        d
+                    ),
+                ));
+            }
+        }
+        Ok(d)
+    };
+    let (sx, sy) = (step(&xs, "x")?, step(&ys, "y")?);
+    if (sx - sy).abs() > 1e-3 * sx {
+        return Err(Error::data(
+            name,
+            format!("x step {sx} differs from y step {sy}"),
+        ));
+    }
+    check_scales(name, sx * xy_scale, z_scale)?;
+    let mut z = vec![f32::NAN; nx * ny];
+    for r in rows {
+        let i = ((r[0] - xs[0]) / sx).round() as usize;
+        let j = ((r[1] - ys[0]) / sy).round() as usize;
+        let k = j * nx + i;
+        if !z[k].is_nan() {
+            return Err(Error::data(
+                name,
+                format!("duplicate sample at x = {}, y = {}", r[0], r[1]),
+            ));
+        }
+        z[k] = (r[2] * z_scale) as f32;
+    }
+    let mut hf = finish(name, nx, ny, sx * xy_scale, z)?;
+    // Keep the file's own coordinates.
+    hf.x0 = xs[0] * xy_scale;
+    hf.y0 = ys[0] * xy_scale;
+    Ok(hf)
+}
+
+fn check_scales(name: &str, pitch: f64, zscale: f64) -> Result<()> {
+    if !(pitch.is_finite() && (1e-5..=1.0).contains(&pitch)) {
+        return Err(Error::data(
+            name,
+            format!("pixel_pitch_mm = {pitch} is absurd (expected 1e-5..1 mm)"),
+        ));
+    }
+    if !(zscale.is_finite() && zscale > 0.0 && zscale <= 1.0) {
+        return Err(Error::data(
+            name,
+            format!("height_scale_mm = {zscale} is absurd (expected > 0 and ≤ 1 mm per unit)"),
+        ));
+    }
+    Ok(())
+}
+
+fn finish(name: &str, w: usize, h: usize, pitch: f64, z: Vec<f32>) -> Result<HeightField> {
+    let hf = HeightField {
+        nx: w,
+        ny: h,
+        dx: pitch,
+        x0: -0.5 * (w - 1) as f64 * pitch,
+        y0: -0.5 * (h - 1) as f64 * pitch,
+        z,
+    };
+    hf.validate(name)?;
+    Ok(hf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> HeightField {
+        HeightField::centred(33, 1.6, |x, y| {
+            0.02 * (7.0 * x).sin() * (5.0 * y).cos() - 0.01
+        })
+    }
+
+    #[test]
+    fn height_is_the_mesh_height() {
+        let hf = sample();
+        let m = hf.to_mesh();
+        m.validate(Path::new("hf")).unwrap();
+        let bf = crate::geometry::brute::BruteForce::new(vec![m]);
+        use crate::geometry::{Ray, RayQuery};
+        for k in 0..200 {
+            let x = -0.79 + 1.58 * ((k * 37) % 200) as f64 / 200.0;
+            let y = -0.79 + 1.58 * ((k * 91) % 200) as f64 / 200.0;
+            let r = Ray::new(Vec3::new(x as f32, y as f32, 1.0), Vec3::NEG_Z);
+            let h = bf.intersect(&r, 0.0, 10.0).unwrap();
+            let z = 1.0 - h.t;
+            assert!(
+                (z - hf.height(x, y)).abs() < 1e-5,
+                "{z} vs {}",
+                hf.height(x, y)
+            );
+        }
+        let n = hf.normal(0.0, 0.0);
+        assert!(n.z > 0.8 && (n.length() - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn png_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let hf = sample();
+        let p = dir.path().join("h.png");
+        let scale = 1e-6; // 1 nm per count
+        let lo = save_png(&p, &hf, scale).unwrap();
+        let back = load_png(&p, hf.dx, scale).unwrap();
+        assert_eq!((back.nx, back.ny), (hf.nx, hf.ny));
+        for k in 0..hf.z.len() {
+            assert!((back.z[k] + lo - hf.z[k]).abs() < 1e-6, "{k}");
+        }
+        assert!((back.x0 - hf.x0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn text_round_trips_and_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let hf = HeightField::centred(5, 0.4, |x, y| x + 2.0 * y);
+        // matrix, rows top (+y) first
+        let mut s = String::from("# heights in um\n");
+        for j in (0..5).rev() {
+            let row: Vec<String> = (0..5)
+                .map(|i| format!("{}", hf.z[j * 5 + i] * 1000.0))
+                .collect();
+            s += &(row.join(" ") + "\n");
+        }
+        let p = dir.path().join("m.txt");
+        std::fs::write(&p, &s).unwrap();
+        let m = load_text(&p, TextFormat::Auto, 0.1, 1.0, 1e-3).unwrap();
+        for k in 0..25 {
+            assert!((m.z[k] - hf.z[k]).abs() < 1e-6);
+        }
+        // x y z rows in micrometres
+        let mut s = String::new();
+        for j in 0..5 {
+            for i in 0..5 {
+                s += &format!(
+                    "{} {} {}\n",
+                    i as f64 * 100.0,
+                    j as f64 * 100.0,
+                    hf.z[j * 5 + i] * 1000.0
+                );
+            }
+        }
+        let p = dir.path().join("xyz.txt");
+        std::fs::write(&p, &s).unwrap();
+        let x = load_text(&p, TextFormat::Auto, 0.0, 1e-3, 1e-3).unwrap();
+        assert_eq!((x.nx, x.ny), (5, 5));
+        assert!((x.dx - 0.1).abs() < 1e-12);
+        for k in 0..25 {
+            assert!((x.z[k] - hf.z[k]).abs() < 1e-6);
+        }
+        // errors
+        let bad = |name: &str, text: &str, fmt: TextFormat, want: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            let e = load_text(&p, fmt, 0.01, 1.0, 1e-3).unwrap_err().to_string();
+            assert!(e.contains(want) && e.contains(name), "{name}: {e}");
+        };
+        bad(
+            "ragged.txt",
+            "1 2 3\n4 5\n",
+            TextFormat::Matrix,
+            "row 2 has 2",
+        );
+        bad("nan.txt", "1 2\nnan 4\n", TextFormat::Matrix, "not finite");
+        bad("word.txt", "1 2\nx 4\n", TextFormat::Matrix, "bad number");
+        bad(
+            "nonuni.txt",
+            "0 0 1\n1 0 1\n3 0 1\n0 1 1\n1 1 1\n3 1 1\n",
+            TextFormat::Xyz,
+            "non-uniform x",
+        );
+        bad(
+            "holes.txt",
+            "0 0 1\n1 0 1\n0 1 1\n",
+            TextFormat::Xyz,
+            "not a full grid",
+        );
+        bad("tiny.txt", "1\n", TextFormat::Matrix, "at least 2");
+        let p = dir.path().join("m.txt");
+        assert!(load_text(&p, TextFormat::Matrix, 50.0, 1.0, 1e-3)
+            .unwrap_err()
+            .to_string()
+            .contains("absurd"));
+        assert!(load_text(&p, TextFormat::Matrix, 0.01, 1.0, 1.0)
+            .unwrap_err()
+            .to_string()
+            .contains("absurd"));
+    }
+}

@@ -1,0 +1,497 @@
+//! The skin model: the layer stack with its optics, and the geometry of the surface and every
+//! internal interface as height fields and triangle meshes.
+//!
+//! Interface k separates layer k−1 (or air, for k = 0) from layer k. The surface comes from
+//! the scene; the stratum corneum's lower interface follows it at the corneum's thickness; the
+//! epidermis–dermis junction (interface 2) adds the dermal papillae to the surface offset by the
+//! epidermis; every deeper interface follows its upper neighbour at its layer's thickness
+//! (vertical offsets). The model ends at a flat bottom `depth_mm` below the lowest surface point:
+//! the layer it cuts simply ends there and light crossing it escapes.
+pub mod config;
+pub mod heightfield;
+pub mod relief;
+pub mod site;
+
+pub use config::{ModelConfig, SurfaceSource};
+pub use heightfield::HeightField;
+pub use site::{Site, LAYER_NAMES};
+
+use crate::error::{Error, Result};
+use crate::geometry::{mesh, Device, Ray, RayQuery, SceneBuilder, TriMesh};
+use crate::optics::{LayerOptics, LayerSpec};
+use glam::Vec3;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use site::JunctionSpec;
+use std::path::Path;
+
+/// One interface between layers.
+#[derive(Clone, Debug)]
+pub struct Interface {
+    /// Name, e.g. `surface` or `living_epidermis/papillary_dermis`.
+    pub name: String,
+    /// The interface as a height field [mm].
+    pub field: HeightField,
+    /// The interface as a mesh (normals point up, out of the skin).
+    pub mesh: TriMesh,
+}
+
+/// A medium of the model: a layer's bulk, or a sub-medium of it (the basal melanin band).
+#[derive(Clone, Debug)]
+pub struct Medium {
+    /// Name, e.g. `living_epidermis` or `living_epidermis:basal`.
+    pub name: String,
+    /// The layer it belongs to.
+    pub layer: usize,
+    /// Its optics.
+    pub optics: LayerOptics,
+}
+
+/// The built skin model.
+#[derive(Clone, Debug)]
+pub struct SkinModel {
+    /// Site preset name.
+    pub site: String,
+    /// All seven layers (the ones below the bottom are listed but not modelled).
+    pub layers: Vec<LayerSpec>,
+    /// Interfaces from the surface down; `interfaces.len()` layers are modelled.
+    pub interfaces: Vec<Interface>,
+    /// The flat bottom of the model [mm].
+    pub bottom_z: f64,
+    /// Lateral extent [x0, x1] × [y0, y1] [mm].
+    pub extent: [f64; 4],
+    /// Media: index 0 is air above the skin, 1..=L the layers' bulk, then sub-media.
+    pub media: Vec<Medium>,
+    /// For each layer, the medium id of its basal band, if it has one.
+    pub basal_medium: Vec<Option<u8>>,
+    /// The junction's waviness used.
+    pub junction: JunctionSpec,
+}
+
+/// Medium id of air.
+pub const AIR: u8 = 0;
+
+impl SkinModel {
+    /// Builds the model from its configuration; relative paths are resolved against `base`.
+    pub fn build(cfg: &ModelConfig, base: &Path) -> Result<SkinModel> {
+        cfg.validate()?;
+        let layers = cfg.layers()?;
+        let preset = cfg.site.preset();
+        let junction = cfg.junction.clone().unwrap_or(preset.junction);
+        let relief = cfg.relief.clone().unwrap_or(preset.relief);
+        let res = cfg.mesh_resolution_mm;
+        let n_for = |size: f64| ((size / res).round() as usize).max(1) + 1;
+
+        let (surface, surface_mesh) = match &cfg.surface {
+            SurfaceSource::Synthetic => {
+                let hf = relief::generate(&relief, cfg.size_mm, n_for(cfg.size_mm), cfg.seed);
+                (hf, None)
+            }
+            SurfaceSource::Flat => (
+                HeightField::centred(n_for(cfg.size_mm).min(3), cfg.size_mm, |_, _| 0.0),
+                None,
+            ),
+            SurfaceSource::Heightmap {
+                path,
+                pixel_pitch_mm,
+                height_scale_mm,
+            } => {
+                let hf =
+                    heightfield::load_png(&base.join(path), *pixel_pitch_mm, *height_scale_mm)?;
+                (centre_on_mean(hf.resample(res.max(hf.dx))), None)
+            }
+            SurfaceSource::Text {
+                path,
+                format,
+                pixel_pitch_mm,
+                xy_scale_mm,
+                height_scale_mm,
+            } => {
+                let hf = heightfield::load_text(
+                    &base.join(path),
+                    *format,
+                    *pixel_pitch_mm,
+                    *xy_scale_mm,
+                    *height_scale_mm,
+                )?;
+                (centre_on_mean(hf.resample(res.max(hf.dx))), None)
+            }
+            SurfaceSource::Obj { path } => {
+                let p = base.join(path);
+                let mut m = mesh::load_obj(&p)?;
+                if m.normals.is_none() {
+                    m.compute_vertex_normals();
+                }
+                let hf = sample_mesh_heights(&m, res, &p)?;
+                (hf, Some(m))
+            }
+        };
+        let flat = matches!(cfg.surface, SurfaceSource::Flat);
+        let papillae = if flat || junction.amplitude_mm == 0.0 {
+            None
+        } else {
+            Some(papillae_field(&surface, &junction, cfg.seed))
+        };
+
+        // Interface height fields, top to bottom.
+        let mut fields = vec![surface.clone()];
+        for k in 0..layers.len() - 1 {
+            let t = layers[k].thickness_mm as f32;
+            let mut f = fields[k].clone();
+            for v in &mut f.z {
+                *v -= t;
+            }
+            if k + 1 == site::EPIDERMIS + 1 {
+                if let Some(p) = &papillae {
+                    for (v, pv) in f.z.iter_mut().zip(&p.z) {
+                        *v += pv;
+                    }
+                }
+            }
+            fields.push(f);
+        }
+        let (smin, _) = surface.range();
+        let bottom_z = smin as f64 - cfg.depth_mm;
+        // Keep the interfaces that lie wholly above the bottom (with a 1 µm margin).
+        let keep = fields
+            .iter()
+            .take_while(|f| f.range().0 as f64 > bottom_z + 1e-3)
+            .count();
+        fields.truncate(keep);
+        check_no_crossing(&fields, &layers)?;
+
+        let names: Vec<String> = (0..fields.len())
+            .map(|k| {
+                if k == 0 {
+                    "surface".to_string()
+                } else {
+                    format!("{}/{}", layers[k - 1].name, layers[k].name)
+                }
+            })
+            .collect();
+        let mut interfaces = Vec::with_capacity(fields.len());
+        for (k, f) in fields.into_iter().enumerate() {
+            let mut mesh = match (k, &surface_mesh) {
+                (0, Some(m)) => m.clone(),
+                _ => f.to_mesh(),
+            };
+            if mesh.normals.is_none() && !flat {
+                mesh.compute_vertex_normals();
+            }
+            interfaces.push(Interface {
+                name: names[k].clone(),
+                field: f,
+                mesh,
+            });
+        }
+
+        let modelled = interfaces.len();
+        let mut media = vec![Medium {
+            name: "air".into(),
+            layer: usize::MAX,
+            optics: LayerOptics {
+                n: 1.0,
+                mu_a: Default::default(),
+                mu_s: Default::default(),
+                g: Default::default(),
+            },
+        }];
+        for (i, l) in layers.iter().enumerate().take(modelled) {
+            media.push(Medium {
+                name: l.name.clone(),
+                layer: i,
+                optics: l.optics(),
+            });
+        }
+        let mut basal_medium = vec![None; layers.len()];
+        for (i, l) in layers.iter().enumerate().take(modelled) {
+            if l.has_basal_band() {
+                basal_medium[i] = Some(media.len() as u8);
+                media.push(Medium {
+                    name: format!("{}:basal", l.name),
+                    layer: i,
+                    optics: l.basal_optics(),
+                });
+            }
+        }
+        let f0 = &interfaces[0].field;
+        let extent = [f0.x0, f0.x0 + f0.width(), f0.y0, f0.y0 + f0.height_span()];
+        Ok(SkinModel {
+            site: cfg.site.name().to_string(),
+            layers,
+            interfaces,
+            bottom_z,
+            extent,
+            media,
+            basal_medium,
+            junction,
+        })
+    }
+
+    /// Number of layers present in the model (the deepest one ends at the bottom).
+    pub fn modelled_layers(&self) -> usize {
+        self.interfaces.len()
+    }
+
+    /// Whether (x, y) lies inside the patch.
+    pub fn inside_laterally(&self, x: f64, y: f64) -> bool {
+        x >= self.extent[0] && x <= self.extent[1] && y >= self.extent[2] && y <= self.extent[3]
+    }
+
+    /// The layer containing (x, y, z) from the interface height fields: `None` above the surface,
+    /// below the bottom or outside the patch.
+    pub fn layer_at(&self, x: f64, y: f64, z: f64) -> Option<usize> {
+        if !self.inside_laterally(x, y) || z < self.bottom_z {
+            return None;
+        }
+        let zf = z as f32;
+        if zf > self.interfaces[0].field.height(x, y) {
+            return None;
+        }
+        let below = self.interfaces[1..]
+            .iter()
+            .take_while(|i| zf < i.field.height(x, y))
+            .count();
+        Some(below)
+    }
+
+    /// The medium id at (x, y, z) in layer `layer`: the basal band where the point lies within
+    /// the band's thickness above the layer's lower interface, else the layer's bulk.
+    pub fn medium_in_layer(&self, layer: usize, x: f64, y: f64, z: f64) -> u8 {
+        if let Some(b) = self.basal_medium[layer] {
+            if let Some(lower) = self.interfaces.get(layer + 1) {
+                let band = self.layers[layer].basal_thickness_mm;
+                if z - (lower.field.height(x, y) as f64) < band {
+                    return b;
+                }
+            }
+        }
+        (layer + 1) as u8
+    }
+
+    /// A flat bottom plane mesh covering the patch (normal up).
+    pub fn bottom_mesh(&self) -> TriMesh {
+        let [x0, x1, y0, y1] = self.extent.map(|v| v as f32);
+        let z = self.bottom_z as f32;
+        TriMesh {
+            positions: vec![
+                Vec3::new(x0, y0, z),
+                Vec3::new(x1, y0, z),
+                Vec3::new(x0, y1, z),
+                Vec3::new(x1, y1, z),
+            ],
+            normals: None,
+            indices: vec![[0, 1, 3], [0, 3, 2]],
+        }
+    }
+}
+
+fn centre_on_mean(mut hf: HeightField) -> HeightField {
+    let m = hf.mean() as f32;
+    for v in &mut hf.z {
+        *v -= m;
+    }
+    hf
+}
+
+/// Heights of an OBJ surface on a grid of spacing `res` over its xy extent, by vertical rays.
+fn sample_mesh_heights(m: &TriMesh, res: f64, path: &Path) -> Result<HeightField> {
+    let b = m.bounds();
+    let (w, h) = ((b.max.x - b.min.x) as f64, (b.max.y - b.min.y) as f64);
+    if w <= 0.0 || h <= 0.0 {
+        return Err(Error::mesh(path, "surface mesh has no extent in x or y"));
+    }
+    let nx = ((w / res).round() as usize).max(1) + 1;
+    let ny = ((h / res).round() as usize).max(1) + 1;
+    let dx = w / (nx - 1) as f64;
+    let dev = Device::new()?;
+    let mut sb = SceneBuilder::new(&dev)?;
+    sb.add_mesh(m)?;
+    let accel = sb.commit()?;
+    let top = b.max.z + 1.0;
+    let mut z = Vec::with_capacity(nx * ny);
+    for j in 0..ny {
+        for i in 0..nx {
+            // Sample a hair inside the boundary so the ray meets the mesh.
+            let x = (b.min.x as f64 + (i as f64 * dx).clamp(1e-6 * w, w * (1.0 - 1e-6))) as f32;
+            let y = (b.min.y as f64 + (j as f64 * dx).clamp(1e-6 * h, h * (1.0 - 1e-6))) as f32;
+            let r = Ray::new(Vec3::new(x, y, top), Vec3::NEG_Z);
+            let hit = accel.intersect(&r, 0.0, f32::INFINITY).ok_or_else(|| {
+                Error::mesh(
+                    path,
+                    format!("surface has a hole at x = {x:.4}, y = {y:.4} mm (not a height field over its extent)"),
+                )
+            })?;
+            z.push(top - hit.t);
+        }
+    }
+    let hf = HeightField {
+        nx,
+        ny,
+        dx,
+        x0: b.min.x as f64,
+        y0: b.min.y as f64,
+        z,
+    };
+    hf.validate(&path.display().to_string())?;
+    Ok(hf)
+}
+
+/// Dermal papillae: jittered Gaussian bumps at spacing `period_mm`, zero mean, peak
+/// `amplitude_mm` above the mean.
+fn papillae_field(surface: &HeightField, j: &JunctionSpec, seed: u64) -> HeightField {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0xde1_7a_5eed);
+    let p = j.period_mm;
+    let x0 = surface.x0 - p;
+    let y0 = surface.y0 - p;
+    let ncx = ((surface.width() + 2.0 * p) / p).ceil() as usize + 1;
+    let ncy = ((surface.height_span() + 2.0 * p) / p).ceil() as usize + 1;
+    let centres: Vec<(f64, f64)> = (0..ncx * ncy)
+        .map(|k| {
+            let (i, jj) = ((k % ncx) as f64, (k / ncx) as f64);
+            // Offset every other row by half a period: a hexagonal-like arrangement.
+            let shift = if (k / ncx) % 2 == 1 { 0.5 } else { 0.0 };
+            (
+                x0 + (i + shift + j.jitter * rng.random_range(-1.0..1.0)) * p,
+                y0 + (jj + j.jitter * rng.random_range(-1.0..1.0)) * p,
+            )
+        })
+        .collect();
+    let sigma2 = 2.0 * (0.25 * p).powi(2);
+    let mut f = surface.clone();
+    for jj in 0..f.ny {
+        for i in 0..f.nx {
+            let (x, y) = (f.x0 + i as f64 * f.dx, f.y0 + jj as f64 * f.dx);
+            let ci = ((x - x0) / p).floor() as i64;
+            let cj = ((y - y0) / p).floor() as i64;
+            let mut v = 0.0;
+            for b in (cj - 2).max(0)..=(cj + 2).min(ncy as i64 - 1) {
+                for a in (ci - 2).max(0)..=(ci + 2).min(ncx as i64 - 1) {
+                    let (cx, cy) = centres[b as usize * ncx + a as usize];
+                    v += (-((x - cx).powi(2) + (y - cy).powi(2)) / sigma2).exp();
+                }
+            }
+            f.z[jj * f.nx + i] = v as f32;
+        }
+    }
+    let mean = f.mean() as f32;
+    let (_, hi) = f.range();
+    let scale = if hi - mean > 0.0 {
+        j.amplitude_mm as f32 / (hi - mean)
+    } else {
+        0.0
+    };
+    for v in &mut f.z {
+        *v = (*v - mean) * scale;
+    }
+    f
+}
+
+/// Fails if any interface touches or crosses the one above it, naming where.
+fn check_no_crossing(fields: &[HeightField], layers: &[LayerSpec]) -> Result<()> {
+    for k in 1..fields.len() {
+        let (a, b) = (&fields[k - 1], &fields[k]);
+        let mut worst = (f32::INFINITY, 0usize);
+        let mut count = 0usize;
+        for (idx, (za, zb)) in a.z.iter().zip(&b.z).enumerate() {
+            let gap = za - zb;
+            if gap <= 0.0 {
+                count += 1;
+            }
+            if gap < worst.0 {
+                worst = (gap, idx);
+            }
+        }
+        if count > 0 {
+            let (x, y) = (
+                a.x0 + (worst.1 % a.nx) as f64 * a.dx,
+                a.y0 + (worst.1 / a.nx) as f64 * a.dx,
+            );
+            return Err(Error::Invalid(format!(
+                "layer {} vanishes: its lower interface meets or crosses the upper one at {count} grid points, worst at x = {x:.4}, y = {y:.4} mm ({:.4} mm); reduce the junction amplitude or thicken the layer",
+                layers[k - 1].name,
+                worst.0
+            )));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small(site: Site) -> ModelConfig {
+        ModelConfig {
+            site,
+            size_mm: 1.0,
+            depth_mm: 1.0,
+            mesh_resolution_mm: 0.02,
+            voxel_mm: 0.02,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn interfaces_stay_in_order_and_layers_classify() {
+        for site in [Site::Forearm, Site::Cheek] {
+            let m = SkinModel::build(&small(site), Path::new(".")).unwrap();
+            // 1 mm of depth reaches into the reticular dermis: 5 interfaces above the bottom.
+            assert_eq!(m.modelled_layers(), 5);
+            for k in 1..m.interfaces.len() {
+                let (a, b) = (&m.interfaces[k - 1].field, &m.interfaces[k].field);
+                assert!(a.z.iter().zip(&b.z).all(|(p, q)| p > q));
+            }
+            let s = m.interfaces[0].field.height(0.1, 0.2) as f64;
+            assert_eq!(m.layer_at(0.1, 0.2, s + 0.01), None);
+            assert_eq!(m.layer_at(0.1, 0.2, s - 0.005), Some(0));
+            assert_eq!(m.layer_at(0.1, 0.2, m.bottom_z + 0.01), Some(4));
+            assert_eq!(m.layer_at(0.1, 0.2, m.bottom_z - 0.01), None);
+            assert_eq!(m.layer_at(5.0, 0.2, s - 0.005), None);
+            // The junction is wavy: the epidermis's thickness varies by about twice the amplitude.
+            let (s1, dej) = (&m.interfaces[1].field, &m.interfaces[2].field);
+            let t: Vec<f32> = s1.z.iter().zip(&dej.z).map(|(a, b)| a - b).collect();
+            let spread = t.iter().cloned().fold(f32::MIN, f32::max)
+                - t.iter().cloned().fold(f32::MAX, f32::min);
+            assert!(spread as f64 > m.junction.amplitude_mm, "{spread}");
+        }
+    }
+
+    #[test]
+    fn crossing_interfaces_are_reported() {
+        let mut c = small(Site::Forearm);
+        c.junction = Some(JunctionSpec {
+            amplitude_mm: 0.2,
+            period_mm: 0.1,
+            jitter: 0.2,
+        });
+        let e = SkinModel::build(&c, Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("living_epidermis vanishes") && e.contains("x ="),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn overrides_apply_and_unknown_layers_fail() {
+        let mut c = small(Site::Forearm);
+        c.layer.insert(
+            "living_epidermis".into(),
+            config::LayerOverride {
+                melanin: Some(0.2),
+                melanin_basal_share: Some(0.0),
+                ..Default::default()
+            },
+        );
+        let m = SkinModel::build(&c, Path::new(".")).unwrap();
+        assert_eq!(m.layers[1].melanin, 0.2);
+        assert!(m.basal_medium[1].is_none());
+        c.layer.insert("epidermis".into(), Default::default());
+        assert!(SkinModel::build(&c, Path::new("."))
+            .unwrap_err()
+            .to_string()
+            .contains("unknown layer"));
+    }
+}

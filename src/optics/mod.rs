@@ -1,0 +1,6 @@
+//! Per-wavelength physics without geometry: chromophore absorption, layer optics from
+//! composition, the Henyey–Greenstein phase function and Fresnel refraction.
+pub mod chromophores;
+pub mod layer;
+
+pub use layer::{LayerOptics, LayerSpec, Scattering};
