@@ -10,7 +10,9 @@ pub mod cli;
 pub mod error;
 pub mod film;
 pub mod geometry;
+pub mod medium;
 pub mod output;
+pub mod plot;
 pub mod spectrum;
 
 pub use error::{Error, Result};

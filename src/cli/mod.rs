@@ -1,5 +1,7 @@
 //! Command-line interface (clap derive). One file per command; each parses its arguments into
 //! library calls and prints results. Nothing physical happens here.
+mod model;
+mod optics;
 mod preview;
 
 use clap::{Parser, Subcommand};
@@ -19,6 +21,10 @@ pub struct Cli {
 enum Command {
     /// Ray-cast a mesh with Embree and write a shaded-normal picture.
     Preview(preview::Args),
+    /// Print the optics (n, μa, μs, g at every wavelength) of a site's layers.
+    Optics(optics::Args),
+    /// Build a site's skin model and write its interface meshes and a summary.
+    Model(model::Args),
 }
 
 /// Parses the process arguments and runs the command.
@@ -35,6 +41,8 @@ pub fn run() -> anyhow::Result<()> {
     }
     match cli.command {
         Command::Preview(a) => preview::run(&a),
+        Command::Optics(a) => optics::run(&a),
+        Command::Model(a) => model::run(&a),
     }
 }
 

@@ -212,6 +212,18 @@ impl SceneBuilder {
     }
 }
 
+/// `RTCRayHit` as the Embree 4.4 library lays it out. The headers shipped with `embree4-sys`
+/// 0.0.12 predate instance arrays, but the 4.4 library is built with
+/// `RTC_GEOMETRY_INSTANCE_ARRAY`, whose `RTCHit` ends with `instPrimID[1]`: `rtcIntersect1`
+/// writes those 4 bytes past the end of the crate's `RTCRayHit` (found as stack corruption in
+/// optimised builds; `hit_layout_matches_library` below guards it).
+#[repr(C, align(16))]
+struct RayHit {
+    ray: sys::RTCRay,
+    hit: sys::RTCHit,
+    inst_prim_id: [u32; 1],
+}
+
 /// A committed Embree scene: immutable and shareable across threads.
 pub struct Accel {
     _device: Device,
@@ -257,13 +269,21 @@ impl Accel {
 
 impl RayQuery for Accel {
     fn intersect(&self, ray: &Ray, t_min: f32, t_max: f32) -> Option<Hit> {
-        let mut rh = sys::RTCRayHit {
+        let mut rh = RayHit {
             ray: Accel::raw_ray(ray, t_min, t_max),
             hit: sys::RTCHit::default(),
+            inst_prim_id: [sys::RTC_INVALID_GEOMETRY_ID],
         };
-        // SAFETY: the scene is committed and valid; `rh` is a properly initialised RTCRayHit;
-        // a null argument pointer selects Embree's default intersect arguments.
-        unsafe { sys::rtcIntersect1(self.raw, &mut rh, std::ptr::null_mut()) };
+        // SAFETY: the scene is committed and valid; `rh` starts with a properly initialised
+        // RTCRayHit and has room for the library's trailing `instPrimID`; a null argument
+        // pointer selects Embree's default intersect arguments.
+        unsafe {
+            sys::rtcIntersect1(
+                self.raw,
+                &mut rh as *mut RayHit as *mut sys::RTCRayHit,
+                std::ptr::null_mut(),
+            )
+        };
         if rh.hit.geomID == sys::RTC_INVALID_GEOMETRY_ID {
             return None;
         }
@@ -331,6 +351,38 @@ mod tests {
         assert!(!acc.occluded(&r, 0.0, 0.5));
         let miss = Ray::new(Vec3::new(5.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0));
         assert!(acc.intersect(&miss, 0.0, f32::INFINITY).is_none());
+    }
+
+    #[test]
+    fn hit_layout_matches_library() {
+        #[repr(C, align(16))]
+        struct Guarded {
+            rh: RayHit,
+            guard: [u32; 16],
+        }
+        let dev = Device::new().unwrap();
+        let mut b = SceneBuilder::new(&dev).unwrap();
+        b.add_mesh(&triangle()).unwrap();
+        let acc = b.commit().unwrap();
+        let r = Ray::new(Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0));
+        let mut g = Guarded {
+            rh: RayHit {
+                ray: Accel::raw_ray(&r, 0.0, f32::INFINITY),
+                hit: sys::RTCHit::default(),
+                inst_prim_id: [0xABCD],
+            },
+            guard: [0xABCD; 16],
+        };
+        unsafe {
+            sys::rtcIntersect1(
+                acc.raw,
+                &mut g.rh as *mut RayHit as *mut sys::RTCRayHit,
+                std::ptr::null_mut(),
+            )
+        };
+        assert_eq!(g.rh.hit.geomID, 0);
+        // Embree writes no further than our layout.
+        assert!(g.guard.iter().all(|&v| v == 0xABCD), "{:?}", g.guard);
     }
 
     #[test]

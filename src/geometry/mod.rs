@@ -2,6 +2,7 @@
 //! brute-force reference used by tests). Lengths are in mm; geometry is `f32`.
 pub mod brute;
 pub mod embree;
+pub mod layered;
 pub mod mesh;
 
 pub use embree::{Accel, Device, SceneBuilder};

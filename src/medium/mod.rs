@@ -1,1 +1,298 @@
-//! Voxel media.
+//! Voxel media: a grid of medium ids over the patch plus per-medium spectral tables.
+//!
+//! Only what varies inside the layers is stored per voxel: one byte, the id of the medium
+//! (air, a layer's bulk, or a layer's basal melanin band). The optics live in a small table,
+//! one row per medium with 81 bins each; nothing spectral is stored per voxel. Surface voxels
+//! (the top skin voxel of each column) carry the surface normal from the height field, so the
+//! voxel-only mode can refract at the skin surface as the original method did.
+pub mod grid;
+pub mod walk;
+
+pub use grid::VoxelGrid;
+pub use walk::{Crossing, VoxelWalk};
+
+use crate::model::{SkinModel, AIR};
+use crate::spectrum::N_BINS;
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+/// Per-medium optics in the layout the transport reads: `[medium][bin]`, f32, 1/mm.
+#[derive(Clone, Debug)]
+pub struct MediaTable {
+    /// Refractive index per medium.
+    pub n: Vec<f32>,
+    /// Layer of each medium (`usize::MAX` for air).
+    pub layer: Vec<usize>,
+    /// Extinction σt = μa + μs [1/mm].
+    pub sigma_t: Vec<[f32; N_BINS]>,
+    /// Single-scattering albedo μs/σt.
+    pub albedo: Vec<[f32; N_BINS]>,
+    /// Henyey–Greenstein g.
+    pub g: Vec<[f32; N_BINS]>,
+}
+
+impl MediaTable {
+    /// The table of a model's media.
+    pub fn from_model(m: &SkinModel) -> MediaTable {
+        let mut t = MediaTable {
+            n: Vec::new(),
+            layer: Vec::new(),
+            sigma_t: Vec::new(),
+            albedo: Vec::new(),
+            g: Vec::new(),
+        };
+        for md in &m.media {
+            let o = &md.optics;
+            t.n.push(o.n as f32);
+            t.layer.push(md.layer);
+            t.sigma_t
+                .push(std::array::from_fn(|b| (o.mu_a[b] + o.mu_s[b]) as f32));
+            t.albedo.push(std::array::from_fn(|b| {
+                let st = o.mu_a[b] + o.mu_s[b];
+                if st > 0.0 {
+                    (o.mu_s[b] / st) as f32
+                } else {
+                    0.0
+                }
+            }));
+            t.g.push(std::array::from_fn(|b| o.g[b] as f32));
+        }
+        t
+    }
+
+    /// Number of media.
+    pub fn len(&self) -> usize {
+        self.n.len()
+    }
+
+    /// Whether there are no media.
+    pub fn is_empty(&self) -> bool {
+        self.n.is_empty()
+    }
+}
+
+/// The voxelised model.
+#[derive(Clone, Debug)]
+pub struct SkinMedium {
+    /// Medium id per voxel.
+    pub grid: VoxelGrid,
+    /// Optics per medium id.
+    pub table: MediaTable,
+    /// Surface normal (up, unit) of each column's top skin voxel, `j·nx + i`.
+    pub surface_normal: Vec<Vec3>,
+    /// z index of each column's top skin voxel (`u32::MAX` for a column of air).
+    pub surface_k: Vec<u32>,
+    /// Whether x and y wrap around.
+    pub periodic: bool,
+    /// For each layer, whether its optics vary inside it (it has sub-media).
+    pub layer_varies: Vec<bool>,
+}
+
+impl SkinMedium {
+    /// Voxelises `model` with voxels of `voxel_mm`: each voxel takes the medium at its centre.
+    /// The grid spans the patch laterally and from the model's bottom to one voxel above the
+    /// highest surface point.
+    pub fn build(model: &SkinModel, voxel_mm: f64, periodic: bool) -> SkinMedium {
+        let [x0, x1, y0, y1] = model.extent;
+        let (_, smax) = model.interfaces[0].field.range();
+        let top = smax as f64 + voxel_mm;
+        let nx = (((x1 - x0) / voxel_mm).round() as usize).max(1);
+        let ny = (((y1 - y0) / voxel_mm).round() as usize).max(1);
+        let nz = (((top - model.bottom_z) / voxel_mm).ceil() as usize).max(1);
+        // Cubic voxels from the patch's corner; the last column may overhang the patch by < ½ voxel.
+        let origin = DVec3::new(x0, y0, model.bottom_z);
+        let mut grid = VoxelGrid::new(origin, voxel_mm, [nx, ny, nz], AIR);
+        let layer_slab = nx * ny;
+        grid.data
+            .par_chunks_mut(layer_slab)
+            .enumerate()
+            .for_each(|(k, slab)| {
+                let z = model.bottom_z + (k as f64 + 0.5) * voxel_mm;
+                for j in 0..ny {
+                    let y = y0 + (j as f64 + 0.5) * voxel_mm;
+                    for i in 0..nx {
+                        let x = x0 + (i as f64 + 0.5) * voxel_mm;
+                        slab[j * nx + i] = match model.layer_at(x, y, z) {
+                            None => AIR,
+                            Some(l) => model.medium_in_layer(l, x, y, z),
+                        };
+                    }
+                }
+            });
+        let mut surface_normal = vec![Vec3::Z; nx * ny];
+        let mut surface_k = vec![u32::MAX; nx * ny];
+        let f = &model.interfaces[0].field;
+        for j in 0..ny {
+            for i in 0..nx {
+                let c = j * nx + i;
+                if let Some(k) = (0..nz).rev().find(|&k| grid.get(i, j, k) != AIR) {
+                    surface_k[c] = k as u32;
+                    let x = x0 + (i as f64 + 0.5) * voxel_mm;
+                    let y = y0 + (j as f64 + 0.5) * voxel_mm;
+                    surface_normal[c] = f.normal(x, y);
+                }
+            }
+        }
+        let table = MediaTable::from_model(model);
+        let layer_varies = (0..model.layers.len())
+            .map(|l| model.basal_medium[l].is_some())
+            .collect();
+        SkinMedium {
+            grid,
+            table,
+            surface_normal,
+            surface_k,
+            periodic,
+            layer_varies,
+        }
+    }
+
+    /// The medium id at `p` (air outside the grid).
+    pub fn medium_at(&self, p: DVec3) -> u8 {
+        let p = self.wrap(p);
+        self.grid
+            .locate(p)
+            .map_or(AIR, |[i, j, k]| self.grid.get(i, j, k))
+    }
+
+    /// The layer at `p` in voxel mode (`None` for air or outside).
+    pub fn layer_at(&self, p: DVec3) -> Option<usize> {
+        let id = self.medium_at(p);
+        (id != AIR).then(|| self.table.layer[id as usize])
+    }
+
+    /// Maps `p` into the primary cell when periodic.
+    pub fn wrap(&self, p: DVec3) -> DVec3 {
+        if !self.periodic {
+            return p;
+        }
+        let o = self.grid.origin;
+        let w = self.grid.upper() - o;
+        DVec3::new(
+            o.x + (p.x - o.x).rem_euclid(w.x),
+            o.y + (p.y - o.y).rem_euclid(w.y),
+            p.z,
+        )
+    }
+
+    /// The medium a point of layer `layer` sees in mesh mode: the voxel's own medium when it
+    /// belongs to that layer, else the layer's medium nearest in kind (its basal band when the
+    /// voxel lies below the layer, its bulk otherwise). Keeps mesh-mode optics consistent with
+    /// the exact layer from the meshes.
+    #[inline]
+    pub fn medium_in_layer(&self, layer: usize, voxel_id: u8, basal: Option<u8>) -> u8 {
+        let vl = self.table.layer[voxel_id as usize];
+        if voxel_id != AIR && vl == layer {
+            voxel_id
+        } else if voxel_id != AIR && vl > layer && vl != usize::MAX {
+            basal.unwrap_or((layer + 1) as u8)
+        } else {
+            (layer + 1) as u8
+        }
+    }
+
+    /// Optical depth ∫σt ds from `a` to `b` at wavelength bin `bin`, exact for the voxels.
+    pub fn optical_depth(&self, a: DVec3, b: DVec3, bin: usize) -> f64 {
+        let len = (b - a).length();
+        if len == 0.0 {
+            return 0.0;
+        }
+        let d = (b - a) / len;
+        let mut w = VoxelWalk::new(&self.grid, self.wrap(a), d, None);
+        if self.periodic {
+            w = w.periodic();
+        }
+        let mut tau = 0.0;
+        let mut t0 = 0.0;
+        while t0 < len {
+            let t1 = w.t_exit().min(len);
+            if w.inside() {
+                let id = self.grid.data[w.index(&self.grid)];
+                tau += self.table.sigma_t[id as usize][bin] as f64 * (t1 - t0);
+            }
+            t0 = t1;
+            if t0 >= len {
+                break;
+            }
+            w.advance();
+        }
+        tau
+    }
+
+    /// Memory held by the voxel data [bytes] (grid plus per-column surface data).
+    pub fn bytes(&self) -> usize {
+        self.grid.bytes()
+            + self.surface_normal.len() * std::mem::size_of::<Vec3>()
+            + self.surface_k.len() * 4
+    }
+
+    /// Memory of the spectral tables [bytes].
+    pub fn table_bytes(&self) -> usize {
+        self.table.len() * (3 * N_BINS * 4 + 4 + 8)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{ModelConfig, Site, SurfaceSource};
+    use std::path::Path;
+
+    fn flat_model() -> SkinModel {
+        let cfg = ModelConfig {
+            site: Site::Forearm,
+            size_mm: 0.4,
+            depth_mm: 0.4,
+            mesh_resolution_mm: 0.1,
+            voxel_mm: 0.01,
+            surface: SurfaceSource::Flat,
+            ..Default::default()
+        };
+        SkinModel::build(&cfg, Path::new(".")).unwrap()
+    }
+
+    #[test]
+    fn optical_depth_matches_analytic() {
+        let m = flat_model();
+        let med = SkinMedium::build(&m, 0.01, false);
+        // Flat layers at z = 0 (surface), −0.02, −0.10, −0.25, −0.33; the basal band is
+        // −0.10..−0.09. A slanted segment from z = +0.005 to z = −0.3.
+        let a = DVec3::new(-0.13, -0.07, 0.005);
+        let b = DVec3::new(0.11, 0.09, -0.3);
+        let bin = 30;
+        let len = (b - a).length();
+        let dz = a.z - b.z;
+        let st = |id: usize| med.table.sigma_t[id][bin] as f64;
+        let basal = m.basal_medium[1].unwrap() as usize;
+        // Path length inside each z-interval = len · (interval height / dz).
+        let seg = |z_hi: f64, z_lo: f64| len * (z_hi - z_lo) / dz;
+        let want = st(1) * seg(0.0, -0.02)
+            + st(2) * seg(-0.02, -0.09)
+            + st(basal) * seg(-0.09, -0.10)
+            + st(3) * seg(-0.10, -0.25)
+            + st(4) * seg(-0.25, -0.3);
+        let got = med.optical_depth(a, b, bin);
+        assert!((got - want).abs() < 1e-4 * want, "{got} vs {want}");
+        // Voxel layer classification away from interfaces.
+        assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, 0.003)), None);
+        assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, -0.01)), Some(0));
+        assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, -0.2)), Some(2));
+        assert_eq!(med.medium_at(DVec3::new(0.0, 0.0, -0.095)) as usize, basal);
+    }
+
+    #[test]
+    fn periodic_wraps() {
+        let m = flat_model();
+        let med = SkinMedium::build(&m, 0.01, true);
+        let p = DVec3::new(0.05, 0.05, -0.2);
+        assert_eq!(
+            med.medium_at(p),
+            med.medium_at(p + DVec3::new(0.4 * 7.0, -0.4 * 3.0, 0.0))
+        );
+        // A long horizontal segment in the papillary dermis: τ = σt · length through wraps.
+        let a = DVec3::new(0.0, 0.0, -0.2);
+        let b = DVec3::new(3.3, 1.1, -0.2);
+        let want = med.table.sigma_t[3][10] as f64 * (b - a).length();
+        assert!((med.optical_depth(a, b, 10) - want).abs() < 1e-4 * want);
+    }
+}

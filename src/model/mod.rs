@@ -340,7 +340,7 @@ fn sample_mesh_heights(m: &TriMesh, res: f64, path: &Path) -> Result<HeightField
 /// Dermal papillae: jittered Gaussian bumps at spacing `period_mm`, zero mean, peak
 /// `amplitude_mm` above the mean.
 fn papillae_field(surface: &HeightField, j: &JunctionSpec, seed: u64) -> HeightField {
-    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0xde1_7a_5eed);
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x000d_e17a_5eed);
     let p = j.period_mm;
     let x0 = surface.x0 - p;
     let y0 = surface.y0 - p;

@@ -59,7 +59,7 @@ struct Line {
 /// Generates the relief on an `n × n` grid spanning `size_mm`, centred on the origin, with mean
 /// height 0. Same `seed` ⇒ same field, bit for bit.
 pub fn generate(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> HeightField {
-    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_0f_5a1f_ace);
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x0005_eed0_f5a1_face);
     let half = 0.5 * size_mm * std::f64::consts::SQRT_2 + spec.primary_spacing_mm;
 
     // Primary furrows: families of near-parallel lines with jittered spacing and orientation.

@@ -89,7 +89,7 @@ mod tests {
         // Whole oxygenated blood at 415 nm: ε_HbO2(415) from the table, times ln10·150/64500, /10.
         let (oxy, _) = hemoglobin_extinction();
         let eps = at(oxy, 415.0);
-        let want = 2.302585093 * 150.0 / 64500.0 * eps / 10.0;
+        let want = 10f64.ln() * 150.0 / 64500.0 * eps / 10.0;
         assert!((at(&blood(1.0), 415.0) - want).abs() < 1e-9 * want);
         // SKIN_OPTICS.md: μa,blood = 5.3548e-3·ε cm⁻¹.
         assert!((at(&blood(1.0), 415.0) / eps * 10.0 - 5.3548e-3).abs() < 1e-6);

@@ -260,7 +260,7 @@ mod tests {
         let mel = 6.6e11 * 600f64.powf(-3.33) / 10.0;
         let base = (0.244 + 85.3 * (-(600.0 - 154.0) / 66.2f64).exp()) / 10.0;
         let (oxy, deo) = crate::optics::chromophores::hemoglobin_extinction();
-        let blood = 2.302585093 * 150.0 / 64500.0 * (0.7 * oxy[b] + 0.3 * deo[b]) / 10.0;
+        let blood = 10f64.ln() * 150.0 / 64500.0 * (0.7 * oxy[b] + 0.3 * deo[b]) / 10.0;
         let water = crate::optics::chromophores::water()[b];
         let want = rest * mel + 0.01 * blood + 0.6 * water + (1.0 - rest - 0.01 - 0.6) * base;
         assert!((o.mu_a[b] - want).abs() < 1e-9, "{} vs {want}", o.mu_a[b]);
