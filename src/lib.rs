@@ -13,7 +13,10 @@ pub mod geometry;
 pub mod medium;
 pub mod output;
 pub mod plot;
+pub mod rng;
+pub mod scene;
 pub mod spectrum;
+pub mod transport;
 
 pub use error::{Error, Result};
 pub mod model;

@@ -3,6 +3,7 @@
 mod model;
 mod optics;
 mod preview;
+mod slab;
 
 use clap::{Parser, Subcommand};
 
@@ -25,6 +26,8 @@ enum Command {
     Optics(optics::Args),
     /// Build a site's skin model and write its interface meshes and a summary.
     Model(model::Args),
+    /// Trace a laterally infinite layered slab under a normal collimated beam (validation).
+    Slab(slab::Args),
 }
 
 /// Parses the process arguments and runs the command.
@@ -43,6 +46,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Preview(a) => preview::run(&a),
         Command::Optics(a) => optics::run(&a),
         Command::Model(a) => model::run(&a),
+        Command::Slab(a) => slab::run(&a),
     }
 }
 

@@ -131,7 +131,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         g.n[0],
         g.n[1],
         g.n[2],
-        g.voxel_mm,
+        g.size.x,
         g.data.len() as f64,
         medium.table.len()
     );

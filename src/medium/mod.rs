@@ -94,24 +94,39 @@ impl SkinMedium {
     /// highest surface point.
     pub fn build(model: &SkinModel, voxel_mm: f64, periodic: bool) -> SkinMedium {
         let [x0, x1, y0, y1] = model.extent;
-        let (_, smax) = model.interfaces[0].field.range();
-        let top = smax as f64 + voxel_mm;
         let nx = (((x1 - x0) / voxel_mm).round() as usize).max(1);
         let ny = (((y1 - y0) / voxel_mm).round() as usize).max(1);
-        let nz = (((top - model.bottom_z) / voxel_mm).ceil() as usize).max(1);
         // Cubic voxels from the patch's corner; the last column may overhang the patch by < ½ voxel.
+        Self::build_with(model, DVec3::splat(voxel_mm), [nx, ny], periodic)
+    }
+
+    /// Voxelises with voxels of size `size` and `lateral` = [nx, ny] columns (e.g. one wide voxel
+    /// for a laterally uniform slab). Vertically the grid runs from the bottom to one voxel above
+    /// the highest surface point.
+    pub fn build_with(
+        model: &SkinModel,
+        size: DVec3,
+        lateral: [usize; 2],
+        periodic: bool,
+    ) -> SkinMedium {
+        let [x0, _, y0, _] = model.extent;
+        let (_, smax) = model.interfaces[0].field.range();
+        let top = smax as f64 + size.z;
+        let [nx, ny] = lateral;
+        let nz = (((top - model.bottom_z) / size.z - 1e-9).ceil() as usize).max(1);
         let origin = DVec3::new(x0, y0, model.bottom_z);
-        let mut grid = VoxelGrid::new(origin, voxel_mm, [nx, ny, nz], AIR);
+        let mut grid = VoxelGrid::new(origin, size, [nx, ny, nz], AIR);
+        let (vx, vy, vz) = (size.x, size.y, size.z);
         let layer_slab = nx * ny;
         grid.data
             .par_chunks_mut(layer_slab)
             .enumerate()
             .for_each(|(k, slab)| {
-                let z = model.bottom_z + (k as f64 + 0.5) * voxel_mm;
+                let z = model.bottom_z + (k as f64 + 0.5) * vz;
                 for j in 0..ny {
-                    let y = y0 + (j as f64 + 0.5) * voxel_mm;
+                    let y = y0 + (j as f64 + 0.5) * vy;
                     for i in 0..nx {
-                        let x = x0 + (i as f64 + 0.5) * voxel_mm;
+                        let x = x0 + (i as f64 + 0.5) * vx;
                         slab[j * nx + i] = match model.layer_at(x, y, z) {
                             None => AIR,
                             Some(l) => model.medium_in_layer(l, x, y, z),
@@ -127,8 +142,8 @@ impl SkinMedium {
                 let c = j * nx + i;
                 if let Some(k) = (0..nz).rev().find(|&k| grid.get(i, j, k) != AIR) {
                     surface_k[c] = k as u32;
-                    let x = x0 + (i as f64 + 0.5) * voxel_mm;
-                    let y = y0 + (j as f64 + 0.5) * voxel_mm;
+                    let x = x0 + (i as f64 + 0.5) * vx;
+                    let y = y0 + (j as f64 + 0.5) * vy;
                     surface_normal[c] = f.normal(x, y);
                 }
             }

@@ -34,8 +34,9 @@ impl VoxelWalk {
     /// Starts at `o` (which must be inside the grid's z range; x and y inside unless periodic)
     /// going along unit `d`. `hint` forces the starting voxel (for points on a face).
     pub fn new(grid: &VoxelGrid, o: DVec3, d: DVec3, hint: Option<[i64; 3]>) -> VoxelWalk {
-        let v = grid.voxel_mm;
-        let f = (o - grid.origin) / v;
+        let vs = grid.size;
+        let va = [vs.x, vs.y, vs.z];
+        let f = (o - grid.origin) / vs;
         let fa = [f.x, f.y, f.z];
         let da = [d.x, d.y, d.z];
         let n = [grid.n[0] as i64, grid.n[1] as i64, grid.n[2] as i64];
@@ -54,6 +55,7 @@ impl VoxelWalk {
         let mut t_delta = [f64::INFINITY; 3];
         let mut step = [0i64; 3];
         for a in 0..3 {
+            let v = va[a];
             if da[a] > 0.0 {
                 step[a] = 1;
                 t_delta[a] = v / da[a];

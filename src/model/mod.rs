@@ -228,6 +228,95 @@ impl SkinModel {
         })
     }
 
+    /// A laterally uniform stack of flat layers with the given optics (name, thickness [mm],
+    /// optics), top surface at z = 0, spanning `size_mm` laterally: the slab of validation
+    /// experiments.
+    pub fn flat_stack(stack: &[(String, f64, LayerOptics)], size_mm: f64) -> Result<SkinModel> {
+        if stack.is_empty() {
+            return Err(Error::Invalid("a slab needs at least one layer".into()));
+        }
+        let mut interfaces = Vec::new();
+        let mut layers = Vec::new();
+        let mut media = vec![Medium {
+            name: "air".into(),
+            layer: usize::MAX,
+            optics: LayerOptics {
+                n: 1.0,
+                mu_a: Default::default(),
+                mu_s: Default::default(),
+                g: Default::default(),
+            },
+        }];
+        let mut z = 0.0f64;
+        for (i, (name, t, o)) in stack.iter().enumerate() {
+            if !(t.is_finite() && *t > 0.0) {
+                return Err(Error::Invalid(format!(
+                    "layer {name}: thickness {t} mm must be > 0"
+                )));
+            }
+            for (what, s) in [("mu_a", &o.mu_a), ("mu_s", &o.mu_s), ("g", &o.g)] {
+                if !s.is_finite() || s.min() < if what == "g" { -1.0 } else { 0.0 } {
+                    return Err(Error::Invalid(format!(
+                        "layer {name}: {what} must be finite and ≥ 0"
+                    )));
+                }
+            }
+            if !(1.0..=3.0).contains(&o.n) {
+                return Err(Error::Invalid(format!(
+                    "layer {name}: n = {} is outside [1, 3]",
+                    o.n
+                )));
+            }
+            let field = HeightField::centred(3, size_mm, |_, _| z);
+            interfaces.push(Interface {
+                name: if i == 0 {
+                    "surface".into()
+                } else {
+                    format!("{}/{name}", stack[i - 1].0)
+                },
+                mesh: field.to_mesh(),
+                field,
+            });
+            layers.push(LayerSpec {
+                name: name.clone(),
+                thickness_mm: *t,
+                melanin: 0.0,
+                melanin_basal_share: 0.0,
+                basal_thickness_mm: 0.0,
+                blood: 0.0,
+                saturation: 0.0,
+                water: 0.0,
+                fat: 0.0,
+                n: o.n,
+                scattering: crate::optics::Scattering::Constant {
+                    mu_s_per_mm: o.mu_s[0],
+                    g: o.g[0],
+                },
+            });
+            media.push(Medium {
+                name: name.clone(),
+                layer: i,
+                optics: o.clone(),
+            });
+            z -= t;
+        }
+        let h = 0.5 * size_mm;
+        Ok(SkinModel {
+            site: "slab".into(),
+            basal_medium: vec![None; layers.len()],
+            layers,
+            interfaces,
+            bottom_z: z,
+            extent: [-h, h, -h, h],
+            media,
+            junction: JunctionSpec {
+                amplitude_mm: 0.0,
+                period_mm: 1.0,
+                jitter: 0.0,
+            },
+        })
+    }
+
     /// Number of layers present in the model (the deepest one ends at the bottom).
     pub fn modelled_layers(&self) -> usize {
         self.interfaces.len()

@@ -1,0 +1,171 @@
+//! `derma slab`: the validation instrument (a laterally infinite layered slab under a normally
+//! incident collimated beam), printing every outcome with its standard error.
+use crate::transport::slab::{self, SlabLayer, SlabSetup};
+use crate::transport::GeometryMode;
+use serde::Deserialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `derma slab`. Lengths in mm, coefficients in 1/mm.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Absorption coefficient [1/mm] (single-layer slab).
+    #[arg(long)]
+    pub mua: Option<f64>,
+    /// Scattering coefficient [1/mm].
+    #[arg(long)]
+    pub mus: Option<f64>,
+    /// Henyey–Greenstein anisotropy.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub g: f64,
+    /// Refractive index of the slab.
+    #[arg(long, default_value_t = 1.0)]
+    pub n: f64,
+    /// Thickness [mm].
+    #[arg(long)]
+    pub thickness: Option<f64>,
+    /// Refractive index above.
+    #[arg(long, default_value_t = 1.0)]
+    pub n_above: f64,
+    /// Refractive index below.
+    #[arg(long, default_value_t = 1.0)]
+    pub n_below: f64,
+    /// A TOML file with `[[layer]]` tables (mua, mus, g, n, thickness) instead of one layer.
+    #[arg(long)]
+    pub layers: Option<PathBuf>,
+    /// Photons to trace.
+    #[arg(long, default_value_t = 100_000)]
+    pub photons: u64,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Boundary representation.
+    #[arg(long, value_enum, default_value = "mesh")]
+    pub geometry: GeometryMode,
+    /// Voxel thickness in voxel mode [µm].
+    #[arg(long, default_value_t = 10.0)]
+    pub voxel_um: f64,
+    /// Radial bins of the diffuse reflectance R(r).
+    #[arg(long, default_value_t = 0)]
+    pub radial_bins: usize,
+    /// Width of a radial bin [mm].
+    #[arg(long, default_value_t = 0.05)]
+    pub dr: f64,
+    /// Print JSON (the default is a short table).
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LayersFile {
+    layer: Vec<SlabLayer>,
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    let layers = match &a.layers {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            let f: LayersFile = toml::from_str(&text).map_err(|e| {
+                anyhow::anyhow!("{}: {}", p.display(), crate::scene::toml_error(&text, &e))
+            })?;
+            f.layer
+        }
+        None => vec![SlabLayer {
+            mua: a
+                .mua
+                .ok_or_else(|| anyhow::anyhow!("--mua is required (or --layers FILE)"))?,
+            mus: a
+                .mus
+                .ok_or_else(|| anyhow::anyhow!("--mus is required (or --layers FILE)"))?,
+            g: a.g,
+            n: a.n,
+            thickness: a
+                .thickness
+                .ok_or_else(|| anyhow::anyhow!("--thickness is required (or --layers FILE)"))?,
+        }],
+    };
+    if a.photons == 0 {
+        anyhow::bail!("--photons must be at least 1");
+    }
+    if a.radial_bins > 0 && !(a.dr.is_finite() && a.dr > 0.0) {
+        anyhow::bail!("--dr must be > 0");
+    }
+    let setup = SlabSetup {
+        layers: SlabSetup::from_layers(&layers)?,
+        n_above: a.n_above,
+        n_below: a.n_below,
+        geometry: a.geometry,
+        voxel_mm: a.voxel_um * 1e-3,
+        radial: (a.radial_bins, a.dr),
+    };
+    let (skin, notes) = setup.skin()?;
+    let t = Instant::now();
+    let tally = slab::run(&skin, &setup, a.photons, a.seed, 0);
+    let secs = t.elapsed().as_secs_f64();
+    let f = |k| {
+        let (v, se) = tally.fraction(k);
+        serde_json::json!({"value": v, "se": se})
+    };
+    let absorbed: u64 = tally.absorbed.iter().sum();
+    let radial: Vec<serde_json::Value> = (0..a.radial_bins)
+        .map(|b| {
+            let (r0, r1) = (b as f64 * a.dr, (b + 1) as f64 * a.dr);
+            let area = std::f64::consts::PI * (r1 * r1 - r0 * r0);
+            let n = tally.photons as f64;
+            let c = tally.radial[b] as f64;
+            serde_json::json!({"r_mm": 0.5 * (r0 + r1), "value_per_mm2": c / (n * area), "se_per_mm2": c.sqrt() / (n * area)})
+        })
+        .collect();
+    let j = serde_json::json!({
+        "photons": tally.photons,
+        "seed": a.seed,
+        "geometry": a.geometry,
+        "specular_reflectance": f(tally.specular),
+        "diffuse_reflectance": f(tally.diffuse_r),
+        "total_reflectance": f(tally.specular + tally.diffuse_r),
+        "unscattered_transmittance": f(tally.unscattered_t),
+        "diffuse_transmittance": f(tally.diffuse_t),
+        "total_transmittance": f(tally.unscattered_t + tally.diffuse_t),
+        "absorbed": f(absorbed),
+        "absorbed_per_layer": tally.absorbed.iter().map(|&k| f(k)).collect::<Vec<_>>(),
+        "capped_photons": tally.capped,
+        "lost_photons": tally.lost,
+        "interactions_per_photon": tally.interactions as f64 / tally.photons as f64,
+        "radial_diffuse_reflectance": radial,
+        "photons_per_second": tally.photons as f64 / secs.max(1e-9),
+        "wall_seconds": secs,
+        "threads": rayon::current_num_threads(),
+        "notes": notes,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        for k in [
+            "specular_reflectance",
+            "diffuse_reflectance",
+            "unscattered_transmittance",
+            "diffuse_transmittance",
+            "absorbed",
+        ] {
+            println!(
+                "{k:<28} {:.6} ± {:.6}",
+                j[k]["value"].as_f64().unwrap_or(0.0),
+                j[k]["se"].as_f64().unwrap_or(0.0)
+            );
+        }
+        println!("{:<28} {}", "capped photons", tally.capped);
+        println!(
+            "{:<28} {:.3e} ({} threads, {:.3} s)",
+            "photons/s",
+            j["photons_per_second"].as_f64().unwrap_or(0.0),
+            rayon::current_num_threads(),
+            secs
+        );
+        for n in &notes {
+            println!("{n}");
+        }
+    }
+    Ok(())
+}

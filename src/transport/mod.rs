@@ -1,0 +1,312 @@
+//! Photon transport through the skin model: one random walk used by every integrator.
+//!
+//! A photon carries a position, a direction and one wavelength bin, and keeps its power
+//! (analog absorption: at a collision it scatters with probability σs/σt, else it is absorbed).
+//! It alternates between **surface events** — Fresnel reflection or refraction at an interface,
+//! found by Embree in mesh mode or at a voxel face in voxel-only mode — and **medium events** —
+//! exact free flights through piecewise-constant media (`medium::VoxelWalk`), ending in
+//! Henyey–Greenstein scattering or absorption. Formulas: `docs/PHYSICS.md`.
+pub mod slab;
+mod walk_mesh;
+mod walk_voxel;
+
+use crate::error::{Error, Result};
+use crate::geometry::layered::LayeredGeometry;
+use crate::geometry::Device;
+use crate::medium::SkinMedium;
+use crate::model::SkinModel;
+use crate::optics::fresnel::{fresnel, reflect, refract};
+use crate::rng::Sampler;
+use glam::{DVec2, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// How boundaries are represented.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum GeometryMode {
+    /// Interfaces are triangle meshes (Embree): exact refraction with interpolated normals.
+    Mesh,
+    /// Boundaries are voxel faces; the skin surface refracts with the normal stored in its voxel.
+    Voxel,
+}
+
+/// Offset [mm] that moves a point off an interface it was placed on.
+const SURFACE_EPS: f64 = 2e-5;
+
+/// A photon in flight.
+#[derive(Clone, Copy, Debug)]
+pub struct Photon {
+    /// Position [mm] (inside the patch's primary cell when periodic).
+    pub pos: DVec3,
+    /// Unit direction of propagation.
+    pub dir: DVec3,
+    /// Wavelength bin.
+    pub bin: usize,
+    /// Whether it has scattered at least once.
+    pub scattered: bool,
+    /// Lateral displacement accumulated by periodic wrapping [mm] (true x, y = pos + wrap).
+    pub wrap: DVec2,
+    /// Number of collisions so far.
+    pub interactions: u32,
+}
+
+impl Photon {
+    /// A new photon at `pos` going along `dir` (normalised here).
+    pub fn new(pos: DVec3, dir: DVec3, bin: usize) -> Self {
+        Photon {
+            pos,
+            dir: dir.normalize(),
+            bin,
+            scattered: false,
+            wrap: DVec2::ZERO,
+            interactions: 0,
+        }
+    }
+
+    /// Position without periodic wrapping.
+    pub fn unwrapped(&self) -> DVec3 {
+        self.pos + DVec3::new(self.wrap.x, self.wrap.y, 0.0)
+    }
+}
+
+/// How a photon's life ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Fate {
+    /// Left through the top into the ambient medium above.
+    ExitTop,
+    /// Left through the bottom of the model.
+    ExitBottom,
+    /// Left through a lateral side (non-periodic patches).
+    ExitSide,
+    /// Absorbed in a layer.
+    Absorbed(usize),
+    /// Stopped at the interaction cap (counted, never silent).
+    Capped,
+    /// Never reached the skin.
+    Missed,
+}
+
+/// Receives the medium events of a walk (photon maps store them).
+pub trait Visitor {
+    /// A scattering event at `pos` in `layer`, the photon arriving along `dir_in`.
+    fn scatter(&mut self, _p: &Photon, _layer: usize) {}
+}
+
+/// A visitor that records nothing.
+pub struct NoVisitor;
+impl Visitor for NoVisitor {}
+
+/// Everything the walk reads: media, geometry, ambient indices. Immutable and shared.
+pub struct Skin {
+    /// Boundary representation.
+    pub mode: GeometryMode,
+    /// Voxel media and per-medium tables.
+    pub medium: SkinMedium,
+    /// Interface meshes in Embree (used in mesh mode; built in both).
+    pub geometry: LayeredGeometry,
+    /// Refractive index of each modelled layer.
+    pub layer_n: Vec<f64>,
+    /// Basal sub-medium of each layer.
+    pub basal: Vec<Option<u8>>,
+    /// Refractive index above the skin.
+    pub n_above: f64,
+    /// Refractive index below the model's bottom.
+    pub n_below: f64,
+    /// Lateral extent [x0, x1, y0, y1] [mm].
+    pub extent: [f64; 4],
+    /// z of the model's bottom [mm].
+    pub bottom_z: f64,
+    /// Whether the lateral sides wrap around.
+    pub periodic: bool,
+    /// Collisions after which a photon is stopped and counted as capped.
+    pub max_interactions: u32,
+}
+
+impl Skin {
+    /// Builds the render-ready skin from a model. `n_below` defaults to the deepest layer's
+    /// index (light leaving the bottom just escapes).
+    pub fn new(
+        model: &SkinModel,
+        mode: GeometryMode,
+        voxel_mm: f64,
+        periodic: bool,
+        n_above: f64,
+        n_below: Option<f64>,
+    ) -> Result<Skin> {
+        let medium = SkinMedium::build(model, voxel_mm, periodic);
+        let meshes: Vec<_> = model.interfaces.iter().map(|i| &i.mesh).collect();
+        let geometry = LayeredGeometry::new(&Device::new()?, &meshes, &model.bottom_mesh())?;
+        let layers = model.modelled_layers();
+        let layer_n: Vec<f64> = (0..layers).map(|l| model.media[l + 1].optics.n).collect();
+        if !(1.0..=3.0).contains(&n_above) {
+            return Err(Error::Invalid(format!(
+                "n_above = {n_above} is outside [1, 3]"
+            )));
+        }
+        let n_below = n_below.unwrap_or(layer_n[layers - 1]);
+        if !(1.0..=3.0).contains(&n_below) {
+            return Err(Error::Invalid(format!(
+                "n_below = {n_below} is outside [1, 3]"
+            )));
+        }
+        Ok(Skin {
+            mode,
+            medium,
+            geometry,
+            layer_n,
+            basal: model.basal_medium.clone(),
+            n_above,
+            n_below,
+            extent: model.extent,
+            bottom_z: model.bottom_z,
+            periodic,
+            max_interactions: 1_000_000,
+        })
+    }
+
+    /// Number of modelled layers.
+    pub fn layers(&self) -> usize {
+        self.layer_n.len()
+    }
+
+    /// Traces a photon that starts above the skin until it leaves, is absorbed or capped.
+    pub fn trace(&self, p: &mut Photon, rng: &mut Sampler, v: &mut impl Visitor) -> Fate {
+        match self.mode {
+            GeometryMode::Mesh => walk_mesh::trace(self, p, rng, v),
+            GeometryMode::Voxel => walk_voxel::trace(self, p, rng, v),
+        }
+    }
+
+    /// Distance along `dir` from `pos` to the patch's lateral boundary (∞ if it never gets there).
+    #[inline]
+    pub(crate) fn lateral_exit(&self, pos: DVec3, dir: DVec3) -> (f64, usize, f64) {
+        let [x0, x1, y0, y1] = self.extent;
+        let mut best = (f64::INFINITY, 0usize, 0.0);
+        for (axis, p, d, lo, hi) in [(0, pos.x, dir.x, x0, x1), (1, pos.y, dir.y, y0, y1)] {
+            let t = if d > 0.0 {
+                (hi - p) / d
+            } else if d < 0.0 {
+                (lo - p) / d
+            } else {
+                f64::INFINITY
+            };
+            if t < best.0 {
+                best = (t.max(0.0), axis, d.signum());
+            }
+        }
+        best
+    }
+
+    /// Moves a photon that reached a lateral side to the opposite side (periodic patches).
+    #[inline]
+    pub(crate) fn wrap_lateral(&self, p: &mut Photon, axis: usize, sign: f64) {
+        let [x0, x1, y0, y1] = self.extent;
+        let (lo, hi) = if axis == 0 { (x0, x1) } else { (y0, y1) };
+        let w = hi - lo;
+        if axis == 0 {
+            p.pos.x = if sign > 0.0 { lo } else { hi };
+            p.wrap.x += sign * w;
+        } else {
+            p.pos.y = if sign > 0.0 { lo } else { hi };
+            p.wrap.y += sign * w;
+        }
+    }
+
+    /// Refractive index of a region: `None` above, `Some(l)` a layer, `Some(layers)` below.
+    #[inline]
+    pub(crate) fn n_of(&self, region: Option<usize>) -> f64 {
+        match region {
+            None => self.n_above,
+            Some(l) if l >= self.layers() => self.n_below,
+            Some(l) => self.layer_n[l],
+        }
+    }
+}
+
+/// The outcome of a photon meeting a smooth boundary.
+pub(crate) struct Boundary {
+    /// New direction.
+    pub dir: DVec3,
+    /// Whether it was transmitted.
+    pub transmitted: bool,
+}
+
+/// Fresnel at a boundary with shading normal `ns` and geometric normal `ng` (any orientation),
+/// from index `n1` into `n2`. Falls back to the geometric normal where the shading normal
+/// would send the photon to the wrong side of the surface.
+#[inline]
+pub(crate) fn cross_boundary(
+    dir: DVec3,
+    ns: DVec3,
+    ng: DVec3,
+    n1: f64,
+    n2: f64,
+    u: f64,
+) -> Boundary {
+    // Orient the geometric normal against the direction of travel.
+    let ng = if dir.dot(ng) < 0.0 { ng } else { -ng };
+    let mut n = if dir.dot(ns) < 0.0 { ns } else { -ns };
+    if n.dot(ng) <= 0.0 {
+        n = ng;
+    }
+    for attempt in 0..2 {
+        if attempt == 1 {
+            n = ng;
+        }
+        let cos_i = -dir.dot(n);
+        if cos_i <= 0.0 {
+            continue;
+        }
+        let (r, cos_t) = fresnel(cos_i, n1, n2);
+        if u < r {
+            let d = reflect(dir, n);
+            if d.dot(ng) > 0.0 {
+                return Boundary {
+                    dir: d,
+                    transmitted: false,
+                };
+            }
+        } else {
+            let d = refract(dir, n, n1 / n2, cos_i, cos_t);
+            if d.dot(ng) < 0.0 {
+                return Boundary {
+                    dir: d,
+                    transmitted: true,
+                };
+            }
+        }
+    }
+    // Grazing on the geometric normal itself: pass straight through (measure-zero case).
+    Boundary {
+        dir,
+        transmitted: true,
+    }
+}
+
+/// Samples a free-flight optical depth −ln(1 − ξ).
+#[inline]
+pub(crate) fn sample_tau(rng: &mut Sampler) -> f64 {
+    -(1.0 - rng.next()).ln()
+}
+
+/// Scatters or absorbs at a collision; returns false if absorbed.
+#[inline]
+pub(crate) fn collide(
+    skin: &Skin,
+    p: &mut Photon,
+    id: u8,
+    layer: usize,
+    rng: &mut Sampler,
+    v: &mut impl Visitor,
+) -> bool {
+    p.interactions += 1;
+    let t = &skin.medium.table;
+    if rng.next() >= t.albedo[id as usize][p.bin] as f64 {
+        return false;
+    }
+    v.scatter(p, layer);
+    let g = t.g[id as usize][p.bin] as f64;
+    p.dir = crate::optics::phase::hg_sample(p.dir, g, rng.next(), rng.next());
+    p.scattered = true;
+    true
+}

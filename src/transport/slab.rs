@@ -1,0 +1,235 @@
+//! The slab experiment: a laterally infinite stack of plane-parallel layers under a normally
+//! incident collimated beam, traced by the same walk as every render (Embree meshes or voxel
+//! faces, periodic lateral wrap), with every outcome tallied and its standard error.
+use super::{Fate, GeometryMode, NoVisitor, Photon, Skin};
+use crate::error::{Error, Result};
+use crate::model::SkinModel;
+use crate::optics::LayerOptics;
+use crate::rng::{domain, stream};
+use crate::spectrum::Spectrum;
+use glam::DVec3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// One homogeneous layer of a slab. Units: 1/mm and mm.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlabLayer {
+    /// Absorption coefficient [1/mm].
+    pub mua: f64,
+    /// Scattering coefficient [1/mm].
+    pub mus: f64,
+    /// Henyey–Greenstein anisotropy.
+    pub g: f64,
+    /// Refractive index.
+    pub n: f64,
+    /// Thickness [mm].
+    pub thickness: f64,
+}
+
+/// A slab experiment.
+#[derive(Clone, Debug)]
+pub struct SlabSetup {
+    /// Layers, top to bottom, each with its optics at every bin (constant or spectral).
+    pub layers: Vec<(String, f64, LayerOptics)>,
+    /// Index above the slab.
+    pub n_above: f64,
+    /// Index below the slab.
+    pub n_below: f64,
+    /// Boundary representation.
+    pub geometry: GeometryMode,
+    /// Voxel thickness in voxel mode [mm] (lateral voxels span the periodic cell).
+    pub voxel_mm: f64,
+    /// Radial bins of R(r) (0 for none) and their width [mm].
+    pub radial: (usize, f64),
+}
+
+/// Outcome counts of a run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Tally {
+    /// Photons launched.
+    pub photons: u64,
+    /// Left the top without scattering.
+    pub specular: u64,
+    /// Left the top after scattering.
+    pub diffuse_r: u64,
+    /// Left the bottom without scattering.
+    pub unscattered_t: u64,
+    /// Left the bottom after scattering.
+    pub diffuse_t: u64,
+    /// Absorbed, per layer.
+    pub absorbed: Vec<u64>,
+    /// Stopped at the interaction cap.
+    pub capped: u64,
+    /// Lost otherwise (never entered, or left laterally: impossible in a periodic slab).
+    pub lost: u64,
+    /// Collisions in all.
+    pub interactions: u64,
+    /// Diffusely reflected photons per radial bin.
+    pub radial: Vec<u64>,
+}
+
+impl Tally {
+    fn merge(mut self, o: Tally) -> Tally {
+        self.photons += o.photons;
+        self.specular += o.specular;
+        self.diffuse_r += o.diffuse_r;
+        self.unscattered_t += o.unscattered_t;
+        self.diffuse_t += o.diffuse_t;
+        self.capped += o.capped;
+        self.lost += o.lost;
+        self.interactions += o.interactions;
+        for (a, b) in self.absorbed.iter_mut().zip(&o.absorbed) {
+            *a += b;
+        }
+        for (a, b) in self.radial.iter_mut().zip(&o.radial) {
+            *a += b;
+        }
+        self
+    }
+
+    /// A fraction and its standard error (binomial: each photon has one outcome).
+    pub fn fraction(&self, k: u64) -> (f64, f64) {
+        let n = self.photons.max(1) as f64;
+        let p = k as f64 / n;
+        (p, (p * (1.0 - p) / n).sqrt())
+    }
+}
+
+impl SlabSetup {
+    /// A slab of homogeneous layers with the same optics at every wavelength.
+    pub fn from_layers(layers: &[SlabLayer]) -> Result<Vec<(String, f64, LayerOptics)>> {
+        layers
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                for (what, v, lo, hi) in [
+                    ("mua", l.mua, 0.0, 1e6),
+                    ("mus", l.mus, 0.0, 1e6),
+                    ("g", l.g, -0.9999, 0.9999),
+                    ("n", l.n, 1.0, 3.0),
+                    ("thickness", l.thickness, 1e-6, 1e3),
+                ] {
+                    if !v.is_finite() || v < lo || v > hi {
+                        return Err(Error::Invalid(format!(
+                            "layer {}: {what} = {v} is outside [{lo}, {hi}]",
+                            i + 1
+                        )));
+                    }
+                }
+                Ok((
+                    format!("layer{}", i + 1),
+                    l.thickness,
+                    LayerOptics {
+                        n: l.n,
+                        mu_a: Spectrum::constant(l.mua),
+                        mu_s: Spectrum::constant(l.mus),
+                        g: Spectrum::constant(l.g),
+                    },
+                ))
+            })
+            .collect()
+    }
+
+    /// Builds the skin representation: a flat stack, periodic laterally. In voxel mode the
+    /// lateral cell is one voxel wide and the voxels are `voxel_mm` thick; the returned note says
+    /// when a layer's thickness is not a whole number of voxels (it is then rounded).
+    pub fn skin(&self) -> Result<(Skin, Vec<String>)> {
+        let size = 1.0;
+        let model = SkinModel::flat_stack(&self.layers, size)?;
+        let mut notes = Vec::new();
+        let mut skin = Skin::new(
+            &model,
+            self.geometry,
+            size,
+            true,
+            self.n_above,
+            Some(self.n_below),
+        )?;
+        if self.geometry == GeometryMode::Voxel {
+            let v = self.voxel_mm;
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::Invalid(format!("voxel size {v} mm must be > 0")));
+            }
+            let total: f64 = self.layers.iter().map(|l| l.1).sum();
+            if total / v > 5e7 {
+                return Err(Error::Invalid(format!(
+                    "{} voxels through the slab: too many",
+                    total / v
+                )));
+            }
+            for (name, t, _) in &self.layers {
+                let k = t / v;
+                if (k - k.round()).abs() > 1e-6 || k.round() < 1.0 {
+                    notes.push(format!(
+                        "approximate: {name} is {t} mm = {k:.3} voxels of {v} mm; voxelised to {} voxels",
+                        k.round().max(1.0)
+                    ));
+                }
+            }
+            skin.medium = crate::medium::SkinMedium::build_with(
+                &model,
+                DVec3::new(size, size, v),
+                [1, 1],
+                true,
+            );
+        }
+        Ok((skin, notes))
+    }
+}
+
+/// Runs `photons` photons of wavelength bin `bin` through `skin` with `seed`; chunks are traced
+/// in parallel and merged in a fixed order, so the tally depends only on the seed.
+pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) -> Tally {
+    const CHUNK: u64 = 4096;
+    let chunks = photons.div_ceil(CHUNK);
+    let layers = skin.layers();
+    let (nbins, dr) = setup.radial;
+    (0..chunks)
+        .into_par_iter()
+        .map(|c| {
+            let mut t = Tally {
+                absorbed: vec![0; layers],
+                radial: vec![0; nbins],
+                ..Default::default()
+            };
+            let end = ((c + 1) * CHUNK).min(photons);
+            for i in c * CHUNK..end {
+                let mut rng = stream(seed, domain::SLAB, i);
+                let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, bin);
+                let fate = skin.trace(&mut p, &mut rng, &mut NoVisitor);
+                t.photons += 1;
+                t.interactions += p.interactions as u64;
+                match fate {
+                    Fate::ExitTop if p.scattered => {
+                        t.diffuse_r += 1;
+                        if nbins > 0 {
+                            let q = p.unwrapped();
+                            let r = (q.x * q.x + q.y * q.y).sqrt();
+                            let b = (r / dr) as usize;
+                            if b < nbins {
+                                t.radial[b] += 1;
+                            }
+                        }
+                    }
+                    Fate::ExitTop => t.specular += 1,
+                    Fate::ExitBottom if p.scattered => t.diffuse_t += 1,
+                    Fate::ExitBottom => t.unscattered_t += 1,
+                    Fate::Absorbed(l) => t.absorbed[l.min(layers - 1)] += 1,
+                    Fate::Capped => t.capped += 1,
+                    Fate::ExitSide | Fate::Missed => t.lost += 1,
+                }
+            }
+            t
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold(
+            Tally {
+                absorbed: vec![0; layers],
+                radial: vec![0; nbins],
+                ..Default::default()
+            },
+            Tally::merge,
+        )
+}

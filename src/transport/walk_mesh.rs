@@ -1,0 +1,161 @@
+//! The random walk with mesh boundaries: Embree gives the distance to the next interface, the
+//! layer's medium the free-flight distance; whichever is shorter decides the event.
+use super::{collide, cross_boundary, sample_tau, Fate, Photon, Skin, Visitor, SURFACE_EPS};
+use crate::geometry::{Ray, RayQuery};
+use crate::medium::VoxelWalk;
+use crate::rng::Sampler;
+
+#[inline]
+fn ray(p: &Photon) -> Ray {
+    Ray {
+        o: p.pos.as_vec3(),
+        d: p.dir.as_vec3(),
+    }
+}
+
+/// Distance to a collision inside `layer` before `t_lim`, sampling the voxel sub-media exactly,
+/// and the medium id there.
+#[inline]
+fn free_flight(skin: &Skin, p: &Photon, layer: usize, tau: f64, t_lim: f64) -> Option<(f64, u8)> {
+    let table = &skin.medium.table;
+    let bulk = (layer + 1) as u8;
+    let varies = skin
+        .medium
+        .layer_varies
+        .get(layer)
+        .copied()
+        .unwrap_or(false);
+    if !varies {
+        let st = table.sigma_t[bulk as usize][p.bin] as f64;
+        let s = tau / st;
+        return (s < t_lim).then_some((s, bulk));
+    }
+    let grid = &skin.medium.grid;
+    let mut w = VoxelWalk::new(grid, skin.medium.wrap(p.pos), p.dir, None);
+    if skin.periodic {
+        w = w.periodic();
+    }
+    let basal = skin.basal[layer];
+    let mut acc = 0.0;
+    let mut t0 = 0.0;
+    loop {
+        let t1 = w.t_exit().min(t_lim);
+        let id = if w.inside() {
+            skin.medium
+                .medium_in_layer(layer, grid.data[w.index(grid)], basal)
+        } else {
+            bulk
+        };
+        let st = table.sigma_t[id as usize][p.bin] as f64;
+        let dt = t1 - t0;
+        if acc + st * dt >= tau {
+            return Some((t0 + (tau - acc) / st, id));
+        }
+        acc += st * dt;
+        if t1 >= t_lim {
+            return None;
+        }
+        t0 = t1;
+        w.advance();
+    }
+}
+
+pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl Visitor) -> Fate {
+    let g = &skin.geometry;
+    let bottom = g.interfaces;
+    // Region: None above the skin, Some(l) in layer l.
+    let mut layer: Option<usize> = None;
+    let mut tau = sample_tau(rng);
+    let mut touched = false;
+    loop {
+        if p.interactions >= skin.max_interactions {
+            return Fate::Capped;
+        }
+        let hit = g.accel.intersect(&ray(p), 0.0, f32::INFINITY);
+        let t_hit = hit.map_or(f64::INFINITY, |h| h.t as f64);
+        let Some(l) = layer else {
+            // Above the skin: the only way in is through the surface.
+            match hit {
+                Some(h) if h.geom_id == 0 && p.dir.dot(h.ng.as_dvec3()) < 0.0 => {}
+                _ => return if touched { Fate::ExitTop } else { Fate::Missed },
+            }
+            touched = true;
+            let h = hit.unwrap_or_else(|| unreachable!());
+            let hp = p.pos + p.dir * t_hit;
+            let ng = h.ng.as_dvec3();
+            let b = cross_boundary(
+                p.dir,
+                h.ns.as_dvec3(),
+                ng,
+                skin.n_above,
+                skin.n_of(Some(0)),
+                rng.next(),
+            );
+            p.dir = b.dir;
+            if b.transmitted {
+                p.pos = hp - ng * SURFACE_EPS;
+                layer = Some(0);
+            } else {
+                p.pos = hp + ng * SURFACE_EPS;
+                return Fate::ExitTop;
+            }
+            continue;
+        };
+        let (t_side, axis, sign) = skin.lateral_exit(p.pos, p.dir);
+        let t_lim = t_hit.min(t_side);
+        if let Some((s, id)) = free_flight(skin, p, l, tau, t_lim) {
+            p.pos += p.dir * s;
+            if !collide(skin, p, id, l, rng, v) {
+                return Fate::Absorbed(l);
+            }
+            tau = sample_tau(rng);
+            continue;
+        }
+        // No collision before the boundary: the remaining optical depth is discarded (exact by
+        // memorylessness) and a new one is drawn after the event.
+        tau = sample_tau(rng);
+        if t_side < t_hit {
+            if !skin.periodic {
+                return Fate::ExitSide;
+            }
+            p.pos += p.dir * t_side;
+            skin.wrap_lateral(p, axis, sign);
+            continue;
+        }
+        let Some(h) = hit else {
+            // Inside the skin with no boundary in sight: the photon is outside the meshes'
+            // footprint (it can only leave through the side).
+            return Fate::ExitSide;
+        };
+        let ng = h.ng.as_dvec3();
+        // Normals point up (out of the skin): moving along them is moving up.
+        let up = p.dir.dot(ng) > 0.0;
+        let k = h.geom_id as usize;
+        // Interface k has layer k−1 above it and layer k below; the bottom has "below"
+        // (region `layers`) under it. Trust the geometry for the side the photon comes from.
+        let (from, to) = if k == bottom as usize {
+            (Some(l), Some(skin.layers()))
+        } else if up {
+            (Some(k), k.checked_sub(1))
+        } else {
+            (k.checked_sub(1), Some(k))
+        };
+        let hp = p.pos + p.dir * t_hit;
+        let n1 = skin.n_of(from);
+        let n2 = skin.n_of(to);
+        let b = cross_boundary(p.dir, h.ns.as_dvec3(), ng, n1, n2, rng.next());
+        let side = if up { 1.0 } else { -1.0 };
+        p.dir = b.dir;
+        if !b.transmitted {
+            p.pos = hp - ng * (side * SURFACE_EPS);
+            layer = from;
+            continue;
+        }
+        p.pos = hp + ng * (side * SURFACE_EPS);
+        match to {
+            None => return Fate::ExitTop,
+            Some(t) if t >= skin.layers() => return Fate::ExitBottom,
+            Some(t) => layer = Some(t),
+        }
+    }
+}

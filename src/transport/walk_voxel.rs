@@ -1,0 +1,142 @@
+//! The random walk through the voxel grid alone: exact voxel traversal, index changes at voxel
+//! faces, and at the skin surface the normal stored in the surface voxel (as the original method
+//! refracted at its voxelised surface).
+use super::{collide, cross_boundary, sample_tau, Fate, Photon, Skin, Visitor};
+use crate::medium::{Crossing, VoxelWalk};
+use crate::model::AIR;
+use crate::rng::Sampler;
+use glam::DVec3;
+
+fn start_walk(skin: &Skin, pos: DVec3, dir: DVec3, hint: Option<[i64; 3]>) -> VoxelWalk {
+    let w = VoxelWalk::new(&skin.medium.grid, pos, dir, hint);
+    if skin.periodic {
+        w.periodic()
+    } else {
+        w
+    }
+}
+
+/// Unit normal of the face crossed, pointing back into the voxel that was left.
+#[inline]
+fn face_normal(c: &Crossing) -> DVec3 {
+    let mut n = DVec3::ZERO;
+    n[c.axis] = -(c.sign as f64);
+    n
+}
+
+pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl Visitor) -> Fate {
+    let med = &skin.medium;
+    let grid = &med.grid;
+    let table = &med.table;
+    let top = grid.upper().z;
+    // Bring the photon down to the grid's top face (everything above is air).
+    if p.pos.z >= top {
+        if p.dir.z >= 0.0 {
+            return Fate::Missed;
+        }
+        let t = (p.pos.z - top) / -p.dir.z;
+        p.pos += p.dir * t;
+        p.pos.z = top - 1e-9 * grid.size.z;
+        let [x0, x1, y0, y1] = skin.extent;
+        if !skin.periodic && !(p.pos.x >= x0 && p.pos.x < x1 && p.pos.y >= y0 && p.pos.y < y1) {
+            return Fate::Missed;
+        }
+    }
+    p.pos = med.wrap(p.pos);
+    let mut origin = p.pos;
+    let mut w = start_walk(skin, origin, p.dir, None);
+    if !w.inside() {
+        return Fate::Missed;
+    }
+    let mut id = grid.data[w.index(grid)];
+    let mut touched = id != AIR;
+    let mut tau = sample_tau(rng);
+    let mut acc = 0.0;
+    let mut t0 = 0.0;
+    loop {
+        if p.interactions >= skin.max_interactions {
+            return Fate::Capped;
+        }
+        let t1 = w.t_exit();
+        let st = table.sigma_t[id as usize][p.bin] as f64;
+        if st > 0.0 && acc + st * (t1 - t0) >= tau {
+            let s = t0 + (tau - acc) / st;
+            p.pos = origin + p.dir * s;
+            let layer = table.layer[id as usize];
+            if !collide(skin, p, id, layer, rng, v) {
+                return Fate::Absorbed(layer);
+            }
+            origin = p.pos;
+            w = start_walk(skin, origin, p.dir, Some(w.cell));
+            tau = sample_tau(rng);
+            acc = 0.0;
+            t0 = 0.0;
+            continue;
+        }
+        acc += st * (t1 - t0);
+        let old_cell = w.cell;
+        let c = w.advance();
+        t0 = c.t;
+        let at = origin + p.dir * c.t;
+        if !w.inside() {
+            if c.axis == 2 && c.sign < 0 {
+                // The bottom face of the grid: the model's bottom, with the index below.
+                let n1 = table.n[id as usize] as f64;
+                let b = cross_boundary(p.dir, DVec3::Z, DVec3::Z, n1, skin.n_below, rng.next());
+                p.pos = at;
+                if b.transmitted {
+                    p.dir = b.dir;
+                    return Fate::ExitBottom;
+                }
+                p.dir = b.dir;
+                origin = at;
+                w = start_walk(skin, origin, p.dir, Some(old_cell));
+                // The flight goes on from here with the optical depth it has left.
+                tau -= acc;
+                (acc, t0) = (0.0, 0.0);
+                continue;
+            }
+            p.pos = at;
+            if c.axis == 2 {
+                return if touched { Fate::ExitTop } else { Fate::Missed };
+            }
+            return if touched {
+                Fate::ExitSide
+            } else {
+                Fate::Missed
+            };
+        }
+        let next = grid.data[w.index(grid)];
+        let (n1, n2) = (table.n[id as usize], table.n[next as usize]);
+        if n1 == n2 {
+            id = next;
+            touched |= id != AIR;
+            continue;
+        }
+        // A refractive boundary at this face.
+        touched = true;
+        let fnorm = face_normal(&c);
+        let ns = if id == AIR || next == AIR {
+            // The skin surface: use the normal stored in the surface voxel's column.
+            let cell = if next == AIR { old_cell } else { w.cell };
+            let i = cell[0].rem_euclid(grid.n[0] as i64) as usize;
+            let j = cell[1].rem_euclid(grid.n[1] as i64) as usize;
+            med.surface_normal[j * grid.n[0] + i].as_dvec3()
+        } else {
+            fnorm
+        };
+        let b = cross_boundary(p.dir, ns, fnorm, n1 as f64, n2 as f64, rng.next());
+        p.dir = b.dir;
+        p.pos = at;
+        origin = at;
+        // The flight goes on from here with the optical depth it has left.
+        tau -= acc;
+        (acc, t0) = (0.0, 0.0);
+        if b.transmitted {
+            id = next;
+            w = start_walk(skin, origin, p.dir, Some(w.cell));
+        } else {
+            w = start_walk(skin, origin, p.dir, Some(old_cell));
+        }
+    }
+}
