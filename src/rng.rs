@@ -37,7 +37,7 @@ pub struct Sampler(Pcg64Mcg);
 impl Sampler {
     /// Uniform in [0, 1).
     #[inline]
-    pub fn next(&mut self) -> f64 {
+    pub fn uniform(&mut self) -> f64 {
         self.0.random::<f64>()
     }
     /// A seeded stream (for tests and benches).
@@ -52,13 +52,13 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<f64> = (0..4).map(|_| stream(1, 2, 3).next()).collect();
+        let a: Vec<f64> = (0..4).map(|_| stream(1, 2, 3).uniform()).collect();
         assert!(a.iter().all(|&v| v == a[0]));
-        assert_ne!(stream(1, 2, 3).next(), stream(1, 2, 4).next());
-        assert_ne!(stream(1, 2, 3).next(), stream(2, 2, 3).next());
-        assert_ne!(stream(1, 1, 3).next(), stream(1, 2, 3).next());
+        assert_ne!(stream(1, 2, 3).uniform(), stream(1, 2, 4).uniform());
+        assert_ne!(stream(1, 2, 3).uniform(), stream(2, 2, 3).uniform());
+        assert_ne!(stream(1, 1, 3).uniform(), stream(1, 2, 3).uniform());
         let mut s = stream(9, 1, 0);
-        let m: f64 = (0..100_000).map(|_| s.next()).sum::<f64>() / 1e5;
+        let m: f64 = (0..100_000).map(|_| s.uniform()).sum::<f64>() / 1e5;
         assert!((m - 0.5).abs() < 0.005);
     }
 }

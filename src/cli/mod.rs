@@ -3,6 +3,7 @@
 mod model;
 mod optics;
 mod preview;
+mod render;
 mod slab;
 
 use clap::{Parser, Subcommand};
@@ -28,6 +29,8 @@ enum Command {
     Model(model::Args),
     /// Trace a laterally infinite layered slab under a normal collimated beam (validation).
     Slab(slab::Args),
+    /// Render a scene (PNG, EXR, statistics).
+    Render(render::Args),
 }
 
 /// Parses the process arguments and runs the command.
@@ -47,6 +50,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Optics(a) => optics::run(&a),
         Command::Model(a) => model::run(&a),
         Command::Slab(a) => slab::run(&a),
+        Command::Render(a) => render::run(&a),
     }
 }
 

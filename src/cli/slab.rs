@@ -54,6 +54,15 @@ pub struct Args {
     /// Print JSON (the default is a short table).
     #[arg(long)]
     pub json: bool,
+    /// Use a site's seven-layer stack, made laterally uniform (with `--spectrum`).
+    #[arg(long, value_enum)]
+    pub site: Option<crate::model::Site>,
+    /// Run every one of the 81 wavelength bins and report the reflectance spectrum.
+    #[arg(long)]
+    pub spectrum: bool,
+    /// Depth of the stack to model for `--site` [mm] (deeper layers are cut).
+    #[arg(long, default_value_t = 3.0)]
+    pub depth_mm: f64,
 }
 
 #[derive(Deserialize)]
@@ -62,7 +71,109 @@ struct LayersFile {
     layer: Vec<SlabLayer>,
 }
 
+/// The site's layers as a flat stack of spectral optics (basal band as its own thin layer),
+/// truncated at `depth_mm`.
+fn site_stack(
+    site: crate::model::Site,
+    depth_mm: f64,
+) -> anyhow::Result<Vec<(String, f64, crate::optics::LayerOptics)>> {
+    let cfg = crate::model::ModelConfig {
+        site,
+        ..Default::default()
+    };
+    let mut out = Vec::new();
+    let mut z = 0.0;
+    for l in cfg.layers()? {
+        let mut push = |name: String, t: f64, o| {
+            let t = t.min(depth_mm - z);
+            if t > 1e-9 {
+                out.push((name, t, o));
+                z += t;
+            }
+        };
+        if l.has_basal_band() {
+            push(
+                l.name.clone(),
+                l.thickness_mm - l.basal_thickness_mm,
+                l.optics(),
+            );
+            push(
+                format!("{}:basal", l.name),
+                l.basal_thickness_mm,
+                l.basal_optics(),
+            );
+        } else {
+            push(l.name.clone(), l.thickness_mm, l.optics());
+        }
+    }
+    Ok(out)
+}
+
+fn run_spectrum(a: &Args) -> anyhow::Result<()> {
+    let site = a
+        .site
+        .ok_or_else(|| anyhow::anyhow!("--spectrum needs --site"))?;
+    let setup = SlabSetup {
+        layers: site_stack(site, a.depth_mm)?,
+        n_above: a.n_above,
+        n_below: a.n_below.max(1.0),
+        geometry: a.geometry,
+        voxel_mm: a.voxel_um * 1e-3,
+        radial: (0, 0.0),
+    };
+    let mut setup = setup;
+    setup.n_below = setup.layers.last().map_or(1.0, |l| l.2.n);
+    let (skin, notes) = setup.skin()?;
+    let t = Instant::now();
+    let mut rows = Vec::new();
+    for b in 0..crate::spectrum::N_BINS {
+        let tally = slab::run(
+            &skin,
+            &setup,
+            a.photons,
+            a.seed.wrapping_add(b as u64 * 7919),
+            b,
+        );
+        let (rt, se) = tally.fraction(tally.specular + tally.diffuse_r);
+        let (rd, sed) = tally.fraction(tally.diffuse_r);
+        let (rn, _) = tally.normal_reflectance_factor();
+        rows.push((crate::spectrum::lambda_nm(b), rt, se, rd, sed, rn));
+    }
+    let secs = t.elapsed().as_secs_f64();
+    if a.json {
+        let j = serde_json::json!({
+            "site": site.name(),
+            "photons_per_bin": a.photons,
+            "geometry": a.geometry,
+            "lambda_nm": rows.iter().map(|r| r.0).collect::<Vec<_>>(),
+            "total_reflectance": rows.iter().map(|r| r.1).collect::<Vec<_>>(),
+            "total_reflectance_se": rows.iter().map(|r| r.2).collect::<Vec<_>>(),
+            "diffuse_reflectance": rows.iter().map(|r| r.3).collect::<Vec<_>>(),
+            "diffuse_reflectance_se": rows.iter().map(|r| r.4).collect::<Vec<_>>(),
+            "normal_reflectance_factor": rows.iter().map(|r| r.5).collect::<Vec<_>>(),
+            "wall_seconds": secs,
+            "notes": notes,
+        });
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        println!(
+            "{:>8} {:>10} {:>9} {:>10} {:>9}",
+            "λ [nm]", "R_total", "±", "R_diffuse", "±"
+        );
+        for r in &rows {
+            println!(
+                "{:>8.0} {:>10.5} {:>9.5} {:>10.5} {:>9.5}",
+                r.0, r.1, r.2, r.3, r.4
+            );
+        }
+    }
+    Ok(())
+}
+
 pub fn run(a: &Args) -> anyhow::Result<()> {
+    if a.spectrum || a.site.is_some() {
+        return run_spectrum(a);
+    }
     let layers = match &a.layers {
         Some(p) => {
             let text =
@@ -134,6 +245,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "lost_photons": tally.lost,
         "interactions_per_photon": tally.interactions as f64 / tally.photons as f64,
         "radial_diffuse_reflectance": radial,
+        "normal_reflectance_factor": {"value": tally.normal_reflectance_factor().0, "se": tally.normal_reflectance_factor().1},
         "photons_per_second": tally.photons as f64 / secs.max(1e-9),
         "wall_seconds": secs,
         "threads": rayon::current_num_threads(),

@@ -3,6 +3,7 @@
 pub mod chromophores;
 pub mod fresnel;
 pub mod layer;
+pub mod microfacet;
 pub mod phase;
 
 pub use layer::{LayerOptics, LayerSpec, Scattering};

@@ -70,7 +70,7 @@ mod tests {
             let m = 200_000;
             let (mut sum, mut sum2) = (0.0, 0.0);
             for _ in 0..m {
-                let c = hg_sample_cos(g, s.next());
+                let c = hg_sample_cos(g, s.uniform());
                 assert!(c.is_finite() && (-1.0..=1.0).contains(&c));
                 sum += c;
                 sum2 += c * c;
@@ -100,7 +100,7 @@ mod tests {
             let mut counts = vec![0f64; bins];
             let mut s = Sampler::seeded(5);
             for _ in 0..n {
-                let c = hg_sample_cos(g, s.next());
+                let c = hg_sample_cos(g, s.uniform());
                 counts[(((c + 1.0) / 2.0 * bins as f64) as usize).min(bins - 1)] += 1.0;
             }
             let mut chi2 = 0.0;
@@ -119,9 +119,9 @@ mod tests {
     fn rotation_is_exact() {
         let mut s = Sampler::seeded(2);
         for _ in 0..10_000 {
-            let d = DVec3::new(s.next() - 0.5, s.next() - 0.5, s.next() - 0.5).normalize();
-            let c = 2.0 * s.next() - 1.0;
-            let w = rotate(d, c, s.next());
+            let d = DVec3::new(s.uniform() - 0.5, s.uniform() - 0.5, s.uniform() - 0.5).normalize();
+            let c = 2.0 * s.uniform() - 1.0;
+            let w = rotate(d, c, s.uniform());
             assert!((w.length() - 1.0).abs() < 1e-12 && (w.dot(d) - c).abs() < 1e-9);
         }
         for d in [DVec3::Z, DVec3::NEG_Z] {

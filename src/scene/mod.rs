@@ -1,4 +1,263 @@
-//! Scene files (TOML): the model, light, camera and method settings of a render.
+//! Scene files (TOML): the model, light, camera and method settings of a render. Every field is
+//! documented in `docs/SCENE.md`; unknown keys are rejected and parse errors give line and column.
 pub mod toml_util;
 
 pub use toml_util::toml_error;
+
+use crate::camera::{Camera, Projection};
+use crate::error::{Error, Result};
+use crate::integrator::pm::PmSettings;
+use crate::light::{Light, LightConfig};
+use crate::model::{ModelConfig, SkinModel};
+use crate::transport::{GeometryMode, Skin};
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Rendering method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Photon mapping (Jensen & Christensen 1998).
+    Pm,
+}
+
+/// Camera of a scene. Lengths in mm.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// `pinhole` or `orthographic`.
+    #[serde(default = "pinhole")]
+    pub projection: String,
+    /// Eye position [mm].
+    pub position_mm: [f64; 3],
+    /// Point looked at [mm].
+    #[serde(default)]
+    pub look_at_mm: [f64; 3],
+    /// Up direction.
+    #[serde(default = "up")]
+    pub up: [f64; 3],
+    /// Vertical field of view [degrees] (pinhole).
+    #[serde(default = "vfov")]
+    pub vfov_deg: f64,
+    /// Film height [mm] (orthographic).
+    #[serde(default = "ten")]
+    pub height_mm: f64,
+    /// Image width [pixels].
+    #[serde(default = "w320")]
+    pub width: u32,
+    /// Image height [pixels].
+    #[serde(default = "h240")]
+    pub height: u32,
+}
+
+fn pinhole() -> String {
+    "pinhole".into()
+}
+fn up() -> [f64; 3] {
+    [0.0, 1.0, 0.0]
+}
+fn vfov() -> f64 {
+    40.0
+}
+fn ten() -> f64 {
+    10.0
+}
+fn w320() -> u32 {
+    320
+}
+fn h240() -> u32 {
+    240
+}
+
+/// `[render]`: method-independent settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderConfig {
+    /// Method.
+    pub method: Method,
+    /// Boundary representation.
+    pub geometry: GeometryMode,
+    /// Seed of every random stream.
+    pub seed: u64,
+    /// Exposure multiplier for the PNG.
+    pub exposure: f64,
+    /// Refractive index of the medium above the skin.
+    pub n_above: f64,
+    /// Interaction cap per photon.
+    pub max_interactions: u32,
+}
+
+impl Default for RenderConfig {
+    fn default() -> Self {
+        RenderConfig {
+            method: Method::Pm,
+            geometry: GeometryMode::Mesh,
+            seed: 1,
+            exposure: 1.0,
+            n_above: 1.0,
+            max_interactions: 1_000_000,
+        }
+    }
+}
+
+/// A whole scene file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneConfig {
+    /// The skin model.
+    #[serde(default)]
+    pub model: ModelConfig,
+    /// The light.
+    pub light: LightConfig,
+    /// The camera.
+    pub camera: CameraConfig,
+    /// Method-independent settings.
+    #[serde(default)]
+    pub render: RenderConfig,
+    /// Photon-mapping settings.
+    #[serde(default)]
+    pub pm: PmSettings,
+}
+
+impl SceneConfig {
+    /// Parses a scene from text (`name` labels errors).
+    pub fn parse(name: &str, text: &str) -> Result<SceneConfig> {
+        let cfg: SceneConfig = toml::from_str(text)
+            .map_err(|e| Error::Invalid(format!("{name}: {}", toml_error(text, &e))))?;
+        cfg.validate()
+            .map_err(|e| Error::Invalid(format!("{name}: {e}")))?;
+        Ok(cfg)
+    }
+
+    /// Reads and parses a scene file.
+    pub fn load(path: &Path) -> Result<SceneConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::parse(&path.display().to_string(), &text)
+    }
+
+    /// Checks every section.
+    pub fn validate(&self) -> Result<()> {
+        self.model.validate()?;
+        self.pm.validate()?;
+        let c = &self.camera;
+        if !matches!(c.projection.as_str(), "pinhole" | "orthographic") {
+            return Err(Error::Invalid(format!(
+                "camera.projection = {:?}: expected \"pinhole\" or \"orthographic\"",
+                c.projection
+            )));
+        }
+        if c.width == 0 || c.height == 0 || c.width > 16384 || c.height > 16384 {
+            return Err(Error::Invalid(format!(
+                "camera.width × camera.height = {} × {} must be within 1..=16384",
+                c.width, c.height
+            )));
+        }
+        let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite());
+        if !finite(&c.position_mm) || !finite(&c.look_at_mm) || !finite(&c.up) {
+            return Err(Error::Invalid("camera vectors must be finite".into()));
+        }
+        if c.position_mm == c.look_at_mm {
+            return Err(Error::Invalid(
+                "camera.position_mm equals camera.look_at_mm".into(),
+            ));
+        }
+        if !(c.vfov_deg > 0.1 && c.vfov_deg < 170.0) {
+            return Err(Error::Invalid(format!(
+                "camera.vfov_deg = {} must be in (0.1, 170)",
+                c.vfov_deg
+            )));
+        }
+        if !(c.height_mm > 0.0 && c.height_mm.is_finite()) {
+            return Err(Error::Invalid(format!(
+                "camera.height_mm = {} must be > 0",
+                c.height_mm
+            )));
+        }
+        let r = &self.render;
+        if !(r.exposure.is_finite() && r.exposure > 0.0) {
+            return Err(Error::Invalid(format!(
+                "render.exposure = {} must be > 0",
+                r.exposure
+            )));
+        }
+        if !(1.0..=3.0).contains(&r.n_above) {
+            return Err(Error::Invalid(format!(
+                "render.n_above = {} must be in [1, 3]",
+                r.n_above
+            )));
+        }
+        if r.max_interactions == 0 {
+            return Err(Error::Invalid("render.max_interactions must be ≥ 1".into()));
+        }
+        Light::new(self.light.clone())?;
+        Ok(())
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> Camera {
+        let c = &self.camera;
+        let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
+        let projection = if c.projection == "orthographic" {
+            Projection::Orthographic {
+                height_mm: c.height_mm as f32,
+            }
+        } else {
+            Projection::Pinhole {
+                vfov_deg: c.vfov_deg as f32,
+            }
+        };
+        Camera::look_at(
+            v(c.position_mm),
+            v(c.look_at_mm),
+            v(c.up),
+            projection,
+            c.width,
+            c.height,
+        )
+    }
+}
+
+/// A render-ready scene: model, skin (media + geometry), light and camera.
+pub struct Scene {
+    /// The configuration it was built from.
+    pub config: SceneConfig,
+    /// The built skin model.
+    pub model: SkinModel,
+    /// Media and geometry for the transport.
+    pub skin: Skin,
+    /// The light.
+    pub light: Light,
+    /// The camera.
+    pub camera: Camera,
+}
+
+impl Scene {
+    /// Builds everything; relative paths are resolved against `base` (the scene file's folder).
+    pub fn build(config: SceneConfig, base: &Path) -> Result<Scene> {
+        let model = SkinModel::build(&config.model, base)?;
+        let mut skin = Skin::new(
+            &model,
+            config.render.geometry,
+            config.model.voxel_mm,
+            false,
+            config.render.n_above,
+            None,
+        )?;
+        skin.max_interactions = config.render.max_interactions;
+        let light = Light::new(config.light.clone())?;
+        let camera = config.camera();
+        Ok(Scene {
+            config,
+            model,
+            skin,
+            light,
+            camera,
+        })
+    }
+
+    /// Folder of a scene file, for resolving its relative paths.
+    pub fn base_of(path: &Path) -> PathBuf {
+        path.parent().map(Path::to_path_buf).unwrap_or_default()
+    }
+}

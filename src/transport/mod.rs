@@ -120,6 +120,8 @@ pub struct Skin {
     pub periodic: bool,
     /// Collisions after which a photon is stopped and counted as capped.
     pub max_interactions: u32,
+    /// The skin surface as a height field (for depth below the surface).
+    pub surface: crate::model::HeightField,
 }
 
 impl Skin {
@@ -161,7 +163,15 @@ impl Skin {
             bottom_z: model.bottom_z,
             periodic,
             max_interactions: 1_000_000,
+            surface: model.interfaces[0].field.clone(),
         })
+    }
+
+    /// Distance [mm] of `p` below the skin surface, measured along the local surface normal
+    /// (negative above).
+    pub fn depth_below_surface(&self, p: DVec3) -> f64 {
+        let h = self.surface.height(p.x, p.y) as f64;
+        (h - p.z) * self.surface.normal(p.x, p.y).z as f64
     }
 
     /// Number of modelled layers.
@@ -286,7 +296,7 @@ pub(crate) fn cross_boundary(
 /// Samples a free-flight optical depth −ln(1 − ξ).
 #[inline]
 pub(crate) fn sample_tau(rng: &mut Sampler) -> f64 {
-    -(1.0 - rng.next()).ln()
+    -(1.0 - rng.uniform()).ln()
 }
 
 /// Scatters or absorbs at a collision; returns false if absorbed.
@@ -301,12 +311,12 @@ pub(crate) fn collide(
 ) -> bool {
     p.interactions += 1;
     let t = &skin.medium.table;
-    if rng.next() >= t.albedo[id as usize][p.bin] as f64 {
+    if rng.uniform() >= t.albedo[id as usize][p.bin] as f64 {
         return false;
     }
     v.scatter(p, layer);
     let g = t.g[id as usize][p.bin] as f64;
-    p.dir = crate::optics::phase::hg_sample(p.dir, g, rng.next(), rng.next());
+    p.dir = crate::optics::phase::hg_sample(p.dir, g, rng.uniform(), rng.uniform());
     p.scattered = true;
     true
 }

@@ -67,6 +67,23 @@ pub struct Tally {
     pub interactions: u64,
     /// Diffusely reflected photons per radial bin.
     pub radial: Vec<u64>,
+    /// Diffusely reflected photons leaving within the cone cos θ ≥ `NORMAL_CONE_COS` of the
+    /// normal (the radiance a camera looking straight down sees).
+    pub normal_cone: u64,
+}
+
+/// Lower cosine of the near-normal exit cone counted in [`Tally::normal_cone`].
+pub const NORMAL_CONE_COS: f64 = 0.95;
+
+impl Tally {
+    /// Reflectance factor at normal viewing, π·L/E, from the near-normal cone, with its
+    /// standard error: π·(ΔR/ΔΩ)/cos θ̄ with ΔΩ = 2π(1 − cos θ_c), cos θ̄ the cone's mean.
+    pub fn normal_reflectance_factor(&self) -> (f64, f64) {
+        let (f, se) = self.fraction(self.normal_cone);
+        let omega = 2.0 * std::f64::consts::PI * (1.0 - NORMAL_CONE_COS);
+        let k = std::f64::consts::PI / (omega * 0.5 * (1.0 + NORMAL_CONE_COS));
+        (f * k, se * k)
+    }
 }
 
 impl Tally {
@@ -79,6 +96,7 @@ impl Tally {
         self.capped += o.capped;
         self.lost += o.lost;
         self.interactions += o.interactions;
+        self.normal_cone += o.normal_cone;
         for (a, b) in self.absorbed.iter_mut().zip(&o.absorbed) {
             *a += b;
         }
@@ -203,6 +221,9 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
                 match fate {
                     Fate::ExitTop if p.scattered => {
                         t.diffuse_r += 1;
+                        if p.dir.z >= NORMAL_CONE_COS {
+                            t.normal_cone += 1;
+                        }
                         if nbins > 0 {
                             let q = p.unwrapped();
                             let r = (q.x * q.x + q.y * q.y).sqrt();

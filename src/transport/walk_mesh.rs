@@ -89,7 +89,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
                 ng,
                 skin.n_above,
                 skin.n_of(Some(0)),
-                rng.next(),
+                rng.uniform(),
             );
             p.dir = b.dir;
             if b.transmitted {
@@ -143,7 +143,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         let hp = p.pos + p.dir * t_hit;
         let n1 = skin.n_of(from);
         let n2 = skin.n_of(to);
-        let b = cross_boundary(p.dir, h.ns.as_dvec3(), ng, n1, n2, rng.next());
+        let b = cross_boundary(p.dir, h.ns.as_dvec3(), ng, n1, n2, rng.uniform());
         let side = if up { 1.0 } else { -1.0 };
         p.dir = b.dir;
         if !b.transmitted {

@@ -38,7 +38,8 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         p.pos += p.dir * t;
         p.pos.z = top - 1e-9 * grid.size.z;
         let [x0, x1, y0, y1] = skin.extent;
-        if !skin.periodic && !(p.pos.x >= x0 && p.pos.x < x1 && p.pos.y >= y0 && p.pos.y < y1) {
+        let inside = p.pos.x >= x0 && p.pos.x < x1 && p.pos.y >= y0 && p.pos.y < y1;
+        if !skin.periodic && !inside {
             return Fate::Missed;
         }
     }
@@ -82,7 +83,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             if c.axis == 2 && c.sign < 0 {
                 // The bottom face of the grid: the model's bottom, with the index below.
                 let n1 = table.n[id as usize] as f64;
-                let b = cross_boundary(p.dir, DVec3::Z, DVec3::Z, n1, skin.n_below, rng.next());
+                let b = cross_boundary(p.dir, DVec3::Z, DVec3::Z, n1, skin.n_below, rng.uniform());
                 p.pos = at;
                 if b.transmitted {
                     p.dir = b.dir;
@@ -125,7 +126,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         } else {
             fnorm
         };
-        let b = cross_boundary(p.dir, ns, fnorm, n1 as f64, n2 as f64, rng.next());
+        let b = cross_boundary(p.dir, ns, fnorm, n1 as f64, n2 as f64, rng.uniform());
         p.dir = b.dir;
         p.pos = at;
         origin = at;

@@ -1,0 +1,125 @@
+//! `derma render SCENE.toml`: renders a scene and writes PNG, EXR and statistics.
+use crate::integrator::pm;
+use crate::output;
+use crate::scene::{Method, Scene, SceneConfig};
+use crate::transport::GeometryMode;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `derma render`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Scene file (TOML).
+    pub scene: PathBuf,
+    /// Method (overrides the scene).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
+    /// Geometry mode (overrides the scene).
+    #[arg(long, value_enum)]
+    pub geometry: Option<GeometryMode>,
+    /// Stored photons (overrides `pm.photons`).
+    #[arg(long)]
+    pub photons: Option<u64>,
+    /// Seed (overrides `render.seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output PNG (sRGB).
+    #[arg(long, default_value = "out/image.png")]
+    pub out: PathBuf,
+    /// Also write a linear EXR (RGB + XYZ).
+    #[arg(long)]
+    pub exr: Option<PathBuf>,
+    /// Write statistics as JSON.
+    #[arg(long)]
+    pub stats: Option<PathBuf>,
+}
+
+/// Peak resident memory of this process [bytes] (Linux VmHWM), if known.
+pub fn peak_rss() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    let mut cfg = SceneConfig::load(&a.scene)?;
+    if let Some(m) = a.method {
+        cfg.render.method = m;
+    }
+    if let Some(g) = a.geometry {
+        cfg.render.geometry = g;
+    }
+    if let Some(p) = a.photons {
+        cfg.pm.photons = p;
+    }
+    if let Some(s) = a.seed {
+        cfg.render.seed = s;
+    }
+    cfg.validate()?;
+    let t0 = Instant::now();
+    let scene = Scene::build(cfg.clone(), &Scene::base_of(&a.scene))?;
+    let build_s = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "derma: {} patch {:.1} mm, {} mode, {}×{} px, {} stored photons, {} threads",
+        scene.model.site,
+        scene.model.extent[1] - scene.model.extent[0],
+        format!("{:?}", cfg.render.geometry).to_lowercase(),
+        scene.camera.width,
+        scene.camera.height,
+        cfg.pm.photons,
+        rayon::current_num_threads()
+    );
+    let (film, stats) = match cfg.render.method {
+        Method::Pm => pm::render(
+            &scene.skin,
+            &scene.light,
+            &scene.camera,
+            &cfg.pm,
+            cfg.render.seed,
+        ),
+    };
+    output::write_png(&a.out, &film, cfg.render.exposure)?;
+    if let Some(e) = &a.exr {
+        output::write_exr(e, &film, true)?;
+    }
+    let total = t0.elapsed().as_secs_f64();
+    let mean_rgb = {
+        let rgb = film.linear_srgb();
+        let n = rgb.len() as f64;
+        [0, 1, 2].map(|c| rgb.iter().map(|p| p[c]).sum::<f64>() / n)
+    };
+    let j = serde_json::json!({
+        "version": env!("CARGO_PKG_VERSION"),
+        "scene": a.scene.display().to_string(),
+        "settings": cfg,
+        "seed": cfg.render.seed,
+        "threads": rayon::current_num_threads(),
+        "photons_emitted": stats.emitted,
+        "photons_stored": stats.stored,
+        "photons_capped": stats.capped,
+        "sample_points": stats.sample_points,
+        "seconds": {"build": build_s, "photon_pass": stats.photon_seconds, "photon_map": stats.build_seconds, "eye_pass": stats.eye_seconds, "total": total},
+        "photon_map_bytes": stats.photon_map_bytes,
+        "voxel_bytes": scene.skin.medium.bytes(),
+        "peak_rss_bytes": peak_rss(),
+        "mean_linear_srgb": mean_rgb,
+        "mean_y": film.mean_y(),
+        "rejected_contributions": stats.rejected,
+        "outputs": {"png": a.out.display().to_string(), "exr": a.exr.as_ref().map(|p| p.display().to_string())},
+    });
+    if let Some(p) = &a.stats {
+        output::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    }
+    eprintln!(
+        "derma: {} photons emitted, {} stored; photon pass {:.2} s, eye pass {:.2} s, total {:.2} s; mean Y {:.4}; wrote {}",
+        stats.emitted,
+        stats.stored,
+        stats.photon_seconds,
+        stats.eye_seconds,
+        total,
+        film.mean_y(),
+        a.out.display()
+    );
+    Ok(())
+}

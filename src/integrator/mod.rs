@@ -1,0 +1,3 @@
+//! Integrators: photon mapping (PM) and the eye paths it shares with later methods.
+pub mod eye;
+pub mod pm;

@@ -1,0 +1,318 @@
+//! Volume photon mapping (Jensen & Christensen 1998) for skin: one photon pass stores photons
+//! where they scatter; the eye pass marches refracted eye rays and, at every sample point,
+//! estimates in-scattered radiance from the nearest photons with the Henyey–Greenstein phase
+//! function: L += T·Δx·Σ p(ω_p, ω)·ΔΦ_p / ((4/3)π r³) (σs cancels; `docs/PHYSICS.md`).
+//! One spatial query serves all wavelengths: each photon adds to XYZ through its own bin's
+//! transmittance and colour matching, so the gather does not grow 81-fold.
+use super::eye::{trace_eye, MarchSettings};
+use crate::camera::Camera;
+use crate::film::Film;
+use crate::light::{Light, LightConfig};
+use crate::optics::phase::hg_eval;
+use crate::photon::{trace_pass, BinSampler, PhotonPass, WavelengthSampling};
+use crate::rng::{domain, stream};
+use crate::spectrum::{cie, N_BINS};
+use crate::transport::Skin;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::num::NonZero;
+use std::time::Instant;
+
+/// Settings shared by the photon-mapping methods.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PmSettings {
+    /// Stored photons to gather from (over all wavelengths).
+    pub photons: u64,
+    /// Photons in each radiance estimate (over all wavelengths; the original used 100 per
+    /// wavelength, i.e. 8100 for 81 uniformly drawn bins).
+    pub nearest: usize,
+    /// Spacing of the eye sample points Δx [mm].
+    pub step_mm: f64,
+    /// Transmittance below which an eye ray stops.
+    pub cutoff: f64,
+    /// GGX roughness of the surface's specular lobe.
+    pub roughness: f64,
+    /// Eye samples per pixel.
+    pub spp: u32,
+    /// How photon wavelengths are drawn.
+    pub wavelength_sampling: WavelengthSampling,
+    /// Probability of storing a photon at each scattering event (1 = every event, as the
+    /// original; lower values keep memory for more, less correlated photon paths).
+    pub store_probability: f64,
+}
+
+impl Default for PmSettings {
+    fn default() -> Self {
+        PmSettings {
+            photons: 1_000_000,
+            nearest: 200,
+            step_mm: 0.01,
+            cutoff: 1e-3,
+            roughness: 0.3,
+            spp: 1,
+            wavelength_sampling: WavelengthSampling::Importance,
+            store_probability: 1.0,
+        }
+    }
+}
+
+impl PmSettings {
+    /// Checks ranges.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |m: String| Err(crate::Error::Invalid(m));
+        if self.photons == 0 || self.photons > 2_000_000_000 {
+            return bad(format!("pm.photons = {} must be in 1..=2e9", self.photons));
+        }
+        if self.nearest == 0 || self.nearest > 100_000 {
+            return bad(format!(
+                "pm.nearest = {} must be in 1..=100000",
+                self.nearest
+            ));
+        }
+        if !(self.step_mm.is_finite() && self.step_mm >= 1e-4 && self.step_mm <= 1.0) {
+            return bad(format!(
+                "pm.step_mm = {} must be in [1e-4, 1]",
+                self.step_mm
+            ));
+        }
+        if !(self.cutoff.is_finite() && self.cutoff > 0.0 && self.cutoff < 1.0) {
+            return bad(format!("pm.cutoff = {} must be in (0, 1)", self.cutoff));
+        }
+        if !(self.roughness.is_finite() && self.roughness >= 1e-3 && self.roughness <= 1.0) {
+            return bad(format!(
+                "pm.roughness = {} must be in [1e-3, 1]",
+                self.roughness
+            ));
+        }
+        if !(self.store_probability > 0.0 && self.store_probability <= 1.0) {
+            return bad(format!(
+                "pm.store_probability = {} must be in (0, 1]",
+                self.store_probability
+            ));
+        }
+        if self.spp == 0 || self.spp > 4096 {
+            return bad(format!("pm.spp = {} must be in 1..=4096", self.spp));
+        }
+        Ok(())
+    }
+}
+
+/// What a PM render measured.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PmStats {
+    /// Photons emitted.
+    pub emitted: u64,
+    /// Photons stored.
+    pub stored: u64,
+    /// Photons stopped at the interaction cap.
+    pub capped: u64,
+    /// Photon pass [s].
+    pub photon_seconds: f64,
+    /// kd-tree build [s].
+    pub build_seconds: f64,
+    /// Eye pass and gather [s].
+    pub eye_seconds: f64,
+    /// Eye sample points gathered at.
+    pub sample_points: u64,
+    /// Memory of the photon map [bytes].
+    pub photon_map_bytes: u64,
+    /// Non-finite film contributions dropped.
+    pub rejected: u64,
+}
+
+/// Y of a white Lambertian reflector at the patch centre under `light`: images are scaled so
+/// that it would be 1.
+pub fn white_reference(light: &Light, extent: [f64; 4]) -> f64 {
+    let c = glam::DVec3::new(
+        0.5 * (extent[0] + extent[1]),
+        0.5 * (extent[2] + extent[3]),
+        0.0,
+    );
+    let e = match &light.config {
+        LightConfig::Point { position_mm, .. } => {
+            let v = glam::DVec3::from_array(*position_mm) - c;
+            let d2 = v.length_squared();
+            (v.z / d2.sqrt()).max(1e-6) / (4.0 * std::f64::consts::PI * d2)
+        }
+        LightConfig::Directional { direction, .. } => {
+            glam::DVec3::from_array(*direction).normalize().z.abs()
+        }
+        LightConfig::Collimated {
+            radius_mm,
+            direction,
+            ..
+        } => {
+            let a = std::f64::consts::PI * radius_mm.max(0.05).powi(2);
+            glam::DVec3::from_array(*direction).normalize().z.abs() / a
+        }
+    };
+    let l_white = light.spectrum * (e / std::f64::consts::PI);
+    cie::spectrum_to_xyz(&l_white)[1].max(1e-300)
+}
+
+/// Volume of the part of a gather sphere of radius `r` that lies inside the skin, for a centre
+/// `depth` below a locally flat surface: the sphere minus the cap above the surface. Without this
+/// correction, spheres near the surface count empty air as volume and the estimate is biased low
+/// by up to 2× exactly where the eye rays gather most (the stratum corneum).
+pub fn gather_volume(r: f64, depth: f64) -> f64 {
+    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    let h = r - depth.clamp(-r, r);
+    if h <= 0.0 {
+        return sphere;
+    }
+    let cap = std::f64::consts::PI * h * h * (3.0 * r - h) / 3.0;
+    (sphere - cap).max(1e-3 * sphere)
+}
+
+/// The photon map of one pass: a kd-tree over the stored photons.
+pub struct PhotonMap {
+    /// The photons.
+    pub pass: PhotonPass,
+    tree: ImmutableKdTree<f32, 3>,
+}
+
+impl PhotonMap {
+    /// Builds the kd-tree.
+    pub fn new(pass: PhotonPass) -> PhotonMap {
+        let pts: Vec<[f32; 3]> = pass.photons.iter().map(|p| p.pos).collect();
+        let tree = ImmutableKdTree::new_from_slice(&pts);
+        PhotonMap { pass, tree }
+    }
+}
+
+/// Renders with photon mapping.
+pub fn render(
+    skin: &Skin,
+    light: &Light,
+    camera: &Camera,
+    s: &PmSettings,
+    seed: u64,
+) -> (Film, PmStats) {
+    let mut stats = PmStats::default();
+    let bins = BinSampler::new(light, s.wavelength_sampling);
+    let t = Instant::now();
+    let pass = trace_pass(
+        skin,
+        light,
+        &bins,
+        seed,
+        0,
+        s.photons,
+        u64::MAX / 4,
+        s.store_probability,
+    );
+    stats.photon_seconds = t.elapsed().as_secs_f64();
+    stats.emitted = pass.emitted;
+    stats.stored = pass.photons.len() as u64;
+    stats.capped = pass.capped;
+    let t = Instant::now();
+    let map = PhotonMap::new(pass);
+    stats.build_seconds = t.elapsed().as_secs_f64();
+    stats.photon_map_bytes =
+        (map.pass.photons.len() * (std::mem::size_of::<crate::photon::StoredPhoton>() + 16)) as u64;
+
+    let t = Instant::now();
+    let norm = 1.0 / white_reference(light, skin.extent);
+    let inv_emitted = 1.0 / map.pass.emitted.max(1) as f64;
+    let k =
+        NonZero::new(s.nearest.min(map.pass.photons.len()).max(1)).unwrap_or(NonZero::<usize>::MIN);
+    let cmf: Vec<[f64; 3]> = (0..N_BINS).map(cie::cmf_weight).collect();
+    let w = camera.width as usize;
+    let rows: Vec<(Vec<[f64; 3]>, u64)> = (0..camera.height as usize)
+        .into_par_iter()
+        .map(|y| {
+            let mut row = vec![[0.0f64; 3]; w];
+            let mut points = 0u64;
+            for (x, px) in row.iter_mut().enumerate() {
+                let pixel = (y * w + x) as u64;
+                for sidx in 0..s.spp as u64 {
+                    let mut rng = stream(seed, domain::EYE, pixel * s.spp as u64 + sidx);
+                    let (jx, jy) = if s.spp == 1 {
+                        (0.5, 0.5)
+                    } else {
+                        (rng.uniform(), rng.uniform())
+                    };
+                    let ray = camera.generate_ray(x as f32 + jx as f32, y as f32 + jy as f32);
+                    let ms = MarchSettings {
+                        step_mm: s.step_mm,
+                        cutoff: s.cutoff,
+                        roughness: s.roughness,
+                        offset: rng.uniform(),
+                    };
+                    let mut acc = [0.0f64; 3];
+                    let hit = trace_eye(skin, light, &ray, &ms, |sp| {
+                        if map.pass.photons.is_empty() {
+                            return;
+                        }
+                        points += 1;
+                        let q = sp.pos.as_vec3().to_array();
+                        let nn = map.tree.nearest_n::<SquaredEuclidean>(&q, k);
+                        let r2 = nn.iter().fold(0.0f32, |m, n| m.max(n.distance)) as f64;
+                        if r2 <= 0.0 {
+                            return;
+                        }
+                        let vol = gather_volume(r2.sqrt(), skin.depth_below_surface(sp.pos));
+                        let table = &skin.medium.table;
+                        let g = &table.g[sp.medium as usize];
+                        let mus_here = &table.scattering[sp.medium as usize];
+                        let wo = -sp.dir;
+                        let scale = inv_emitted / vol;
+                        for n in &nn {
+                            let ph = &map.pass.photons[n.item as usize];
+                            let b = ph.bin as usize;
+                            let cos = ph.dir[0] as f64 * wo.x
+                                + ph.dir[1] as f64 * wo.y
+                                + ph.dir[2] as f64 * wo.z;
+                            // Each photon estimates σs(x_p)·L at its own place; dividing by its
+                            // layer's σs and multiplying by the sample point's keeps the estimate
+                            // right across the layers' jumps in σs (the corneum scatters 2–6× more
+                            // than what lies under it).
+                            // Likewise radiance over n² is what stays continuous across an index
+                            // step in a diffuse field, so photons from a layer of another index
+                            // are rescaled by (n_here / n_photon)².
+                            let mp = ph.layer as usize + 1;
+                            let mus_p = table.scattering[mp][b] as f64;
+                            if mus_p <= 0.0 {
+                                continue;
+                            }
+                            let eta = table.n[sp.medium as usize] as f64 / table.n[mp] as f64;
+                            let c = sp.weight[b]
+                                * hg_eval(g[b] as f64, cos)
+                                * ph.power as f64
+                                * scale
+                                * (mus_here[b] as f64 / mus_p)
+                                * eta
+                                * eta;
+                            for ch in 0..3 {
+                                acc[ch] += c * cmf[b][ch];
+                            }
+                        }
+                    });
+                    if hit.hit {
+                        let sx = cie::spectrum_to_xyz(&hit.specular);
+                        for ch in 0..3 {
+                            acc[ch] += sx[ch];
+                        }
+                    }
+                    for ch in 0..3 {
+                        px[ch] += acc[ch] * norm / s.spp as f64;
+                    }
+                }
+            }
+            (row, points)
+        })
+        .collect();
+    let mut film = Film::new(camera.width, camera.height);
+    for (y, (row, points)) in rows.into_iter().enumerate() {
+        stats.sample_points += points;
+        for (x, v) in row.into_iter().enumerate() {
+            let i = film.index(x as u32, y as u32);
+            film.add(i, v);
+        }
+    }
+    stats.eye_seconds = t.elapsed().as_secs_f64();
+    stats.rejected = film.rejected;
+    (film, stats)
+}

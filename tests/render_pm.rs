@@ -1,0 +1,117 @@
+//! The photon-mapping render end to end on a small scene: deterministic for a seed whatever the
+//! thread count, finite everywhere, brighter where the light is, in both geometry modes; scene
+//! files give clear errors.
+use derma::integrator::pm;
+use derma::scene::{Scene, SceneConfig};
+use std::path::Path;
+
+const SCENE: &str = r#"
+[model]
+site = "forearm"
+size_mm = 2.0
+depth_mm = 1.0
+mesh_resolution_mm = 0.04
+voxel_mm = 0.02
+[light]
+type = "point"
+position_mm = [0.0, 0.0, 10.0]
+[camera]
+position_mm = [0.0, -2.0, 6.0]
+look_at_mm = [0.0, 0.0, 0.0]
+vfov_deg = 25.0
+width = 32
+height = 24
+[pm]
+photons = 60000
+nearest = 50
+step_mm = 0.02
+store_probability = 0.5
+"#;
+
+fn render_with(threads: usize, geometry: &str) -> derma::film::Film {
+    let text = SCENE.replace(
+        "[pm]",
+        &format!("[render]\ngeometry = \"{geometry}\"\n[pm]"),
+    );
+    let cfg = SceneConfig::parse("test", &text).unwrap();
+    let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        pm::render(
+            &scene.skin,
+            &scene.light,
+            &scene.camera,
+            &cfg.pm,
+            cfg.render.seed,
+        )
+        .0
+    })
+}
+
+#[test]
+fn deterministic_finite_and_lit() {
+    for geometry in ["mesh", "voxel"] {
+        let a = render_with(1, geometry);
+        let b = render_with(2, geometry);
+        assert_eq!(a.xyz, b.xyz, "{geometry}: 1 and 2 threads differ");
+        assert_eq!(a.rejected, 0);
+        assert!(a.xyz.iter().flatten().all(|v| v.is_finite() && *v >= 0.0));
+        let y = a.mean_y();
+        assert!(y > 0.01 && y < 2.0, "{geometry}: mean Y {y}");
+        // The centre of the patch (under the light) is brighter than the image corner (air).
+        let c = a.xyz[a.index(16, 12)][1];
+        let corner = a.xyz[0][1];
+        assert!(
+            c > 0.05 && corner < c,
+            "{geometry}: centre {c}, corner {corner}"
+        );
+    }
+}
+
+#[test]
+fn scene_errors_name_line_and_field() {
+    let e = SceneConfig::parse("s.toml", "[model]\nsite = \"forearm\"\nbogus = 1\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("s.toml") && e.contains("line 3") && e.contains("bogus"),
+        "{e}"
+    );
+    let e = SceneConfig::parse("s.toml", &SCENE.replace("photons = 60000", "photons = 0"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("pm.photons"), "{e}");
+    let e = SceneConfig::parse("s.toml", &SCENE.replace("width = 32", "width = -3"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("line"), "{e}");
+    let e = SceneConfig::parse(
+        "s.toml",
+        &SCENE.replace("[0.0, 0.0, 10.0]", "[0.0, 0.0, nan]"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("finite"), "{e}");
+    let e = SceneConfig::parse(
+        "s.toml",
+        &SCENE.replace("site = \"forearm\"", "site = \"elbow\""),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("line 3") && e.contains("elbow"), "{e}");
+    let e = SceneConfig::parse("s.toml", "[model\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("line 1"), "{e}");
+}
+
+#[test]
+fn shipped_scenes_parse() {
+    for s in ["forearm", "cheek"] {
+        let p = format!("{}/scenes/{s}.toml", env!("CARGO_MANIFEST_DIR"));
+        SceneConfig::load(Path::new(&p)).unwrap();
+    }
+}

@@ -1,0 +1,115 @@
+//! `derma slab`'s transport against adding–doubling (iadpython 0.5.3; the fixture
+//! tests/fixtures/iad_slab.csv and the command that made it are in tools/iad_reference.py), in
+//! both geometry modes. Tolerance: 4 standard errors of the Monte Carlo estimate, plus the
+//! oracle's own quadrature spread |q16 − q24|, plus 5e-4 for f32 geometry and the oracle's
+//! discretisation.
+use derma::transport::slab::{self, SlabLayer, SlabSetup};
+use derma::transport::GeometryMode;
+
+struct Case {
+    layer: SlabLayer,
+    r: f64,
+    t: f64,
+    spread: f64,
+}
+
+fn cases() -> Vec<Case> {
+    let text = include_str!("fixtures/iad_slab.csv");
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("mua"))
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            Case {
+                layer: SlabLayer {
+                    mua: v[0],
+                    mus: v[1],
+                    g: v[2],
+                    n: v[3],
+                    thickness: v[4],
+                },
+                r: v[7],
+                t: v[8],
+                spread: (v[5] - v[7]).abs().max((v[6] - v[8]).abs()),
+            }
+        })
+        .collect()
+}
+
+fn check(mode: GeometryMode, photons: u64) {
+    let cases = cases();
+    assert!(cases.len() >= 27);
+    let mut worst: f64 = 0.0;
+    for (i, c) in cases.iter().enumerate() {
+        let setup = SlabSetup {
+            layers: SlabSetup::from_layers(std::slice::from_ref(&c.layer)).unwrap(),
+            n_above: 1.0,
+            n_below: 1.0,
+            geometry: mode,
+            voxel_mm: 0.01,
+            radial: (0, 0.0),
+        };
+        let (skin, notes) = setup.skin().unwrap();
+        assert!(notes.is_empty(), "{notes:?}");
+        let t = slab::run(&skin, &setup, photons, 1000 + i as u64, 0);
+        assert_eq!(t.capped + t.lost, 0);
+        // Energy: every photon has exactly one fate.
+        let absorbed: u64 = t.absorbed.iter().sum();
+        assert_eq!(
+            t.specular + t.diffuse_r + t.unscattered_t + t.diffuse_t + absorbed,
+            t.photons
+        );
+        let (r, sr) = t.fraction(t.specular + t.diffuse_r);
+        let (tt, st) = t.fraction(t.unscattered_t + t.diffuse_t);
+        let tol_r = 4.0 * sr + c.spread + 5e-4;
+        let tol_t = 4.0 * st + c.spread + 5e-4;
+        worst = worst
+            .max((r - c.r).abs() / sr.max(1e-12))
+            .max((tt - c.t).abs() / st.max(1e-12));
+        assert!(
+            (r - c.r).abs() <= tol_r && (tt - c.t).abs() <= tol_t,
+            "{mode:?} case {i} {:?}: R {r:.5}±{sr:.5} vs {:.5}, T {tt:.5}±{st:.5} vs {:.5}",
+            c.layer,
+            c.r,
+            c.t
+        );
+    }
+    eprintln!("{mode:?}: worst deviation {worst:.2} standard errors");
+}
+
+#[test]
+fn mesh_mode_matches_adding_doubling() {
+    check(GeometryMode::Mesh, 200_000);
+}
+
+#[test]
+fn voxel_mode_matches_adding_doubling() {
+    check(GeometryMode::Voxel, 200_000);
+}
+
+#[test]
+fn non_absorbing_slab_absorbs_nothing() {
+    for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+        let setup = SlabSetup {
+            layers: SlabSetup::from_layers(&[SlabLayer {
+                mua: 0.0,
+                mus: 20.0,
+                g: 0.9,
+                n: 1.4,
+                thickness: 0.5,
+            }])
+            .unwrap(),
+            n_above: 1.0,
+            n_below: 1.0,
+            geometry: mode,
+            voxel_mm: 0.01,
+            radial: (0, 0.0),
+        };
+        let (skin, _) = setup.skin().unwrap();
+        let t = slab::run(&skin, &setup, 50_000, 7, 0);
+        assert_eq!(t.absorbed.iter().sum::<u64>(), 0);
+        assert_eq!(
+            t.specular + t.diffuse_r + t.unscattered_t + t.diffuse_t,
+            t.photons
+        );
+    }
+}
