@@ -1,5 +1,6 @@
 //! Command-line interface (clap derive). One file per command; each parses its arguments into
 //! library calls and prints results. Nothing physical happens here.
+mod bench;
 mod model;
 mod optics;
 mod preview;
@@ -31,6 +32,8 @@ enum Command {
     Slab(slab::Args),
     /// Render a scene (PNG, EXR, statistics).
     Render(render::Args),
+    /// Measure transport throughput and render time.
+    Bench(bench::Args),
 }
 
 /// Parses the process arguments and runs the command.
@@ -51,6 +54,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Model(a) => model::run(&a),
         Command::Slab(a) => slab::run(&a),
         Command::Render(a) => render::run(&a),
+        Command::Bench(a) => bench::run(&a),
     }
 }
 

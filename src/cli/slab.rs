@@ -60,6 +60,9 @@ pub struct Args {
     /// Run every one of the 81 wavelength bins and report the reflectance spectrum.
     #[arg(long)]
     pub spectrum: bool,
+    /// Take the layer stack (with its overrides) from a scene file's `[model]` instead of a preset.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
     /// Depth of the stack to model for `--site` [mm] (deeper layers are cut).
     #[arg(long, default_value_t = 3.0)]
     pub depth_mm: f64,
@@ -74,13 +77,9 @@ struct LayersFile {
 /// The site's layers as a flat stack of spectral optics (basal band as its own thin layer),
 /// truncated at `depth_mm`.
 fn site_stack(
-    site: crate::model::Site,
+    cfg: &crate::model::ModelConfig,
     depth_mm: f64,
 ) -> anyhow::Result<Vec<(String, f64, crate::optics::LayerOptics)>> {
-    let cfg = crate::model::ModelConfig {
-        site,
-        ..Default::default()
-    };
     let mut out = Vec::new();
     let mut z = 0.0;
     for l in cfg.layers()? {
@@ -110,12 +109,25 @@ fn site_stack(
 }
 
 fn run_spectrum(a: &Args) -> anyhow::Result<()> {
-    let site = a
-        .site
-        .ok_or_else(|| anyhow::anyhow!("--spectrum needs --site"))?;
+    let (cfg, n_above) = match (&a.scene, a.site) {
+        (Some(p), _) => {
+            let sc = crate::scene::SceneConfig::load(p)?;
+            let n = sc.render.n_above;
+            (sc.model, n)
+        }
+        (None, Some(site)) => (
+            crate::model::ModelConfig {
+                site,
+                ..Default::default()
+            },
+            a.n_above,
+        ),
+        (None, None) => anyhow::bail!("--spectrum needs --site or --scene"),
+    };
+    let site = cfg.site;
     let setup = SlabSetup {
-        layers: site_stack(site, a.depth_mm)?,
-        n_above: a.n_above,
+        layers: site_stack(&cfg, a.depth_mm)?,
+        n_above,
         n_below: a.n_below.max(1.0),
         geometry: a.geometry,
         voxel_mm: a.voxel_um * 1e-3,
@@ -171,7 +183,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
-    if a.spectrum || a.site.is_some() {
+    if a.spectrum || a.site.is_some() || a.scene.is_some() {
         return run_spectrum(a);
     }
     let layers = match &a.layers {
