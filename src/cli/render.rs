@@ -20,6 +20,12 @@ pub struct Args {
     /// Stored photons (overrides `pm.photons`).
     #[arg(long)]
     pub photons: Option<u64>,
+    /// PPM photon passes (overrides `ppm.passes`).
+    #[arg(long)]
+    pub passes: Option<u32>,
+    /// PPM stored photons per pass (overrides `ppm.photons_per_pass`).
+    #[arg(long)]
+    pub photons_per_pass: Option<u64>,
     /// Seed (overrides `render.seed`).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -53,6 +59,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if let Some(p) = a.photons {
         cfg.pm.photons = p;
     }
+    if let Some(p) = a.passes {
+        cfg.ppm.passes = p;
+    }
+    if let Some(p) = a.photons_per_pass {
+        cfg.ppm.photons_per_pass = p;
+    }
     if let Some(s) = a.seed {
         cfg.render.seed = s;
     }
@@ -70,14 +82,53 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         cfg.pm.photons,
         rayon::current_num_threads()
     );
-    let (film, stats) = match cfg.render.method {
-        Method::Pm => pm::render(
-            &scene.skin,
-            &scene.light,
-            &scene.camera,
-            &cfg.pm,
-            cfg.render.seed,
-        ),
+    let (film, stats, ppm_stats) = match cfg.render.method {
+        Method::Pm => {
+            let (f, s) = pm::render(
+                &scene.skin,
+                &scene.light,
+                &scene.camera,
+                &cfg.pm,
+                cfg.render.seed,
+            );
+            (f, s, None)
+        }
+        Method::Ppm => {
+            let bar = indicatif::ProgressBar::new(cfg.ppm.passes as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} pass {pos}/{len} {msg} ETA {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            let t = Instant::now();
+            let (f, s) = crate::integrator::ppm::render(
+                &scene.skin,
+                &scene.light,
+                &scene.camera,
+                &cfg.ppm,
+                cfg.render.seed,
+                |row| {
+                    bar.set_position(row.pass as u64);
+                    bar.set_message(format!(
+                        "{:.2e} photons/s, R {:.4} mm",
+                        row.emitted as f64 / t.elapsed().as_secs_f64().max(1e-9),
+                        row.mean_radius_mm
+                    ));
+                },
+            );
+            bar.finish_and_clear();
+            let pm_like = pm::PmStats {
+                emitted: s.emitted,
+                stored: s.stored,
+                eye_seconds: s.eye_seconds,
+                photon_seconds: s.passes.iter().map(|p| p.seconds).sum(),
+                sample_points: s.sample_points,
+                rejected: s.rejected,
+                ..Default::default()
+            };
+            (f, pm_like, Some(s))
+        }
     };
     output::write_png(&a.out, &film, cfg.render.exposure)?;
     if let Some(e) = &a.exr {
@@ -106,6 +157,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "mean_linear_srgb": mean_rgb,
         "mean_y": film.mean_y(),
         "rejected_contributions": stats.rejected,
+        "ppm": ppm_stats,
+        "ppm": ppm_stats,
         "outputs": {"png": a.out.display().to_string(), "exr": a.exr.as_ref().map(|p| p.display().to_string())},
     });
     if let Some(p) = &a.stats {

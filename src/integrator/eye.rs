@@ -36,7 +36,15 @@ pub struct SamplePoint<'a> {
     /// Weight per bin: transmittance back to the eye × Fresnel transmissions × (n_out/n_in)²
     /// (the n²-law of radiance) × Δx.
     pub weight: &'a [f64; N_BINS],
+    /// Path length travelled in each medium since entering the skin [mm]: the transmittance at
+    /// bin b is exp(−Σ_m σt[m][b]·len[m]), so a stored point needs these, not 81 numbers.
+    pub lengths: &'a [f32; MAX_MEDIA],
+    /// The weight without the transmittance: Fresnel transmissions × n²-law × Δx.
+    pub factor: f64,
 }
+
+/// Most media a model has (air, seven layers, sub-media).
+pub const MAX_MEDIA: usize = 16;
 
 /// Result of the surface interaction of an eye ray.
 pub struct SurfaceHit {
@@ -133,6 +141,7 @@ fn march(
     let acc = &skin.geometry.accel;
     let table = &skin.medium.table;
     let mut trans = [1.0f64; N_BINS];
+    let mut lengths = [0f32; MAX_MEDIA];
     let mut weight = [0.0f64; N_BINS];
     let mut to_next = s.offset.clamp(1e-6, 1.0) * s.step_mm;
     let (bottom, top) = (skin.bottom_z, skin.medium.grid.upper().z);
@@ -170,6 +179,7 @@ fn march(
                 trans[b] *= (-(st[b] as f64) * step).exp();
                 alive |= trans[b] * boundary_w > s.cutoff;
             }
+            lengths[(id as usize).min(MAX_MEDIA - 1)] += step as f32;
             t += step;
             to_next -= step;
             if to_next <= 1e-12 {
@@ -183,6 +193,8 @@ fn march(
                     dir,
                     medium: id,
                     weight: &weight,
+                    lengths: &lengths,
+                    factor: k,
                 });
                 to_next = s.step_mm;
             }

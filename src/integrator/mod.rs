@@ -1,3 +1,4 @@
 //! Integrators: photon mapping (PM) and the eye paths it shares with later methods.
 pub mod eye;
 pub mod pm;
+pub mod ppm;

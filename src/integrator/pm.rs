@@ -166,11 +166,43 @@ pub fn gather_volume(r: f64, depth: f64) -> f64 {
     (sphere - cap).max(1e-3 * sphere)
 }
 
+/// What one stored photon adds to σs·∫p L dω at a sample point in medium `medium` whose eye ray
+/// leaves along `wo`, per unit of gather volume: p(ω_p·wo)·ΔΦ_p, rescaled from the photon's layer
+/// to the sample point's. Each photon estimates σs(x_p)·L at its own place; dividing by its
+/// layer's σs and multiplying by the sample point's keeps the estimate right across the layers'
+/// jumps in σs (the corneum scatters 2–6× more than what lies under it), and since L/n² is what
+/// stays continuous across an index step in a diffuse field, photons from a layer of another
+/// index are rescaled by (n_here/n_photon)².
+#[inline]
+pub fn in_scatter(
+    skin: &Skin,
+    medium: u8,
+    wo: glam::DVec3,
+    ph: &crate::photon::StoredPhoton,
+) -> f64 {
+    let table = &skin.medium.table;
+    let b = ph.bin as usize;
+    let mp = ph.layer as usize + 1;
+    let mus_p = table.scattering[mp][b] as f64;
+    if mus_p <= 0.0 {
+        return 0.0;
+    }
+    let m = medium as usize;
+    let cos = ph.dir[0] as f64 * wo.x + ph.dir[1] as f64 * wo.y + ph.dir[2] as f64 * wo.z;
+    let eta = table.n[m] as f64 / table.n[mp] as f64;
+    hg_eval(table.g[m][b] as f64, cos)
+        * ph.power as f64
+        * (table.scattering[m][b] as f64 / mus_p)
+        * eta
+        * eta
+}
+
 /// The photon map of one pass: a kd-tree over the stored photons.
 pub struct PhotonMap {
     /// The photons.
     pub pass: PhotonPass,
-    tree: ImmutableKdTree<f32, 3>,
+    /// The kd-tree over photon positions (items index `pass.photons`).
+    pub tree: ImmutableKdTree<f32, 3>,
 }
 
 impl PhotonMap {
@@ -254,37 +286,12 @@ pub fn render(
                             return;
                         }
                         let vol = gather_volume(r2.sqrt(), skin.depth_below_surface(sp.pos));
-                        let table = &skin.medium.table;
-                        let g = &table.g[sp.medium as usize];
-                        let mus_here = &table.scattering[sp.medium as usize];
                         let wo = -sp.dir;
                         let scale = inv_emitted / vol;
                         for n in &nn {
                             let ph = &map.pass.photons[n.item as usize];
                             let b = ph.bin as usize;
-                            let cos = ph.dir[0] as f64 * wo.x
-                                + ph.dir[1] as f64 * wo.y
-                                + ph.dir[2] as f64 * wo.z;
-                            // Each photon estimates σs(x_p)·L at its own place; dividing by its
-                            // layer's σs and multiplying by the sample point's keeps the estimate
-                            // right across the layers' jumps in σs (the corneum scatters 2–6× more
-                            // than what lies under it).
-                            // Likewise radiance over n² is what stays continuous across an index
-                            // step in a diffuse field, so photons from a layer of another index
-                            // are rescaled by (n_here / n_photon)².
-                            let mp = ph.layer as usize + 1;
-                            let mus_p = table.scattering[mp][b] as f64;
-                            if mus_p <= 0.0 {
-                                continue;
-                            }
-                            let eta = table.n[sp.medium as usize] as f64 / table.n[mp] as f64;
-                            let c = sp.weight[b]
-                                * hg_eval(g[b] as f64, cos)
-                                * ph.power as f64
-                                * scale
-                                * (mus_here[b] as f64 / mus_p)
-                                * eta
-                                * eta;
+                            let c = sp.weight[b] * in_scatter(skin, sp.medium, wo, ph) * scale;
                             for ch in 0..3 {
                                 acc[ch] += c * cmf[b][ch];
                             }

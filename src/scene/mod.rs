@@ -20,6 +20,8 @@ use std::path::{Path, PathBuf};
 pub enum Method {
     /// Photon mapping (Jensen & Christensen 1998).
     Pm,
+    /// Progressive photon mapping (Hachisuka et al. 2008), volumetric.
+    Ppm,
 }
 
 /// Camera of a scene. Lengths in mm.
@@ -118,6 +120,9 @@ pub struct SceneConfig {
     /// Photon-mapping settings.
     #[serde(default)]
     pub pm: PmSettings,
+    /// Progressive photon-mapping settings.
+    #[serde(default)]
+    pub ppm: crate::integrator::ppm::PpmSettings,
 }
 
 impl SceneConfig {
@@ -140,6 +145,7 @@ impl SceneConfig {
     pub fn validate(&self) -> Result<()> {
         self.model.validate()?;
         self.pm.validate()?;
+        self.ppm.validate()?;
         let c = &self.camera;
         if !matches!(c.projection.as_str(), "pinhole" | "orthographic") {
             return Err(Error::Invalid(format!(

@@ -1,0 +1,93 @@
+//! Progressive photon mapping end to end on a small scene: deterministic for a seed whatever the
+//! thread count, finite, radii shrinking by the volumetric rule, and the same mean brightness as
+//! photon mapping with a comparable gather (catches normalisation mistakes: N_emitted, R³, Δx).
+use derma::integrator::{pm, ppm};
+use derma::scene::{Scene, SceneConfig};
+use std::path::Path;
+
+const SCENE: &str = r#"
+[model]
+site = "forearm"
+size_mm = 2.0
+depth_mm = 1.0
+mesh_resolution_mm = 0.04
+voxel_mm = 0.02
+[light]
+type = "point"
+position_mm = [0.0, 0.0, 10.0]
+[camera]
+position_mm = [0.0, -2.0, 6.0]
+look_at_mm = [0.0, 0.0, 0.0]
+vfov_deg = 25.0
+width = 24
+height = 18
+[pm]
+photons = 200000
+nearest = 100
+step_mm = 0.02
+store_probability = 0.5
+[ppm]
+passes = 8
+photons_per_pass = 25000
+initial_nearest = 100
+step_mm = 0.02
+store_probability = 0.5
+"#;
+
+fn scene() -> (Scene, SceneConfig) {
+    let cfg = SceneConfig::parse("test", SCENE).unwrap();
+    (Scene::build(cfg.clone(), Path::new(".")).unwrap(), cfg)
+}
+
+#[test]
+fn ppm_is_deterministic_and_matches_pm() {
+    let (scene, cfg) = scene();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            ppm::render(
+                &scene.skin,
+                &scene.light,
+                &scene.camera,
+                &cfg.ppm,
+                1,
+                |_| {},
+            )
+        })
+    };
+    let (a, sa) = run(1);
+    let (b, _) = run(2);
+    assert_eq!(a.xyz, b.xyz, "1 and 2 threads differ");
+    assert_eq!(a.rejected, 0);
+    assert!(a.xyz.iter().flatten().all(|v| v.is_finite() && *v >= 0.0));
+    // Radii shrink every pass: R_{i+1}/R_i = ((N + αM)/(N + M))^{1/3} < 1.
+    for w in sa.passes.windows(2) {
+        assert!(w[1].mean_radius_mm < w[0].mean_radius_mm);
+    }
+    // After i passes, R³ ∝ ∏ (i + α)/(i + 1) ≈ i^{α−1} when every point keeps finding photons.
+    let ratio = sa.passes.last().unwrap().mean_radius_mm / sa.passes[0].mean_radius_mm;
+    assert!(ratio > 0.6 && ratio < 0.97, "radius ratio {ratio}");
+    let (p, _) = pm::render(&scene.skin, &scene.light, &scene.camera, &cfg.pm, 1);
+    let (ya, yp) = (a.mean_y(), p.mean_y());
+    assert!((ya - yp).abs() < 0.1 * yp, "PPM mean Y {ya} vs PM {yp}");
+}
+
+#[test]
+fn ppm_settings_are_validated() {
+    for (from, to) in [
+        ("passes = 8", "passes = 0"),
+        ("photons_per_pass = 25000", "photons_per_pass = 0"),
+    ] {
+        let e = SceneConfig::parse("s.toml", &SCENE.replace(from, to))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ppm."), "{e}");
+    }
+    let e = SceneConfig::parse("s.toml", &SCENE.replace("[ppm]", "[ppm]\nalpha = 1.5"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ppm.alpha"), "{e}");
+}
