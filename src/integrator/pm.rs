@@ -152,20 +152,6 @@ pub fn white_reference(light: &Light, extent: [f64; 4]) -> f64 {
     cie::spectrum_to_xyz(&l_white)[1].max(1e-300)
 }
 
-/// Volume of the part of a gather sphere of radius `r` that lies inside the skin, for a centre
-/// `depth` below a locally flat surface: the sphere minus the cap above the surface. Without this
-/// correction, spheres near the surface count empty air as volume and the estimate is biased low
-/// by up to 2× exactly where the eye rays gather most (the stratum corneum).
-pub fn gather_volume(r: f64, depth: f64) -> f64 {
-    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
-    let h = r - depth.clamp(-r, r);
-    if h <= 0.0 {
-        return sphere;
-    }
-    let cap = std::f64::consts::PI * h * h * (3.0 * r - h) / 3.0;
-    (sphere - cap).max(1e-3 * sphere)
-}
-
 /// What one stored photon adds to σs·∫p L dω at a sample point in medium `medium` whose eye ray
 /// leaves along `wo`, per unit of gather volume: p(ω_p·wo)·ΔΦ_p, rescaled from the photon's layer
 /// to the sample point's. Each photon estimates σs(x_p)·L at its own place; dividing by its
@@ -195,6 +181,18 @@ pub fn in_scatter(
         * (table.scattering[m][b] as f64 / mus_p)
         * eta
         * eta
+}
+
+/// Volume of the part of a gather sphere of radius `r` inside a locally flat layer whose top and
+/// bottom lie `up` and `down` from the centre: the sphere minus the two caps the planes cut off.
+pub fn layer_volume(r: f64, up: f64, down: f64) -> f64 {
+    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    let cap = |h: f64| {
+        let h = h.clamp(0.0, r);
+        let c = r - h;
+        std::f64::consts::PI * c * c * (2.0 * r + h) / 3.0
+    };
+    (sphere - cap(up) - cap(down)).max(1e-6 * sphere)
 }
 
 /// The photon map of one pass: a kd-tree over the stored photons.
@@ -285,11 +283,19 @@ pub fn render(
                         if r2 <= 0.0 {
                             return;
                         }
-                        let vol = gather_volume(r2.sqrt(), skin.depth_below_surface(sp.pos));
+                        // Only photons of the sample point's own layer, over the part of the sphere
+                        // inside that layer: density estimates never straddle the layers' jumps in
+                        // σs, μa and n.
+                        let layer = skin.medium.table.layer[sp.medium as usize];
+                        let (up, down) = skin.layer_bounds(sp.pos, layer);
+                        let vol = layer_volume(r2.sqrt(), up, down);
                         let wo = -sp.dir;
                         let scale = inv_emitted / vol;
                         for n in &nn {
                             let ph = &map.pass.photons[n.item as usize];
+                            if ph.layer as usize != layer {
+                                continue;
+                            }
                             let b = ph.bin as usize;
                             let c = sp.weight[b] * in_scatter(skin, sp.medium, wo, ph) * scale;
                             for ch in 0..3 {

@@ -11,7 +11,7 @@
 //! The first radius is that of the `initial_nearest` nearest photons of the first pass.
 //! Memory is set by the points and one pass of photons, not by the number of passes.
 use super::eye::{trace_eye, MarchSettings, MAX_MEDIA};
-use super::pm::{gather_volume, in_scatter, white_reference, PhotonMap};
+use super::pm::{in_scatter, layer_volume, white_reference, PhotonMap};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
@@ -123,8 +123,11 @@ pub struct Point {
     pub pixel: u32,
     /// Medium id.
     pub medium: u8,
-    /// Depth below the surface [mm] (for the in-skin gather volume).
-    pub depth: f32,
+    /// Distances up to the top and down to the bottom of its layer [mm] (the in-layer gather
+    /// volume).
+    pub bounds: [f32; 2],
+    /// Its layer.
+    pub layer: u16,
     /// Path length per medium back to the surface [mm].
     pub lengths: [f32; MAX_MEDIA],
     /// Fresnel transmissions × n²-law × Δx.
@@ -202,7 +205,12 @@ pub fn eye_pass(
                         wo,
                         pixel,
                         medium: sp.medium,
-                        depth: skin.depth_below_surface(sp.pos) as f32,
+                        bounds: {
+                            let l = skin.medium.table.layer[sp.medium as usize];
+                            let (u, d) = skin.layer_bounds(sp.pos, l);
+                            [u as f32, d as f32]
+                        },
+                        layer: skin.medium.table.layer[sp.medium as usize] as u16,
                         lengths: *sp.lengths,
                         factor: sp.factor as f32,
                         r: 0.0,
@@ -262,13 +270,16 @@ pub fn gather_pass(
         let found = map
             .tree
             .within_unsorted::<SquaredEuclidean>(&pt.pos, pt.r * pt.r);
-        let m = found.len() as f64;
+        let same = |n: &&kiddo::NearestNeighbour<f32, u64>| {
+            map.pass.photons[n.item as usize].layer == pt.layer
+        };
+        let m = found.iter().filter(same).count() as f64;
         if m == 0.0 {
             return;
         }
         let wo = glam::DVec3::new(pt.wo[0] as f64, pt.wo[1] as f64, pt.wo[2] as f64);
         let mut phi = [0.0f64; 3];
-        for n in &found {
+        for n in found.iter().filter(same) {
             let ph = &map.pass.photons[n.item as usize];
             let b = ph.bin as usize;
             let mut od = 0.0f64;
@@ -284,7 +295,8 @@ pub fn gather_pass(
         }
         let r_old = pt.r as f64;
         let r_new = r_old * ((pt.n + alpha * m) / (pt.n + m)).cbrt();
-        let ratio = gather_volume(r_new, pt.depth as f64) / gather_volume(r_old, pt.depth as f64);
+        let (up, down) = (pt.bounds[0] as f64, pt.bounds[1] as f64);
+        let ratio = layer_volume(r_new, up, down) / layer_volume(r_old, up, down);
         pt.n += alpha * m;
         pt.r = r_new as f32;
         for ch in 0..3 {
@@ -302,7 +314,7 @@ pub fn resolve(points: &[Point], specular: &Film, emitted: u64, norm: f64) -> Fi
         if pt.r <= 0.0 {
             continue;
         }
-        let v = gather_volume(pt.r as f64, pt.depth as f64);
+        let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
         let k = inv / v * norm;
         film.add(pt.pixel as usize, pt.tau.map(|t| t * k));
     }

@@ -120,8 +120,8 @@ pub struct Skin {
     pub periodic: bool,
     /// Collisions after which a photon is stopped and counted as capped.
     pub max_interactions: u32,
-    /// The skin surface as a height field (for depth below the surface).
-    pub surface: crate::model::HeightField,
+    /// Every interface as a height field, top to bottom (for the distance to a layer's bounds).
+    pub interface_fields: Vec<crate::model::HeightField>,
 }
 
 impl Skin {
@@ -163,15 +163,32 @@ impl Skin {
             bottom_z: model.bottom_z,
             periodic,
             max_interactions: 1_000_000,
-            surface: model.interfaces[0].field.clone(),
+            interface_fields: model.interfaces.iter().map(|i| i.field.clone()).collect(),
         })
     }
 
-    /// Distance [mm] of `p` below the skin surface, measured along the local surface normal
-    /// (negative above).
-    pub fn depth_below_surface(&self, p: DVec3) -> f64 {
-        let h = self.surface.height(p.x, p.y) as f64;
-        (h - p.z) * self.surface.normal(p.x, p.y).z as f64
+    /// Distances [mm] from `p` up to the top and down to the bottom of `layer`, measured along
+    /// the interfaces' local normals (the model's bottom closes the deepest layer).
+    pub fn layer_bounds(&self, p: DVec3, layer: usize) -> (f64, f64) {
+        let f = &self.interface_fields;
+        let along = |hf: &crate::model::HeightField| {
+            (
+                (hf.height(p.x, p.y) as f64 - p.z),
+                hf.normal(p.x, p.y).z as f64,
+            )
+        };
+        let up = f.get(layer).map_or(f64::INFINITY, |hf| {
+            let (d, nz) = along(hf);
+            d * nz
+        });
+        let down = match f.get(layer + 1) {
+            Some(hf) => {
+                let (d, nz) = along(hf);
+                -d * nz
+            }
+            None => p.z - self.bottom_z,
+        };
+        (up, down)
     }
 
     /// Number of modelled layers.
