@@ -79,3 +79,67 @@ fn layers_agree_through_the_depth() {
     check(Site::Forearm, 1.0, 2.4, 0.01);
     check(Site::Cheek, 1.0, 2.4, 0.01);
 }
+
+#[test]
+fn measured_and_obj_surfaces_build_models() {
+    use derma::model::heightfield::{save_png, HeightField};
+    use derma::model::SurfaceSource;
+    let dir = tempfile::tempdir().unwrap();
+    // A measured-looking map: 1.2 mm at 10 µm pitch, furrows 30 µm deep, 0.1 µm per grey level.
+    let hf = HeightField::centred(121, 1.2, |x, y| {
+        -0.03 * (-(((x * 7.0).sin() * (y * 5.0).cos()) * 3.0).powi(2)).exp()
+    });
+    save_png(&dir.path().join("h.png"), &hf, 1e-4).unwrap();
+    derma::geometry::mesh::write_obj(&dir.path().join("s.obj"), &hf.to_mesh(), &[]).unwrap();
+    for surface in [
+        SurfaceSource::Heightmap {
+            path: "h.png".into(),
+            pixel_pitch_mm: 0.01,
+            height_scale_mm: 1e-4,
+        },
+        SurfaceSource::Obj {
+            path: "s.obj".into(),
+        },
+    ] {
+        let cfg = ModelConfig {
+            site: Site::Forearm,
+            depth_mm: 0.5,
+            mesh_resolution_mm: 0.01,
+            voxel_mm: 0.01,
+            surface: surface.clone(),
+            ..Default::default()
+        };
+        let m = SkinModel::build(&cfg, dir.path()).unwrap();
+        let f = &m.interfaces[0].field;
+        assert!(
+            (f.width() - 1.2).abs() < 1e-6,
+            "{surface:?}: width {}",
+            f.width()
+        );
+        let (lo, hi) = f.range();
+        assert!(
+            ((hi - lo) as f64 - 0.03).abs() < 0.002,
+            "{surface:?}: relief {}",
+            hi - lo
+        );
+        // 0.5 mm below the deepest furrow reaches into the reticular dermis.
+        assert_eq!(m.modelled_layers(), 5);
+    }
+    // Missing and broken inputs are clear errors naming the file.
+    let mut cfg = ModelConfig {
+        surface: SurfaceSource::Obj {
+            path: "missing.obj".into(),
+        },
+        ..Default::default()
+    };
+    let e = SkinModel::build(&cfg, dir.path()).unwrap_err().to_string();
+    assert!(e.contains("missing.obj") && e.contains("not found"), "{e}");
+    std::fs::write(dir.path().join("bad.png"), b"not a png").unwrap();
+    cfg.surface = SurfaceSource::Heightmap {
+        path: "bad.png".into(),
+        pixel_pitch_mm: 0.01,
+        height_scale_mm: 1e-4,
+    };
+    let e = SkinModel::build(&cfg, dir.path()).unwrap_err().to_string();
+    assert!(e.contains("bad.png"), "{e}");
+}
