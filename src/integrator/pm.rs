@@ -71,32 +71,48 @@ impl PmSettings {
                 self.nearest
             ));
         }
-        if !(self.step_mm.is_finite() && self.step_mm >= 1e-4 && self.step_mm <= 1.0) {
-            return bad(format!(
-                "pm.step_mm = {} must be in [1e-4, 1]",
-                self.step_mm
-            ));
-        }
-        if !(self.cutoff.is_finite() && self.cutoff > 0.0 && self.cutoff < 1.0) {
-            return bad(format!("pm.cutoff = {} must be in (0, 1)", self.cutoff));
-        }
-        if !(self.roughness.is_finite() && self.roughness >= 1e-3 && self.roughness <= 1.0) {
-            return bad(format!(
-                "pm.roughness = {} must be in [1e-3, 1]",
-                self.roughness
-            ));
-        }
-        if !(self.store_probability > 0.0 && self.store_probability <= 1.0) {
-            return bad(format!(
-                "pm.store_probability = {} must be in (0, 1]",
-                self.store_probability
-            ));
-        }
+        check_march(
+            "pm",
+            self.step_mm,
+            self.cutoff,
+            self.roughness,
+            self.store_probability,
+        )?;
         if self.spp == 0 || self.spp > 4096 {
             return bad(format!("pm.spp = {} must be in 1..=4096", self.spp));
         }
         Ok(())
     }
+}
+
+/// Checks the settings PM and PPM share (`section` names them in errors).
+pub fn check_march(
+    section: &str,
+    step_mm: f64,
+    cutoff: f64,
+    roughness: f64,
+    store: f64,
+) -> crate::Result<()> {
+    let bad = |m: String| Err(crate::Error::Invalid(m));
+    if !(step_mm.is_finite() && (1e-4..=1.0).contains(&step_mm)) {
+        return bad(format!(
+            "{section}.step_mm = {step_mm} must be in [1e-4, 1]"
+        ));
+    }
+    if !(cutoff > 0.0 && cutoff < 1.0) {
+        return bad(format!("{section}.cutoff = {cutoff} must be in (0, 1)"));
+    }
+    if !(1e-3..=1.0).contains(&roughness) {
+        return bad(format!(
+            "{section}.roughness = {roughness} must be in [1e-3, 1]"
+        ));
+    }
+    if !(store > 0.0 && store <= 1.0) {
+        return bad(format!(
+            "{section}.store_probability = {store} must be in (0, 1]"
+        ));
+    }
+    Ok(())
 }
 
 /// What a PM render measured.

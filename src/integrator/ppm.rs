@@ -87,27 +87,13 @@ impl PpmSettings {
                 self.initial_nearest
             ));
         }
-        if !(self.step_mm.is_finite() && self.step_mm >= 1e-4 && self.step_mm <= 1.0) {
-            return bad(format!(
-                "ppm.step_mm = {} must be in [1e-4, 1]",
-                self.step_mm
-            ));
-        }
-        if !(self.cutoff > 0.0 && self.cutoff < 1.0) {
-            return bad(format!("ppm.cutoff = {} must be in (0, 1)", self.cutoff));
-        }
-        if !(self.roughness >= 1e-3 && self.roughness <= 1.0) {
-            return bad(format!(
-                "ppm.roughness = {} must be in [1e-3, 1]",
-                self.roughness
-            ));
-        }
-        if !(self.store_probability > 0.0 && self.store_probability <= 1.0) {
-            return bad(format!(
-                "ppm.store_probability = {} must be in (0, 1]",
-                self.store_probability
-            ));
-        }
+        super::pm::check_march(
+            "ppm",
+            self.step_mm,
+            self.cutoff,
+            self.roughness,
+            self.store_probability,
+        )?;
         Ok(())
     }
 }

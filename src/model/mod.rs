@@ -47,6 +47,22 @@ pub struct Medium {
     pub optics: LayerOptics,
 }
 
+impl Medium {
+    /// Air above the skin: index 1, no absorption or scattering.
+    pub fn air() -> Medium {
+        Medium {
+            name: "air".into(),
+            layer: usize::MAX,
+            optics: LayerOptics {
+                n: 1.0,
+                mu_a: Default::default(),
+                mu_s: Default::default(),
+                g: Default::default(),
+            },
+        }
+    }
+}
+
 /// The built skin model.
 #[derive(Clone, Debug)]
 pub struct SkinModel {
@@ -186,16 +202,7 @@ impl SkinModel {
         }
 
         let modelled = interfaces.len();
-        let mut media = vec![Medium {
-            name: "air".into(),
-            layer: usize::MAX,
-            optics: LayerOptics {
-                n: 1.0,
-                mu_a: Default::default(),
-                mu_s: Default::default(),
-                g: Default::default(),
-            },
-        }];
+        let mut media = vec![Medium::air()];
         for (i, l) in layers.iter().enumerate().take(modelled) {
             media.push(Medium {
                 name: l.name.clone(),
@@ -237,16 +244,7 @@ impl SkinModel {
         }
         let mut interfaces = Vec::new();
         let mut layers = Vec::new();
-        let mut media = vec![Medium {
-            name: "air".into(),
-            layer: usize::MAX,
-            optics: LayerOptics {
-                n: 1.0,
-                mu_a: Default::default(),
-                mu_s: Default::default(),
-                g: Default::default(),
-            },
-        }];
+        let mut media = vec![Medium::air()];
         let mut z = 0.0f64;
         for (i, (name, t, o)) in stack.iter().enumerate() {
             if !(t.is_finite() && *t > 0.0) {
