@@ -38,6 +38,25 @@ pub struct Args {
     /// Write statistics as JSON.
     #[arg(long)]
     pub stats: Option<PathBuf>,
+    /// PPM: write the image every K passes (0 = only at the end).
+    #[arg(long, default_value_t = 0)]
+    pub write_every: u32,
+    /// PPM: where to write a checkpoint when interrupted (Ctrl-C, SIGTERM) [default: OUT.ckpt].
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// PPM: continue from a checkpoint; the result equals an uninterrupted run.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// PPM: stop (as if interrupted) after this many passes — for tests and batch scheduling.
+    #[arg(long, hide = true)]
+    pub stop_after: Option<u32>,
+}
+
+/// A hash of everything that determines a PPM render except the pass count.
+fn scene_hash(cfg: &SceneConfig) -> u64 {
+    let mut c = cfg.clone();
+    c.ppm.passes = 0;
+    crate::integrator::checkpoint::fnv1a(&serde_json::to_vec(&c).unwrap_or_default())
 }
 
 /// Peak resident memory of this process [bytes] (Linux VmHWM), if known.
@@ -46,6 +65,77 @@ pub fn peak_rss() -> Option<u64> {
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+/// The PPM loop: passes with a progress bar, periodic images, and on a signal (or
+/// `--stop-after`) a checkpoint after the current pass. Returns (image, stats, interrupted).
+fn run_ppm(
+    a: &Args,
+    cfg: &SceneConfig,
+    scene: &Scene,
+) -> anyhow::Result<(crate::film::Film, crate::integrator::ppm::PpmStats, bool)> {
+    use crate::integrator::{checkpoint, ppm::Progressive};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // Only the first handler can be installed per process; a failure just means no signals.
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
+    let hash = scene_hash(cfg);
+    let mut p = Progressive::new(
+        &scene.skin,
+        &scene.light,
+        &scene.camera,
+        &cfg.ppm,
+        cfg.render.seed,
+    );
+    if let Some(r) = &a.resume {
+        let st = checkpoint::load(r, hash, &mut p.points)?;
+        p.restore(st.passes_done, st.emitted);
+        eprintln!(
+            "derma: resumed from {} after {} passes",
+            r.display(),
+            st.passes_done
+        );
+    }
+    let ckpt = a
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| a.out.with_extension("ckpt"));
+    let bar = indicatif::ProgressBar::new(cfg.ppm.passes as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} pass {pos}/{len} {msg} ETA {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(p.passes_done as u64);
+    let t = Instant::now();
+    let start_emitted = p.stats.emitted;
+    let mut interrupted = false;
+    while p.passes_done < cfg.ppm.passes {
+        let row = p.run_pass();
+        bar.set_position(row.pass as u64);
+        bar.set_message(format!(
+            "{:.2e} photons/s, R {:.4} mm",
+            (row.emitted - start_emitted) as f64 / t.elapsed().as_secs_f64().max(1e-9),
+            row.mean_radius_mm
+        ));
+        if a.write_every > 0 && row.pass % a.write_every == 0 && row.pass < cfg.ppm.passes {
+            output::write_png(&a.out, &p.image(), cfg.render.exposure)?;
+        }
+        let asked = a.stop_after.is_some_and(|n| row.pass >= n);
+        if (stop.load(Ordering::SeqCst) || asked) && p.passes_done < cfg.ppm.passes {
+            checkpoint::save(&ckpt, hash, p.passes_done, p.stats.emitted, &p.points)?;
+            interrupted = true;
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    let film = p.image();
+    let mut stats = p.stats;
+    stats.rejected = film.rejected;
+    Ok((film, stats, interrupted))
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -94,30 +184,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             (f, s, None)
         }
         Method::Ppm => {
-            let bar = indicatif::ProgressBar::new(cfg.ppm.passes as u64);
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:40} pass {pos}/{len} {msg} ETA {eta}",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            let t = Instant::now();
-            let (f, s) = crate::integrator::ppm::render(
-                &scene.skin,
-                &scene.light,
-                &scene.camera,
-                &cfg.ppm,
-                cfg.render.seed,
-                |row| {
-                    bar.set_position(row.pass as u64);
-                    bar.set_message(format!(
-                        "{:.2e} photons/s, R {:.4} mm",
-                        row.emitted as f64 / t.elapsed().as_secs_f64().max(1e-9),
-                        row.mean_radius_mm
-                    ));
-                },
-            );
-            bar.finish_and_clear();
+            let (f, s, interrupted) = run_ppm(a, &cfg, &scene)?;
             let pm_like = pm::PmStats {
                 emitted: s.emitted,
                 stored: s.stored,
@@ -127,6 +194,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 rejected: s.rejected,
                 ..Default::default()
             };
+            if interrupted {
+                eprintln!(
+                    "derma: interrupted after {} passes; checkpoint written",
+                    s.passes.len()
+                );
+            }
             (f, pm_like, Some(s))
         }
     };

@@ -1,4 +1,5 @@
 //! Integrators: photon mapping (PM) and the eye paths it shares with later methods.
+pub mod checkpoint;
 pub mod eye;
 pub mod pm;
 pub mod ppm;

@@ -307,6 +307,105 @@ pub fn resolve(points: &[Point], specular: &Film, emitted: u64, norm: f64) -> Fi
     film
 }
 
+/// A progressive render in progress: the sample points and their state after some passes.
+pub struct Progressive<'a> {
+    skin: &'a Skin,
+    light: &'a Light,
+    settings: &'a PpmSettings,
+    seed: u64,
+    bins: BinSampler,
+    /// The sample points.
+    pub points: Vec<Point>,
+    specular: Film,
+    /// Passes done.
+    pub passes_done: u32,
+    /// Statistics so far.
+    pub stats: PpmStats,
+}
+
+impl<'a> Progressive<'a> {
+    /// Runs the eye pass.
+    pub fn new(
+        skin: &'a Skin,
+        light: &'a Light,
+        camera: &Camera,
+        settings: &'a PpmSettings,
+        seed: u64,
+    ) -> Self {
+        let t = Instant::now();
+        let (points, specular) = eye_pass(skin, light, camera, settings, seed);
+        let stats = PpmStats {
+            eye_seconds: t.elapsed().as_secs_f64(),
+            sample_points: points.len() as u64,
+            bytes_per_point: std::mem::size_of::<Point>() as u64,
+            ..Default::default()
+        };
+        Progressive {
+            skin,
+            light,
+            settings,
+            seed,
+            bins: BinSampler::new(light, settings.wavelength_sampling),
+            points,
+            specular,
+            passes_done: 0,
+            stats,
+        }
+    }
+
+    /// Continues from a restored state (see `checkpoint`).
+    pub fn restore(&mut self, passes_done: u32, emitted: u64) {
+        self.passes_done = passes_done;
+        self.stats.emitted = emitted;
+    }
+
+    /// Runs the next photon pass and the progressive update.
+    pub fn run_pass(&mut self) -> PassLog {
+        let t = Instant::now();
+        let i = self.passes_done;
+        let s = self.settings;
+        let pass = trace_pass(
+            self.skin,
+            self.light,
+            &self.bins,
+            self.seed,
+            pass_base(i),
+            s.photons_per_pass,
+            u64::MAX / 4,
+            s.store_probability,
+        );
+        self.stats.emitted += pass.emitted;
+        self.stats.stored += pass.photons.len() as u64;
+        let map = PhotonMap::new(pass);
+        gather_pass(
+            self.skin,
+            &mut self.points,
+            &map,
+            s.alpha,
+            s.initial_nearest,
+            i == 0,
+        );
+        self.passes_done += 1;
+        let mean_r =
+            self.points.iter().map(|p| p.r as f64).sum::<f64>() / self.points.len().max(1) as f64;
+        let row = PassLog {
+            pass: self.passes_done,
+            emitted: self.stats.emitted,
+            stored: map.pass.photons.len() as u64,
+            seconds: t.elapsed().as_secs_f64(),
+            mean_radius_mm: mean_r,
+        };
+        self.stats.passes.push(row.clone());
+        row
+    }
+
+    /// The image after the passes so far.
+    pub fn image(&self) -> Film {
+        let norm = 1.0 / white_reference(self.light, self.skin.extent);
+        resolve(&self.points, &self.specular, self.stats.emitted, norm)
+    }
+}
+
 /// Renders with progressive photon mapping; `on_pass` sees each pass's log row (progress).
 pub fn render(
     skin: &Skin,
@@ -316,42 +415,13 @@ pub fn render(
     seed: u64,
     mut on_pass: impl FnMut(&PassLog),
 ) -> (Film, PpmStats) {
-    let mut stats = PpmStats::default();
-    let t = Instant::now();
-    let (mut points, specular) = eye_pass(skin, light, camera, s, seed);
-    stats.eye_seconds = t.elapsed().as_secs_f64();
-    stats.sample_points = points.len() as u64;
-    stats.bytes_per_point = std::mem::size_of::<Point>() as u64;
-    let bins = BinSampler::new(light, s.wavelength_sampling);
-    for i in 0..s.passes {
-        let t = Instant::now();
-        let pass = trace_pass(
-            skin,
-            light,
-            &bins,
-            seed,
-            pass_base(i),
-            s.photons_per_pass,
-            u64::MAX / 4,
-            s.store_probability,
-        );
-        stats.emitted += pass.emitted;
-        stats.stored += pass.photons.len() as u64;
-        let map = PhotonMap::new(pass);
-        gather_pass(skin, &mut points, &map, s.alpha, s.initial_nearest, i == 0);
-        let mean_r = points.iter().map(|p| p.r as f64).sum::<f64>() / points.len().max(1) as f64;
-        let row = PassLog {
-            pass: i + 1,
-            emitted: stats.emitted,
-            stored: map.pass.photons.len() as u64,
-            seconds: t.elapsed().as_secs_f64(),
-            mean_radius_mm: mean_r,
-        };
+    let mut p = Progressive::new(skin, light, camera, s, seed);
+    while p.passes_done < s.passes {
+        let row = p.run_pass();
         on_pass(&row);
-        stats.passes.push(row);
     }
-    let norm = 1.0 / white_reference(light, skin.extent);
-    let film = resolve(&points, &specular, stats.emitted, norm);
+    let film = p.image();
+    let mut stats = p.stats;
     stats.rejected = film.rejected;
     (film, stats)
 }
