@@ -1,6 +1,7 @@
 //! Command-line interface (clap derive). One file per command; each parses its arguments into
 //! library calls and prints results. Nothing physical happens here.
 mod bench;
+mod experiment;
 mod model;
 mod optics;
 mod preview;
@@ -34,6 +35,8 @@ enum Command {
     Render(render::Args),
     /// Measure transport throughput and render time.
     Bench(bench::Args),
+    /// Run an experiment (pm-vs-ppm) and write its report.
+    Experiment(experiment::Args),
 }
 
 /// Parses the process arguments and runs the command.
@@ -55,6 +58,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Slab(a) => slab::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::Experiment(a) => experiment::run(&a),
     }
 }
 
