@@ -118,3 +118,61 @@ fn resume_reproduces_the_uninterrupted_image() {
     ]);
     assert!(!ok && e.contains("none.ckpt"), "{e}");
 }
+
+#[test]
+fn error_against_a_long_reference_falls_with_passes() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        SCENE
+            .replace("passes = 6", "passes = 64")
+            .replace("photons_per_pass = 8000", "photons_per_pass = 20000"),
+    )
+    .unwrap();
+    let s = scene.to_str().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    let (ok, e) = derma(&["render", s, "--out", &p("ref.png"), "--exr", &p("ref.exr")]);
+    assert!(ok, "{e}");
+    // An independent run (other seed) of 16 passes, logged against the 64-pass reference.
+    let (ok, e) = derma(&[
+        "render",
+        s,
+        "--passes",
+        "16",
+        "--seed",
+        "7",
+        "--reference",
+        &p("ref.exr"),
+        "--out",
+        &p("c.png"),
+        "--log",
+        &p("c.csv"),
+        "--plot",
+        &p("c_plot.png"),
+    ]);
+    assert!(ok, "{e}");
+    let csv = std::fs::read_to_string(p("c.csv")).unwrap();
+    let rmse: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(rmse.len(), 16);
+    let early: f64 = rmse[1..5].iter().sum::<f64>() / 4.0;
+    let late: f64 = rmse[12..16].iter().sum::<f64>() / 4.0;
+    assert!(late < 0.8 * early && rmse[15] < 0.5 * rmse[0], "{rmse:?}");
+    assert!(Path::new(&p("c_plot.png")).exists());
+    // A reference that is not an EXR is refused, naming it.
+    let (ok, e) = derma(&[
+        "render",
+        s,
+        "--passes",
+        "1",
+        "--reference",
+        &p("ref.png"),
+        "--out",
+        &p("d.png"),
+    ]);
+    assert!(!ok && e.contains("ref.png"), "{e}");
+}

@@ -47,6 +47,16 @@ pub struct Args {
     /// PPM: continue from a checkpoint; the result equals an uninterrupted run.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// PPM: a reference image (linear EXR with R, G, B) to measure the error against after
+    /// every pass.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// PPM: convergence log, one CSV row per pass [default: OUT.passes.csv].
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// PPM: plot the convergence log (mean Y and, with --reference, RMSE) into this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
     /// PPM: stop (as if interrupted) after this many passes — for tests and batch scheduling.
     #[arg(long, hide = true)]
     pub stop_after: Option<u32>,
@@ -110,11 +120,64 @@ fn run_ppm(
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_position(p.passes_done as u64);
+    let reference = match &a.reference {
+        Some(r) => {
+            let img = output::read_exr(r)?;
+            if (img.width, img.height) != (scene.camera.width, scene.camera.height) {
+                anyhow::bail!(
+                    "{}: reference is {}×{}, the render is {}×{}",
+                    r.display(),
+                    img.width,
+                    img.height,
+                    scene.camera.width,
+                    scene.camera.height
+                );
+            }
+            let ch = |n: &str| {
+                img.channel(n)
+                    .map(|v| v.to_vec())
+                    .ok_or_else(|| anyhow::anyhow!("{}: no {n} channel", r.display()))
+            };
+            Some([ch("R")?, ch("G")?, ch("B")?])
+        }
+        None => None,
+    };
+    let log_path = a
+        .log
+        .clone()
+        .unwrap_or_else(|| a.out.with_extension("passes.csv"));
+    let mut csv = String::from(
+        "pass,photons_emitted,photons_stored,seconds,mean_radius_mm,mean_y,rmse_vs_reference\n",
+    );
+    let mut curve: Vec<(f64, f64, f64)> = Vec::new();
     let t = Instant::now();
     let start_emitted = p.stats.emitted;
     let mut interrupted = false;
     while p.passes_done < cfg.ppm.passes {
         let row = p.run_pass();
+        let img = p.image();
+        let rmse = reference.as_ref().map(|r| {
+            let rgb = img.linear_srgb();
+            let mut s2 = 0.0;
+            for (i, px) in rgb.iter().enumerate() {
+                for c in 0..3 {
+                    s2 += (px[c] - r[c][i] as f64).powi(2);
+                }
+            }
+            (s2 / (3 * rgb.len()) as f64).sqrt()
+        });
+        csv += &format!(
+            "{},{},{},{:.4},{:.6},{:.6},{}\n",
+            row.pass,
+            row.emitted,
+            row.stored,
+            row.seconds,
+            row.mean_radius_mm,
+            img.mean_y(),
+            rmse.map_or(String::new(), |e| format!("{e:.6e}"))
+        );
+        curve.push((row.pass as f64, img.mean_y(), rmse.unwrap_or(f64::NAN)));
+        output::write_atomic(&log_path, csv.as_bytes())?;
         bar.set_position(row.pass as u64);
         bar.set_message(format!(
             "{:.2e} photons/s, R {:.4} mm",
@@ -132,6 +195,34 @@ fn run_ppm(
         }
     }
     bar.finish_and_clear();
+    if let Some(pp) = &a.plot {
+        use crate::plot::{plot_png, Panel, Series};
+        let mut panels = vec![Panel {
+            title: "PPM: mean Y per pass".into(),
+            x_label: "pass".into(),
+            y_label: "mean Y".into(),
+            log_y: false,
+            series: vec![Series {
+                name: "mean Y".into(),
+                points: curve.iter().map(|c| (c.0, c.1)).collect(),
+                thin: false,
+            }],
+        }];
+        if reference.is_some() {
+            panels.push(Panel {
+                title: "PPM: RMSE against the reference (log scale)".into(),
+                x_label: "pass".into(),
+                y_label: "RMSE (linear sRGB)".into(),
+                log_y: true,
+                series: vec![Series {
+                    name: "RMSE".into(),
+                    points: curve.iter().map(|c| (c.0, c.2)).collect(),
+                    thin: false,
+                }],
+            });
+        }
+        plot_png(pp, 800, 360, &panels)?;
+    }
     let film = p.image();
     let mut stats = p.stats;
     stats.rejected = film.rejected;
