@@ -12,21 +12,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("transport");
     g.sample_size(10);
     for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
-        let setup = SlabSetup {
-            layers: SlabSetup::from_layers(&[SlabLayer {
-                mua: 1.0,
-                mus: 9.0,
-                g: 0.75,
-                n: 1.0,
-                thickness: 0.2,
-            }])
-            .unwrap(),
-            n_above: 1.0,
-            n_below: 1.0,
-            geometry: mode,
-            voxel_mm: 0.01,
-            radial: (0, 0.0),
-        };
+        let setup = SlabSetup::single(SlabLayer::CLASSIC, mode, 0.01).unwrap();
         let (skin, _) = setup.skin().unwrap();
         let n = 100_000;
         g.throughput(Throughput::Elements(n));

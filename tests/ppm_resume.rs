@@ -1,31 +1,24 @@
 //! Interrupting a PPM render and resuming it gives exactly the uninterrupted image; truncated,
 //! corrupt or foreign checkpoints are refused with a clear error.
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
-const SCENE: &str = r#"
-[model]
-site = "forearm"
-size_mm = 2.0
-depth_mm = 0.8
-mesh_resolution_mm = 0.05
-voxel_mm = 0.02
-[light]
-type = "point"
-position_mm = [0.0, 0.0, 10.0]
-[camera]
-position_mm = [0.0, -2.0, 6.0]
-vfov_deg = 25.0
-width = 16
-height = 12
-[render]
+fn scene_text() -> String {
+    common::small_scene(
+        16,
+        12,
+        r#"[render]
 method = "ppm"
 [ppm]
 passes = 6
 photons_per_pass = 8000
 initial_nearest = 50
 step_mm = 0.02
-"#;
+"#,
+    )
+}
 
 fn derma(args: &[&str]) -> (bool, String) {
     let o = Command::new(env!("CARGO_BIN_EXE_derma"))
@@ -47,7 +40,7 @@ fn exr(p: &Path) -> Vec<f32> {
 fn resume_reproduces_the_uninterrupted_image() {
     let d = tempfile::tempdir().unwrap();
     let scene = d.path().join("s.toml");
-    std::fs::write(&scene, SCENE).unwrap();
+    std::fs::write(&scene, scene_text()).unwrap();
     let s = scene.to_str().unwrap();
     let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
     let (ok, e) = derma(&[
@@ -98,7 +91,11 @@ fn resume_reproduces_the_uninterrupted_image() {
         assert!(!ok && e.contains(f) && e.contains(want), "{f}: {e}");
     }
     let other = d.path().join("o.toml");
-    std::fs::write(&other, SCENE.replace("size_mm = 2.0", "size_mm = 2.5")).unwrap();
+    std::fs::write(
+        &other,
+        scene_text().replace("size_mm = 2.0", "size_mm = 2.5"),
+    )
+    .unwrap();
     let (ok, e) = derma(&[
         "render",
         other.to_str().unwrap(),
@@ -125,7 +122,7 @@ fn error_against_a_long_reference_falls_with_passes() {
     let scene = d.path().join("s.toml");
     std::fs::write(
         &scene,
-        SCENE
+        scene_text()
             .replace("passes = 6", "passes = 64")
             .replace("photons_per_pass = 8000", "photons_per_pass = 20000"),
     )
@@ -161,7 +158,21 @@ fn error_against_a_long_reference_falls_with_passes() {
     assert_eq!(rmse.len(), 16);
     let early: f64 = rmse[1..5].iter().sum::<f64>() / 4.0;
     let late: f64 = rmse[12..16].iter().sum::<f64>() / 4.0;
-    assert!(late < 0.8 * early && rmse[15] < 0.5 * rmse[0], "{rmse:?}");
+    // The log–log slope of the error over passes 2..16 (pass 1 is special: its radius comes from
+    // the nearest photons) is clearly negative.
+    let pts: Vec<(f64, f64)> = (1..16)
+        .map(|i| (((i + 1) as f64).ln(), rmse[i].ln()))
+        .collect();
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / 15.0,
+        pts.iter().map(|p| p.1).sum::<f64>() / 15.0,
+    );
+    let slope = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
+        / pts.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    assert!(
+        late < 0.8 * early && slope < -0.15,
+        "slope {slope}: {rmse:?}"
+    );
     assert!(Path::new(&p("c_plot.png")).exists());
     // A reference that is not an EXR is refused, naming it.
     let (ok, e) = derma(&[

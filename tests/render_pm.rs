@@ -1,35 +1,27 @@
 //! The photon-mapping render end to end on a small scene: deterministic for a seed whatever the
 //! thread count, finite everywhere, brighter where the light is, in both geometry modes; scene
 //! files give clear errors.
+mod common;
+
 use derma::integrator::pm;
 use derma::scene::{Scene, SceneConfig};
 use std::path::Path;
 
-const SCENE: &str = r#"
-[model]
-site = "forearm"
-size_mm = 2.0
-depth_mm = 1.0
-mesh_resolution_mm = 0.04
-voxel_mm = 0.02
-[light]
-type = "point"
-position_mm = [0.0, 0.0, 10.0]
-[camera]
-position_mm = [0.0, -2.0, 6.0]
-look_at_mm = [0.0, 0.0, 0.0]
-vfov_deg = 25.0
-width = 32
-height = 24
-[pm]
+fn scene_text() -> String {
+    common::small_scene(
+        32,
+        24,
+        r#"[pm]
 photons = 60000
 nearest = 50
 step_mm = 0.02
 store_probability = 0.5
-"#;
+"#,
+    )
+}
 
 fn render_with(threads: usize, geometry: &str) -> derma::film::Film {
-    let text = SCENE.replace(
+    let text = scene_text().replace(
         "[pm]",
         &format!("[render]\ngeometry = \"{geometry}\"\n[pm]"),
     );
@@ -80,24 +72,27 @@ fn scene_errors_name_line_and_field() {
         e.contains("s.toml") && e.contains("line 3") && e.contains("bogus"),
         "{e}"
     );
-    let e = SceneConfig::parse("s.toml", &SCENE.replace("photons = 60000", "photons = 0"))
-        .unwrap_err()
-        .to_string();
+    let e = SceneConfig::parse(
+        "s.toml",
+        &scene_text().replace("photons = 60000", "photons = 0"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("pm.photons"), "{e}");
-    let e = SceneConfig::parse("s.toml", &SCENE.replace("width = 32", "width = -3"))
+    let e = SceneConfig::parse("s.toml", &scene_text().replace("width = 32", "width = -3"))
         .unwrap_err()
         .to_string();
     assert!(e.contains("line"), "{e}");
     let e = SceneConfig::parse(
         "s.toml",
-        &SCENE.replace("[0.0, 0.0, 10.0]", "[0.0, 0.0, nan]"),
+        &scene_text().replace("[0.0, 0.0, 10.0]", "[0.0, 0.0, nan]"),
     )
     .unwrap_err()
     .to_string();
     assert!(e.contains("finite"), "{e}");
     let e = SceneConfig::parse(
         "s.toml",
-        &SCENE.replace("site = \"forearm\"", "site = \"elbow\""),
+        &scene_text().replace("site = \"forearm\"", "site = \"elbow\""),
     )
     .unwrap_err()
     .to_string();

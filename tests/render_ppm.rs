@@ -1,27 +1,17 @@
 //! Progressive photon mapping end to end on a small scene: deterministic for a seed whatever the
 //! thread count, finite, radii shrinking by the volumetric rule, and the same mean brightness as
 //! photon mapping with a comparable gather (catches normalisation mistakes: N_emitted, R³, Δx).
+mod common;
+
 use derma::integrator::{pm, ppm};
 use derma::scene::{Scene, SceneConfig};
 use std::path::Path;
 
-const SCENE: &str = r#"
-[model]
-site = "forearm"
-size_mm = 2.0
-depth_mm = 1.0
-mesh_resolution_mm = 0.04
-voxel_mm = 0.02
-[light]
-type = "point"
-position_mm = [0.0, 0.0, 10.0]
-[camera]
-position_mm = [0.0, -2.0, 6.0]
-look_at_mm = [0.0, 0.0, 0.0]
-vfov_deg = 25.0
-width = 24
-height = 18
-[pm]
+fn scene_text() -> String {
+    common::small_scene(
+        24,
+        18,
+        r#"[pm]
 photons = 200000
 nearest = 100
 step_mm = 0.02
@@ -32,10 +22,12 @@ photons_per_pass = 25000
 initial_nearest = 100
 step_mm = 0.02
 store_probability = 0.5
-"#;
+"#,
+    )
+}
 
 fn scene() -> (Scene, SceneConfig) {
-    let cfg = SceneConfig::parse("test", SCENE).unwrap();
+    let cfg = SceneConfig::parse("test", &scene_text()).unwrap();
     (Scene::build(cfg.clone(), Path::new(".")).unwrap(), cfg)
 }
 
@@ -81,13 +73,16 @@ fn ppm_settings_are_validated() {
         ("passes = 8", "passes = 0"),
         ("photons_per_pass = 25000", "photons_per_pass = 0"),
     ] {
-        let e = SceneConfig::parse("s.toml", &SCENE.replace(from, to))
+        let e = SceneConfig::parse("s.toml", &scene_text().replace(from, to))
             .unwrap_err()
             .to_string();
         assert!(e.contains("ppm."), "{e}");
     }
-    let e = SceneConfig::parse("s.toml", &SCENE.replace("[ppm]", "[ppm]\nalpha = 1.5"))
-        .unwrap_err()
-        .to_string();
+    let e = SceneConfig::parse(
+        "s.toml",
+        &scene_text().replace("[ppm]", "[ppm]\nalpha = 1.5"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("ppm.alpha"), "{e}");
 }

@@ -40,14 +40,7 @@ fn check(mode: GeometryMode, photons: u64) {
     assert!(cases.len() >= 27);
     let mut worst: f64 = 0.0;
     for (i, c) in cases.iter().enumerate() {
-        let setup = SlabSetup {
-            layers: SlabSetup::from_layers(std::slice::from_ref(&c.layer)).unwrap(),
-            n_above: 1.0,
-            n_below: 1.0,
-            geometry: mode,
-            voxel_mm: 0.01,
-            radial: (0, 0.0),
-        };
+        let setup = SlabSetup::single(c.layer.clone(), mode, 0.01).unwrap();
         let (skin, notes) = setup.skin().unwrap();
         assert!(notes.is_empty(), "{notes:?}");
         let t = slab::run(&skin, &setup, photons, 1000 + i as u64, 0);
@@ -89,21 +82,18 @@ fn voxel_mode_matches_adding_doubling() {
 #[test]
 fn non_absorbing_slab_absorbs_nothing() {
     for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
-        let setup = SlabSetup {
-            layers: SlabSetup::from_layers(&[SlabLayer {
+        let setup = SlabSetup::single(
+            SlabLayer {
                 mua: 0.0,
                 mus: 20.0,
                 g: 0.9,
                 n: 1.4,
                 thickness: 0.5,
-            }])
-            .unwrap(),
-            n_above: 1.0,
-            n_below: 1.0,
-            geometry: mode,
-            voxel_mm: 0.01,
-            radial: (0, 0.0),
-        };
+            },
+            mode,
+            0.01,
+        )
+        .unwrap();
         let (skin, _) = setup.skin().unwrap();
         let t = slab::run(&skin, &setup, 50_000, 7, 0);
         assert_eq!(t.absorbed.iter().sum::<u64>(), 0);

@@ -43,20 +43,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     let mut rows: Vec<(String, f64, f64)> = Vec::new();
     for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
-        let setup = SlabSetup {
-            layers: SlabSetup::from_layers(&[SlabLayer {
-                mua: 1.0,
-                mus: 9.0,
-                g: 0.75,
-                n: 1.0,
-                thickness: 0.2,
-            }])?,
-            n_above: 1.0,
-            n_below: 1.0,
-            geometry: mode,
-            voxel_mm: 0.01,
-            radial: (0, 0.0),
-        };
+        let setup = SlabSetup::single(SlabLayer::CLASSIC, mode, 0.01)?;
         let (skin, _) = setup.skin()?;
         let mut rates = Vec::new();
         let mut irates = Vec::new();

@@ -125,16 +125,17 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         (None, None) => anyhow::bail!("--spectrum needs --site or --scene"),
     };
     let site = cfg.site;
+    let layers = site_stack(&cfg, a.depth_mm)?;
+    // Light leaving the cut stack's bottom just escapes: index-matched below.
+    let n_below = layers.last().map_or(1.0, |l| l.2.n);
     let setup = SlabSetup {
-        layers: site_stack(&cfg, a.depth_mm)?,
+        layers,
         n_above,
-        n_below: a.n_below.max(1.0),
+        n_below,
         geometry: a.geometry,
         voxel_mm: a.voxel_um * 1e-3,
         radial: (0, 0.0),
     };
-    let mut setup = setup;
-    setup.n_below = setup.layers.last().map_or(1.0, |l| l.2.n);
     let (skin, notes) = setup.skin()?;
     let t = Instant::now();
     let mut rows = Vec::new();

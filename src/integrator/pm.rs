@@ -168,13 +168,10 @@ pub fn white_reference(light: &Light, extent: [f64; 4]) -> f64 {
     cie::spectrum_to_xyz(&l_white)[1].max(1e-300)
 }
 
-/// What one stored photon adds to σs·∫p L dω at a sample point in medium `medium` whose eye ray
-/// leaves along `wo`, per unit of gather volume: p(ω_p·wo)·ΔΦ_p, rescaled from the photon's layer
-/// to the sample point's. Each photon estimates σs(x_p)·L at its own place; dividing by its
-/// layer's σs and multiplying by the sample point's keeps the estimate right across the layers'
-/// jumps in σs (the corneum scatters 2–6× more than what lies under it), and since L/n² is what
-/// stays continuous across an index step in a diffuse field, photons from a layer of another
-/// index are rescaled by (n_here/n_photon)².
+/// What one stored photon of the sample point's own layer adds to σs·∫p L dω there, per unit of
+/// gather volume: p(ω_p·wo)·ΔΦ_p with the phase function of the sample point's medium. Gathers
+/// take photons of the same layer only (the basal band shares its layer's μs and n), so no
+/// rescaling between media is needed.
 #[inline]
 pub fn in_scatter(
     skin: &Skin,
@@ -182,21 +179,9 @@ pub fn in_scatter(
     wo: glam::DVec3,
     ph: &crate::photon::StoredPhoton,
 ) -> f64 {
-    let table = &skin.medium.table;
-    let b = ph.bin as usize;
-    let mp = ph.layer as usize + 1;
-    let mus_p = table.scattering[mp][b] as f64;
-    if mus_p <= 0.0 {
-        return 0.0;
-    }
-    let m = medium as usize;
+    let g = skin.medium.table.g[medium as usize][ph.bin as usize] as f64;
     let cos = ph.dir[0] as f64 * wo.x + ph.dir[1] as f64 * wo.y + ph.dir[2] as f64 * wo.z;
-    let eta = table.n[m] as f64 / table.n[mp] as f64;
-    hg_eval(table.g[m][b] as f64, cos)
-        * ph.power as f64
-        * (table.scattering[m][b] as f64 / mus_p)
-        * eta
-        * eta
+    hg_eval(g, cos) * ph.power as f64
 }
 
 /// Volume of the part of a gather sphere of radius `r` inside a locally flat layer whose top and

@@ -29,8 +29,6 @@ pub struct MediaTable {
     pub albedo: Vec<[f32; N_BINS]>,
     /// Henyey–Greenstein g.
     pub g: Vec<[f32; N_BINS]>,
-    /// Scattering coefficient μs [1/mm].
-    pub scattering: Vec<[f32; N_BINS]>,
 }
 
 impl MediaTable {
@@ -42,7 +40,6 @@ impl MediaTable {
             sigma_t: Vec::new(),
             albedo: Vec::new(),
             g: Vec::new(),
-            scattering: Vec::new(),
         };
         for md in &m.media {
             let o = &md.optics;
@@ -59,7 +56,6 @@ impl MediaTable {
                 }
             }));
             t.g.push(std::array::from_fn(|b| o.g[b] as f32));
-            t.scattering.push(std::array::from_fn(|b| o.mu_s[b] as f32));
         }
         t
     }

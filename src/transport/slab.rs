@@ -27,6 +27,17 @@ pub struct SlabLayer {
     pub thickness: f64,
 }
 
+impl SlabLayer {
+    /// The classic MCML validation case (Wang et al. 1995): μa 1, μs 9 /mm, g 0.75, n 1, 0.2 mm.
+    pub const CLASSIC: SlabLayer = SlabLayer {
+        mua: 1.0,
+        mus: 9.0,
+        g: 0.75,
+        n: 1.0,
+        thickness: 0.2,
+    };
+}
+
 /// A slab experiment.
 #[derive(Clone, Debug)]
 pub struct SlabSetup {
@@ -115,6 +126,19 @@ impl Tally {
 }
 
 impl SlabSetup {
+    /// One homogeneous layer in air (n = 1 above and below), no radial bins: the usual
+    /// validation and benchmark case.
+    pub fn single(layer: SlabLayer, geometry: GeometryMode, voxel_mm: f64) -> Result<SlabSetup> {
+        Ok(SlabSetup {
+            layers: Self::from_layers(&[layer])?,
+            n_above: 1.0,
+            n_below: 1.0,
+            geometry,
+            voxel_mm,
+            radial: (0, 0.0),
+        })
+    }
+
     /// A slab of homogeneous layers with the same optics at every wavelength.
     pub fn from_layers(layers: &[SlabLayer]) -> Result<Vec<(String, f64, LayerOptics)>> {
         layers
