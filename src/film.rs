@@ -1,8 +1,9 @@
-//! The film: per-pixel CIE XYZ sums accumulated in f64.
+//! The film: per-pixel CIE XYZ sums accumulated in f64, and optionally the 81-bin spectrum.
 //!
-//! Integrators add XYZ contributions; [`Film::add`] refuses non-finite values so no NaN or Inf
-//! ever reaches an image, and counts what it refused.
-use crate::spectrum::cie;
+//! Integrators add XYZ (or spectral) contributions; [`Film::add`] and [`Film::add_spectral`]
+//! refuse non-finite values so no NaN or Inf ever reaches an image, and count what they refused.
+//! The spectrum is kept only when a spectral output was asked for (81 f64 per pixel).
+use crate::spectrum::{cie, N_BINS};
 
 /// Accumulated XYZ per pixel, row-major from the top-left.
 #[derive(Clone, Debug, PartialEq)]
@@ -15,6 +16,8 @@ pub struct Film {
     pub xyz: Vec<[f64; 3]>,
     /// Number of contributions rejected because they were not finite.
     pub rejected: u64,
+    /// Per-pixel spectral radiance per bin (X = Σ_b S_b·x̄_b·Δλ), if kept.
+    pub spectral: Option<Vec<[f64; N_BINS]>>,
 }
 
 impl Film {
@@ -25,6 +28,37 @@ impl Film {
             height,
             xyz: vec![[0.0; 3]; width as usize * height as usize],
             rejected: 0,
+            spectral: None,
+        }
+    }
+
+    /// A black film that also keeps each pixel's spectrum.
+    pub fn new_spectral(width: u32, height: u32) -> Film {
+        let mut f = Film::new(width, height);
+        f.spectral = Some(vec![[0.0; N_BINS]; f.xyz.len()]);
+        f
+    }
+
+    /// Adds a spectral contribution to pixel `i`: to its XYZ always, to its spectrum if kept.
+    /// Non-finite contributions are dropped whole and counted.
+    #[inline]
+    pub fn add_spectral(&mut self, i: usize, s: &[f64; N_BINS]) {
+        if !s.iter().all(|v| v.is_finite()) {
+            self.rejected += 1;
+            return;
+        }
+        let mut xyz = [0.0; 3];
+        for (b, v) in s.iter().enumerate() {
+            let w = cie::cmf_weight(b);
+            for c in 0..3 {
+                xyz[c] += v * w[c];
+            }
+        }
+        self.add(i, xyz);
+        if let Some(sp) = &mut self.spectral {
+            for (a, v) in sp[i].iter_mut().zip(s) {
+                *a += v;
+            }
         }
     }
 
@@ -56,11 +90,23 @@ impl Film {
             }
         }
         self.rejected += o.rejected;
+        if let (Some(a), Some(b)) = (&mut self.spectral, &o.spectral) {
+            for (pa, pb) in a.iter_mut().zip(b) {
+                for (x, y) in pa.iter_mut().zip(pb) {
+                    *x += y;
+                }
+            }
+        }
     }
 
     /// Multiplies every pixel by `k`.
     pub fn scale(&mut self, k: f64) {
         for p in &mut self.xyz {
+            for v in p.iter_mut() {
+                *v *= k;
+            }
+        }
+        for p in self.spectral.iter_mut().flatten() {
             for v in p.iter_mut() {
                 *v *= k;
             }
@@ -98,5 +144,22 @@ mod tests {
         f.merge(&g);
         assert_eq!(f.xyz[1], [2.0, 4.0, 6.0]);
         assert_eq!(f.mean_y(), 1.0);
+    }
+
+    #[test]
+    fn spectral_contributions_fold_into_xyz() {
+        let mut f = Film::new_spectral(1, 2);
+        let mut s = [0.0; N_BINS];
+        s[35] = 2.0;
+        f.add_spectral(1, &s);
+        let w = cie::cmf_weight(35);
+        assert_eq!(f.xyz[1], [2.0 * w[0], 2.0 * w[1], 2.0 * w[2]]);
+        assert_eq!(f.spectral.as_ref().unwrap()[1][35], 2.0);
+        s[3] = f64::NAN;
+        f.add_spectral(0, &s);
+        assert_eq!(f.rejected, 1);
+        assert_eq!(f.xyz[0], [0.0; 3]);
+        f.scale(0.5);
+        assert_eq!(f.spectral.as_ref().unwrap()[1][35], 1.0);
     }
 }

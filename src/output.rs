@@ -95,6 +95,69 @@ pub fn write_exr(path: &Path, film: &Film, with_xyz: bool) -> Result<()> {
     write_atomic(path, buf.get_ref())
 }
 
+/// The channel name of bin `b` in the OpenEXR spectral layout (Fichet, Pacanowski & Wilkie
+/// 2021, "An OpenEXR layout for spectral images", JCGT 10(3)): emissive Stokes component 0, the
+/// wavelength with a decimal comma, e.g. `S0.380,000000nm`.
+pub fn spectral_channel_name(b: usize) -> String {
+    let nm = crate::spectrum::lambda_nm(b);
+    format!("S0.{}nm", format!("{nm:.6}").replace('.', ","))
+}
+
+/// Writes the film's per-pixel spectra as a spectral EXR (one f32 channel per 5 nm bin, named
+/// after the OpenEXR spectral layout, with `spectralLayoutVersion` and `emissiveUnits`), plus
+/// R, G, B for viewers that do not read spectra. The values are spectral radiance relative to
+/// the white reference (Y = Σ S·ȳ·5 nm, 1 for a white diffuser under the scene's light).
+pub fn write_spectral_exr(path: &Path, film: &Film) -> Result<()> {
+    use exr::prelude::*;
+    let spec = film.spectral.as_ref().ok_or_else(|| {
+        DermaError::image(
+            path,
+            "the film kept no spectra (internal: render without spectral)",
+        )
+    })?;
+    let rgb = film.linear_srgb();
+    let mut channels: Vec<AnyChannel<FlatSamples>> = (0..3)
+        .map(|c| {
+            AnyChannel::new(
+                ["R", "G", "B"][c],
+                FlatSamples::F32(rgb.iter().map(|p| p[c] as f32).collect()),
+            )
+        })
+        .collect();
+    for b in 0..crate::spectrum::N_BINS {
+        channels.push(AnyChannel::new(
+            spectral_channel_name(b).as_str(),
+            FlatSamples::F32(spec.iter().map(|p| p[b] as f32).collect()),
+        ));
+    }
+    // One custom attribute per attribute map: `exr` keeps them in hash maps, whose order would
+    // otherwise change the file's bytes from run to run.
+    let text = |v: &str| AttributeValue::Text(Text::new_or_panic(v));
+    let mut attrs = LayerAttributes::named("derma");
+    attrs
+        .other
+        .insert(Text::new_or_panic("emissiveUnits"), text("W.m^-2.sr^-1"));
+    let mut image_attrs = ImageAttributes::new(IntegerBounds::new(
+        (0, 0),
+        (film.width as usize, film.height as usize),
+    ));
+    image_attrs
+        .other
+        .insert(Text::new_or_panic("spectralLayoutVersion"), text("1.0"));
+    let layer = Layer::new(
+        (film.width as usize, film.height as usize),
+        attrs,
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(channels.into()),
+    );
+    let mut buf = Cursor::new(Vec::new());
+    Image::new(image_attrs, layer)
+        .write()
+        .to_buffered(&mut buf)
+        .map_err(|e| DermaError::image(path, e.to_string()))?;
+    write_atomic(path, buf.get_ref())
+}
+
 /// A float image read back from an EXR: named channels of `width × height` samples.
 #[derive(Clone, Debug)]
 pub struct ExrImage {

@@ -21,6 +21,13 @@ pub struct Args {
     /// Write a PPM job's checkpoint every K passes, so a killed batch resumes it.
     #[arg(long, default_value_t = 4)]
     pub checkpoint_every: u32,
+    /// Run only job K (1-based, as `--dry-run` numbers them) and leave the summary alone — one
+    /// scheduler array task per job (scripts/slurm/submit-batch).
+    #[arg(long, value_name = "K")]
+    pub job: Option<usize>,
+    /// Run nothing: write the summary of what the jobs' outputs say (after array tasks).
+    #[arg(long, conflicts_with = "job")]
+    pub summary_only: bool,
 }
 
 struct Outputs {
@@ -119,6 +126,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         println!("{} jobs; outputs in {}", m.jobs.len(), m.out_dir.display());
         return Ok(());
     }
+    if let Some(k) = a.job {
+        if k == 0 || k > m.jobs.len() {
+            anyhow::bail!(
+                "--job {k}: the manifest has jobs 1..{} (see --dry-run)",
+                m.jobs.len()
+            );
+        }
+    }
     std::fs::create_dir_all(&m.out_dir)
         .map_err(|e| anyhow::anyhow!("{}: {e}", m.out_dir.display()))?;
     let summary = m.out_dir.join("summary.csv");
@@ -147,7 +162,16 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let mut rows: Vec<Row> = Vec::new();
     let mut failed = 0;
     let mut interrupted = false;
-    for job in &m.jobs {
+    let write_summary = |rows: &[Row]| -> anyhow::Result<()> {
+        if a.job.is_none() {
+            write_summary(&summary, rows)?;
+        }
+        Ok(())
+    };
+    for (idx, job) in m.jobs.iter().enumerate() {
+        if a.job.is_some_and(|k| k != idx + 1) {
+            continue;
+        }
         let o = outputs(&m.out_dir, job);
         let mut row = Row {
             job: job.name.clone(),
@@ -174,7 +198,27 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             row.stats = Some(v);
             rows.push(row);
             bar.inc(1);
-            write_summary(&summary, &rows)?;
+            write_summary(&rows)?;
+            continue;
+        }
+        let last_error = || {
+            std::fs::read_to_string(&o.log)
+                .unwrap_or_default()
+                .lines()
+                .rev()
+                .find(|l| l.starts_with("error:"))
+                .unwrap_or("no error line (see the log)")
+                .to_string()
+        };
+        if a.summary_only {
+            row.status = "not finished".into();
+            if o.log.exists() {
+                row.error = last_error();
+            }
+            failed += 1;
+            rows.push(row);
+            bar.inc(1);
+            write_summary(&rows)?;
             continue;
         }
         let mut cmd = Command::new(&exe);
@@ -212,15 +256,6 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 s
             });
         row.seconds = t.elapsed().as_secs_f64();
-        let last_error = || {
-            std::fs::read_to_string(&o.log)
-                .unwrap_or_default()
-                .lines()
-                .rev()
-                .find(|l| l.starts_with("error:"))
-                .unwrap_or("no error line (see the log)")
-                .to_string()
-        };
         match status.map(|s| s.code()) {
             Ok(Some(0)) => {
                 row.status = if resumed { "ok (resumed)" } else { "ok" }.into();
@@ -246,7 +281,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         }
         rows.push(row);
         bar.inc(1);
-        write_summary(&summary, &rows)?;
+        write_summary(&rows)?;
     }
     bar.finish_and_clear();
     let ok = rows
@@ -254,10 +289,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .filter(|r| r.status.starts_with("ok") || r.status == "done")
         .count();
     eprintln!(
-        "derma: batch {}: {ok} of {} jobs finished, {failed} failed; summary {}",
+        "derma: batch {}: {ok} of {} jobs finished, {failed} failed or not finished{}",
         a.manifest.display(),
-        m.jobs.len(),
-        summary.display()
+        rows.len(),
+        if a.job.is_some() {
+            String::new()
+        } else {
+            format!("; summary {}", summary.display())
+        }
     );
     if interrupted {
         return Err(crate::cli::Exit {
@@ -268,9 +307,13 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     if failed > 0 {
         anyhow::bail!(
-            "{failed} of {} jobs failed (see {})",
-            m.jobs.len(),
-            summary.display()
+            "{failed} of {} jobs failed or did not finish (see {})",
+            rows.len(),
+            if a.job.is_some() {
+                m.out_dir.display().to_string()
+            } else {
+                summary.display().to_string()
+            }
         );
     }
     Ok(())

@@ -4,6 +4,7 @@ mod batch;
 mod bench;
 mod compare;
 mod experiment;
+mod merge;
 mod model;
 mod optics;
 mod preview;
@@ -43,6 +44,8 @@ enum Command {
     Compare(compare::Args),
     /// Run a batch manifest of jobs and sweeps (resumable; summary CSV).
     Batch(batch::Args),
+    /// Merge partial renders (pass ranges) into one image, exactly.
+    Merge(merge::Args),
 }
 
 /// Exit status of a PPM render stopped by Ctrl-C or SIGTERM after writing its image and
@@ -88,6 +91,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Experiment(a) => experiment::run(&a),
         Command::Compare(a) => compare::run(&a),
         Command::Batch(a) => batch::run(&a),
+        Command::Merge(a) => merge::run(&a),
     }
 }
 

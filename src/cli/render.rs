@@ -1,5 +1,6 @@
 //! `derma render SCENE.toml`: renders a scene and writes PNG, EXR and statistics.
 use crate::integrator::pm;
+use crate::integrator::ppm::RadiusSchedule;
 use crate::output;
 use crate::scene::{Method, Scene, SceneConfig};
 use crate::transport::GeometryMode;
@@ -20,9 +21,10 @@ pub struct Args {
     /// Stored photons (overrides `pm.photons`).
     #[arg(long)]
     pub photons: Option<u64>,
-    /// PPM photon passes (overrides `ppm.passes`).
-    #[arg(long)]
-    pub passes: Option<u32>,
+    /// PPM photon passes: `N` (overrides `ppm.passes`) or a range `A..B` (passes A to B,
+    /// 1-based, inclusive; needs `ppm.radius_schedule = "pass"`), e.g. for `--partial`.
+    #[arg(long, value_parser = parse_passes)]
+    pub passes: Option<Passes>,
     /// PPM stored photons per pass (overrides `ppm.photons_per_pass`).
     #[arg(long)]
     pub photons_per_pass: Option<u64>,
@@ -38,9 +40,17 @@ pub struct Args {
     /// Also write a linear EXR (RGB + XYZ).
     #[arg(long)]
     pub exr: Option<PathBuf>,
-    /// Write statistics as JSON.
+    /// Also write a spectral EXR (one channel per 5 nm bin, OpenEXR spectral layout).
+    #[arg(long)]
+    pub spectral: Option<PathBuf>,
+    /// The JSON sidecar: every setting needed to reproduce the image, and what the render
+    /// measured [default: OUT.json].
     #[arg(long)]
     pub stats: Option<PathBuf>,
+    /// PPM pass schedule: write the exact sums of the passes rendered (a partial EXR for
+    /// `derma merge`) instead of an image.
+    #[arg(long)]
+    pub partial: Option<PathBuf>,
     /// PPM: write the image every K passes (0 = only at the end).
     #[arg(long, default_value_t = 0)]
     pub write_every: u32,
@@ -69,8 +79,37 @@ pub struct Args {
     pub stop_after: Option<u32>,
 }
 
+/// `--passes`: a count or a 1-based inclusive range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Passes {
+    /// Passes 1..=N.
+    Count(u32),
+    /// Passes A..=B (1-based).
+    Range(u32, u32),
+}
+
+fn parse_passes(s: &str) -> Result<Passes, String> {
+    let num = |t: &str| {
+        t.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("'{t}' is not a pass number"))
+    };
+    match s.split_once("..") {
+        None => Ok(Passes::Count(num(s)?)),
+        Some((a, b)) => {
+            let (a, b) = (num(a)?, num(b.trim_start_matches('='))?);
+            if a == 0 || b < a {
+                return Err(format!(
+                    "pass range {s}: passes are numbered from 1 and the range must not be empty"
+                ));
+            }
+            Ok(Passes::Range(a, b))
+        }
+    }
+}
+
 /// A hash of everything that determines a PPM render except the pass count.
-fn scene_hash(cfg: &SceneConfig) -> u64 {
+pub fn scene_hash(cfg: &SceneConfig) -> u64 {
     let mut c = cfg.clone();
     c.ppm.passes = 0;
     crate::integrator::checkpoint::fnv1a(&serde_json::to_vec(&c).unwrap_or_default())
@@ -86,13 +125,18 @@ pub fn peak_rss() -> Option<u64> {
 
 /// The PPM loop: passes with a progress bar, periodic images, and on a signal (or
 /// `--stop-after`) a checkpoint after the current pass. Returns (image, stats, interrupted by a
-/// signal).
+/// signal, the pass sums under the pass schedule).
 fn run_ppm(
     a: &Args,
     cfg: &SceneConfig,
     scene: &Scene,
-) -> anyhow::Result<(crate::film::Film, crate::integrator::ppm::PpmStats, bool)> {
-    use crate::integrator::{checkpoint, ppm::Progressive};
+) -> anyhow::Result<(
+    crate::film::Film,
+    crate::integrator::ppm::PpmStats,
+    bool,
+    Option<crate::integrator::partial::Partial>,
+)> {
+    use crate::integrator::{checkpoint, partial, ppm::Progressive};
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
     let stop = Arc::new(AtomicBool::new(false));
@@ -102,27 +146,63 @@ fn run_ppm(
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
     let hash = scene_hash(cfg);
-    let mut p = Progressive::new(
+    let first = match a.passes {
+        Some(Passes::Range(from, _)) => from - 1,
+        _ => 0,
+    };
+    let end = cfg.ppm.passes;
+    let mut p = Progressive::with_options(
         &scene.skin,
         &scene.light,
         &scene.camera,
         &cfg.ppm,
         cfg.render.seed,
+        crate::integrator::ppm::Options {
+            first_pass: first,
+            spectral: a.spectral.is_some(),
+        },
     );
+    let settings_json = serde_json::to_string(cfg)?;
     if let Some(r) = &a.resume {
-        let st = checkpoint::load(r, hash, &mut p.points)?;
-        p.restore(st.passes_done, st.emitted);
+        if p.sums.is_some() {
+            let part = partial::read(r)?;
+            if part.scene_hash != hash {
+                anyhow::bail!(
+                    "{}: not a usable checkpoint: it belongs to another scene or other settings",
+                    r.display()
+                );
+            }
+            if part.sums.ranges.len() != 1 || part.sums.ranges[0][0] != first {
+                anyhow::bail!(
+                    "{}: not a usable checkpoint: it holds passes {}, this render starts at pass {}",
+                    r.display(),
+                    part.sums.ranges_label(),
+                    first + 1
+                );
+            }
+            p.restore_sums(part.sums);
+        } else {
+            let st = checkpoint::load(r, hash, &mut p.points)?;
+            p.restore(st.passes_done, st.emitted);
+        }
         eprintln!(
             "derma: resumed from {} after {} passes",
             r.display(),
-            st.passes_done
+            first + p.passes_done
         );
     }
     let ckpt = a
         .checkpoint
         .clone()
         .unwrap_or_else(|| a.out.with_extension("ckpt"));
-    let bar = indicatif::ProgressBar::new(cfg.ppm.passes as u64);
+    let save_ckpt = |p: &Progressive| -> anyhow::Result<()> {
+        match p.partial(hash, settings_json.clone()) {
+            Some(part) => partial::write(&ckpt, &part)?,
+            None => checkpoint::save(&ckpt, hash, p.passes_done, p.stats.emitted, &p.points)?,
+        }
+        Ok(())
+    };
+    let bar = indicatif::ProgressBar::new((end - first) as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} pass {pos}/{len} {msg} ETA {eta}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -161,7 +241,7 @@ fn run_ppm(
     let t = Instant::now();
     let start_emitted = p.stats.emitted;
     let mut interrupted = false;
-    while p.passes_done < cfg.ppm.passes {
+    while first + p.passes_done < end {
         let row = p.run_pass();
         let img = p.image();
         let rmse = reference.as_ref().map(|r| {
@@ -186,30 +266,28 @@ fn run_ppm(
         );
         curve.push((row.pass as f64, img.mean_y(), rmse.unwrap_or(f64::NAN)));
         output::write_atomic(&log_path, csv.as_bytes())?;
-        bar.set_position(row.pass as u64);
+        bar.set_position(p.passes_done as u64);
         bar.set_message(format!(
             "{:.2e} photons/s, R {:.4} mm",
             (row.emitted - start_emitted) as f64 / t.elapsed().as_secs_f64().max(1e-9),
             row.mean_radius_mm
         ));
-        if a.write_every > 0 && row.pass % a.write_every == 0 && row.pass < cfg.ppm.passes {
+        let unfinished = row.pass < end;
+        if a.write_every > 0 && row.pass % a.write_every == 0 && unfinished && a.partial.is_none() {
             output::write_png(&a.out, &p.image(), cfg.render.exposure)?;
         }
-        if a.checkpoint_every > 0
-            && row.pass % a.checkpoint_every == 0
-            && p.passes_done < cfg.ppm.passes
-        {
-            checkpoint::save(&ckpt, hash, p.passes_done, p.stats.emitted, &p.points)?;
+        if a.checkpoint_every > 0 && row.pass % a.checkpoint_every == 0 && unfinished {
+            save_ckpt(&p)?;
         }
         let asked = a.stop_after.is_some_and(|n| row.pass >= n);
         let signalled = stop.load(Ordering::SeqCst);
-        if (signalled || asked) && p.passes_done < cfg.ppm.passes {
-            checkpoint::save(&ckpt, hash, p.passes_done, p.stats.emitted, &p.points)?;
+        if (signalled || asked) && unfinished {
+            save_ckpt(&p)?;
             bar.suspend(|| {
                 eprintln!(
                     "derma: {} after {} passes; checkpoint written to {}",
                     if signalled { "interrupted" } else { "stopped" },
-                    p.passes_done,
+                    first + p.passes_done,
                     ckpt.display()
                 )
             });
@@ -218,7 +296,7 @@ fn run_ppm(
         }
     }
     bar.finish_and_clear();
-    if !interrupted && p.passes_done >= cfg.ppm.passes && a.checkpoint_every > 0 {
+    if !interrupted && first + p.passes_done >= end && a.checkpoint_every > 0 {
         // The periodic checkpoint of a finished render is stale.
         let _ = std::fs::remove_file(&ckpt);
     }
@@ -251,9 +329,10 @@ fn run_ppm(
         plot_png(pp, 800, 360, &panels)?;
     }
     let film = p.image();
+    let part = p.partial(hash, settings_json.clone());
     let mut stats = p.stats;
     stats.rejected = film.rejected;
-    Ok((film, stats, interrupted))
+    Ok((film, stats, interrupted, part))
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -267,8 +346,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if let Some(p) = a.photons {
         cfg.pm.photons = p;
     }
-    if let Some(p) = a.passes {
-        cfg.ppm.passes = p;
+    match a.passes {
+        Some(Passes::Count(n)) => cfg.ppm.passes = n,
+        Some(Passes::Range(_, b)) => cfg.ppm.passes = b,
+        None => {}
     }
     if let Some(p) = a.photons_per_pass {
         cfg.ppm.photons_per_pass = p;
@@ -277,6 +358,15 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         cfg.render.seed = s;
     }
     cfg.validate()?;
+    let pass_schedule = cfg.ppm.radius_schedule == RadiusSchedule::Pass;
+    let ranged = matches!(a.passes, Some(Passes::Range(..)));
+    if (ranged || a.partial.is_some()) && (cfg.render.method != Method::Ppm || !pass_schedule) {
+        anyhow::bail!(
+            "--passes A..B and --partial need render.method = \"ppm\" with \
+             ppm.radius_schedule = \"pass\" (under the per-point schedule a pass depends on all \
+             earlier ones, so passes cannot be rendered apart)"
+        );
+    }
     let t0 = Instant::now();
     let scene = Scene::build(cfg.clone(), &Scene::base_of(&a.scene))?;
     let build_s = t0.elapsed().as_secs_f64();
@@ -303,19 +393,22 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         rayon::current_num_threads()
     );
     let mut signalled = false;
+    let mut part = None;
     let (film, stats, ppm_stats) = match cfg.render.method {
         Method::Pm => {
-            let (f, s) = pm::render(
+            let (f, s) = pm::render_with(
                 &scene.skin,
                 &scene.light,
                 &scene.camera,
                 &cfg.pm,
                 cfg.render.seed,
+                a.spectral.is_some(),
             );
             (f, s, None)
         }
         Method::Ppm => {
-            let (f, s, interrupted) = run_ppm(a, &cfg, &scene)?;
+            let (f, s, interrupted, sums) = run_ppm(a, &cfg, &scene)?;
+            part = sums;
             let pm_like = pm::PmStats {
                 emitted: s.emitted,
                 stored: s.stored,
@@ -329,9 +422,32 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             (f, pm_like, Some(s))
         }
     };
-    output::write_png(&a.out, &film, cfg.render.exposure)?;
+    let first = match a.passes {
+        Some(Passes::Range(from, _)) => from - 1,
+        _ => 0,
+    };
+    let complete = part
+        .as_ref()
+        .map_or(true, |p| first + p.sums.passes >= cfg.ppm.passes);
+    let mut wrote = Vec::new();
+    match (&a.partial, &part) {
+        (Some(path), Some(p)) if complete => {
+            crate::integrator::partial::write(path, p)?;
+            wrote.push(path.display().to_string());
+        }
+        (Some(_), _) => {}
+        (None, _) => {
+            output::write_png(&a.out, &film, cfg.render.exposure)?;
+            wrote.push(a.out.display().to_string());
+        }
+    }
     if let Some(e) = &a.exr {
         output::write_exr(e, &film, true)?;
+        wrote.push(e.display().to_string());
+    }
+    if let Some(e) = &a.spectral {
+        output::write_spectral_exr(e, &film)?;
+        wrote.push(e.display().to_string());
     }
     let total = t0.elapsed().as_secs_f64();
     let mean_rgb = {
@@ -341,8 +457,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     };
     let j = serde_json::json!({
         "version": env!("CARGO_PKG_VERSION"),
+        "command_line": std::env::args().collect::<Vec<_>>(),
         "scene": a.scene.display().to_string(),
+        "overrides": a.set,
         "settings": cfg,
+        "passes": part.as_ref().map(|p| p.sums.ranges_label()),
         "seed": cfg.render.seed,
         "threads": rayon::current_num_threads(),
         "photons_emitted": stats.emitted,
@@ -358,11 +477,18 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "rejected_contributions": stats.rejected,
         "ppm": ppm_stats,
         "interrupted": signalled,
-        "outputs": {"png": a.out.display().to_string(), "exr": a.exr.as_ref().map(|p| p.display().to_string())},
+        "outputs": {
+            "png": a.partial.is_none().then(|| a.out.display().to_string()),
+            "exr": a.exr.as_ref().map(|p| p.display().to_string()),
+            "spectral_exr": a.spectral.as_ref().map(|p| p.display().to_string()),
+            "partial": a.partial.as_ref().map(|p| p.display().to_string()),
+        },
     });
-    if let Some(p) = &a.stats {
-        output::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())?;
-    }
+    let sidecar = a
+        .stats
+        .clone()
+        .unwrap_or_else(|| a.partial.as_ref().unwrap_or(&a.out).with_extension("json"));
+    output::write_atomic(&sidecar, serde_json::to_string_pretty(&j)?.as_bytes())?;
     eprintln!(
         "derma: {} photons emitted, {} stored; photon pass {:.2} s, eye pass {:.2} s, total {:.2} s; mean Y {:.4}; wrote {}",
         stats.emitted,
@@ -371,7 +497,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         stats.eye_seconds,
         total,
         film.mean_y(),
-        a.out.display()
+        wrote.join(", ")
     );
     if signalled {
         return Err(crate::cli::Exit {

@@ -1,5 +1,6 @@
 //! Integrators: photon mapping (PM) and the eye paths it shares with later methods.
 pub mod checkpoint;
 pub mod eye;
+pub mod partial;
 pub mod pm;
 pub mod ppm;

@@ -287,6 +287,18 @@ pub fn render(
     s: &PmSettings,
     seed: u64,
 ) -> (Film, PmStats) {
+    render_with(skin, light, camera, s, seed, false)
+}
+
+/// [`render`], keeping each pixel's spectrum in the film when `spectral`.
+pub fn render_with(
+    skin: &Skin,
+    light: &Light,
+    camera: &Camera,
+    s: &PmSettings,
+    seed: u64,
+    spectral: bool,
+) -> (Film, PmStats) {
     let mut stats = PmStats::default();
     let bins = BinSampler::with_heroes(light, s.wavelength_sampling, s.hero_wavelengths);
     let t = Instant::now();
@@ -312,12 +324,11 @@ pub fn render(
     let t = Instant::now();
     let norm = 1.0 / white_reference(light, skin.extent);
     let inv_emitted = 1.0 / map.emitted.max(1) as f64;
-    let cmf: Vec<[f64; 3]> = (0..N_BINS).map(cie::cmf_weight).collect();
     let w = camera.width as usize;
-    let rows: Vec<(Vec<[f64; 3]>, u64)> = (0..camera.height as usize)
+    let rows: Vec<(Vec<[f64; N_BINS]>, u64)> = (0..camera.height as usize)
         .into_par_iter()
         .map(|y| {
-            let mut row = vec![[0.0f64; 3]; w];
+            let mut row = vec![[0.0f64; N_BINS]; w];
             let mut points = 0u64;
             for (x, px) in row.iter_mut().enumerate() {
                 let pixel = (y * w + x) as u64;
@@ -335,7 +346,7 @@ pub fn render(
                         roughness: s.roughness,
                         offset: rng.uniform(),
                     };
-                    let mut acc = [0.0f64; 3];
+                    let mut acc = [0.0f64; N_BINS];
                     let hit = trace_eye(skin, light, &ray, &ms, |sp| {
                         // Only photons of the sample point's own layer, over the part of the sphere
                         // inside that layer: density estimates never straddle the layers' jumps in
@@ -361,35 +372,36 @@ pub fn render(
                             let ph = &lm.photons[n.item as usize];
                             let cos = photon_cos(ph, wo);
                             for (b, power) in ph.spectral() {
-                                let c = sp.weight[b]
+                                acc[b] += sp.weight[b]
                                     * in_scatter(skin, sp.medium, cos, b, power)
                                     * scale;
-                                for ch in 0..3 {
-                                    acc[ch] += c * cmf[b][ch];
-                                }
                             }
                         }
                     });
                     if hit.hit {
-                        let sx = cie::spectrum_to_xyz(&hit.specular);
-                        for ch in 0..3 {
-                            acc[ch] += sx[ch];
+                        for (a, v) in acc.iter_mut().zip(hit.specular.0.iter()) {
+                            *a += v;
                         }
                     }
-                    for ch in 0..3 {
-                        px[ch] += acc[ch] * norm / s.spp as f64;
+                    let k = norm / s.spp as f64;
+                    for (p, a) in px.iter_mut().zip(&acc) {
+                        *p += a * k;
                     }
                 }
             }
             (row, points)
         })
         .collect();
-    let mut film = Film::new(camera.width, camera.height);
+    let mut film = if spectral {
+        Film::new_spectral(camera.width, camera.height)
+    } else {
+        Film::new(camera.width, camera.height)
+    };
     for (y, (row, points)) in rows.into_iter().enumerate() {
         stats.sample_points += points;
-        for (x, v) in row.into_iter().enumerate() {
+        for (x, v) in row.iter().enumerate() {
             let i = film.index(x as u32, y as u32);
-            film.add(i, v);
+            film.add_spectral(i, v);
         }
     }
     stats.eye_seconds = t.elapsed().as_secs_f64();

@@ -10,7 +10,16 @@
 //! V the in-skin part of the sphere. The image is τ / (V(R)·N_emitted) summed per pixel.
 //! The first radius is that of the `initial_nearest` nearest photons of the first pass.
 //! Memory is set by the points and one pass of photons, not by the number of passes.
+//!
+//! `radius_schedule = "pass"` is the probabilistic form (Knaus & Zwicker 2011, "Progressive
+//! photon mapping: a probabilistic approach", ACM TOG 30(3); their rule with the volume kernel's
+//! exponent 3): pass i (0-based) gathers with R_i = R_0·c_i, c_0 = 1,
+//! c_{i+1}³ = c_i³·(i + 1 + α)/(i + 2), R_0 the point's first radius (from pass 0's photons),
+//! and every pass is an independent estimate Φ_i/V(R_i). The image is Σ_i Φ_i/V(R_i) / Σ_i E_i.
+//! Because R_i depends only on i, any pass range can be rendered on its own and the exact sums
+//! (`partial::PassSums`, fixed point) added up: a split render equals the one-machine render.
 use super::eye::{trace_eye, MarchSettings, MAX_MEDIA};
+use super::partial::PassSums;
 use super::pm::{in_scatter, layer_volume, photon_cos, white_reference, PhotonMap};
 use crate::camera::Camera;
 use crate::film::Film;
@@ -24,6 +33,18 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::num::NonZero;
 use std::time::Instant;
+
+/// How the gather radius shrinks from pass to pass.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum RadiusSchedule {
+    /// Hachisuka et al. 2008: each point's R and N follow the photons it found.
+    #[default]
+    PerPoint,
+    /// Knaus & Zwicker 2011: R of pass i depends only on i (and the point's first radius), so
+    /// passes are independent and a render can be split across machines and merged exactly.
+    Pass,
+}
 
 /// PPM settings (`[ppm]` in a scene).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,6 +74,8 @@ pub struct PpmSettings {
     /// Eye rays per pixel (jittered when > 1), each placing its own sample points: the points
     /// are placed once, so their placement noise does not fall with passes — only with this.
     pub spp: u32,
+    /// Radius schedule: `per_point` (the original rule) or `pass` (splittable).
+    pub radius_schedule: RadiusSchedule,
 }
 
 impl Default for PpmSettings {
@@ -69,6 +92,7 @@ impl Default for PpmSettings {
             hero_wavelengths: crate::transport::MAX_HEROES,
             store_probability: 1.0,
             spp: 1,
+            radius_schedule: RadiusSchedule::PerPoint,
         }
     }
 }
@@ -176,13 +200,14 @@ pub fn eye_pass(
     camera: &Camera,
     s: &PpmSettings,
     seed: u64,
+    spectral: bool,
 ) -> (Vec<Point>, Film) {
     let w = camera.width as usize;
-    let rows: Vec<(Vec<Point>, Vec<[f64; 3]>)> = (0..camera.height as usize)
+    let rows: Vec<(Vec<Point>, Vec<[f64; N_BINS]>)> = (0..camera.height as usize)
         .into_par_iter()
         .map(|y| {
             let mut pts = Vec::new();
-            let mut spec = vec![[0.0; 3]; w];
+            let mut spec = vec![[0.0; N_BINS]; w];
             let spp = s.spp.max(1);
             let inv = 1.0 / spp as f64;
             for (x, sp_px) in spec.iter_mut().enumerate() {
@@ -220,9 +245,8 @@ pub fn eye_pass(
                         });
                     });
                     if hit.hit {
-                        let sx = cie::spectrum_to_xyz(&hit.specular);
-                        for ch in 0..3 {
-                            sp_px[ch] += sx[ch] * inv;
+                        for (a, v) in sp_px.iter_mut().zip(hit.specular.0.iter()) {
+                            *a += v * inv;
                         }
                     }
                 }
@@ -230,13 +254,17 @@ pub fn eye_pass(
             (pts, spec)
         })
         .collect();
-    let mut film = Film::new(camera.width, camera.height);
+    let mut film = if spectral {
+        Film::new_spectral(camera.width, camera.height)
+    } else {
+        Film::new(camera.width, camera.height)
+    };
     let mut points = Vec::new();
     for (y, (pts, spec)) in rows.into_iter().enumerate() {
         points.extend(pts);
-        for (x, v) in spec.into_iter().enumerate() {
+        for (x, v) in spec.iter().enumerate() {
             let i = film.index(x as u32, y as u32);
-            film.add(i, v);
+            film.add_spectral(i, v);
         }
     }
     (points, film)
@@ -245,6 +273,66 @@ pub fn eye_pass(
 /// Photon indices of pass `i` start here, so every pass draws its own streams.
 fn pass_base(i: u32) -> u64 {
     (i as u64) << 40
+}
+
+/// The pass schedule's radius factor c_i for 0-based pass `i`: c_0 = 1,
+/// c_{k+1}³ = c_k³·(k + 1 + α)/(k + 2). Computed by the same loop everywhere, so every machine
+/// of a split render uses bit-identical radii.
+pub fn radius_scale(i: u32, alpha: f64) -> f64 {
+    let mut v = 1.0f64;
+    for k in 0..i {
+        v *= (k as f64 + 1.0 + alpha) / (k as f64 + 2.0);
+    }
+    v.cbrt()
+}
+
+/// The first radius of a point: the distance to its `k`-th nearest photon of its layer.
+fn first_radius(pt: &Point, lm: &super::pm::LayerView<'_>, k: usize) -> f32 {
+    let k = NonZero::new(k.min(lm.photons.len())).unwrap_or(NonZero::<usize>::MIN);
+    let nn = lm.tree.nearest_n::<SquaredEuclidean>(&pt.pos, k);
+    nn.iter()
+        .fold(0.0f32, |m, n| m.max(n.distance))
+        .sqrt()
+        .max(1e-5)
+}
+
+/// The flux a point receives from the photons of its layer within `r` (per bin, weighted by
+/// the point's transmittance and boundary factor, not yet divided by the volume). Returns the
+/// number of photons found.
+fn point_flux(
+    skin: &Skin,
+    pt: &Point,
+    lm: &super::pm::LayerView<'_>,
+    r: f32,
+    phi: &mut [f64; N_BINS],
+) -> usize {
+    let table = &skin.medium.table;
+    let found = lm.tree.within_unsorted::<SquaredEuclidean>(&pt.pos, r * r);
+    if found.is_empty() {
+        return 0;
+    }
+    let wo = glam::DVec3::new(pt.wo[0] as f64, pt.wo[1] as f64, pt.wo[2] as f64);
+    // The point's weight (factor × transmittance) per bin, computed the first time a photon of
+    // that bin turns up: at most 81 per point and pass instead of one per photon and bin.
+    let mut weight = [f64::NAN; N_BINS];
+    for n in &found {
+        let ph = &lm.photons[n.item as usize];
+        let cos = photon_cos(ph, wo);
+        for (b, power) in ph.spectral() {
+            if weight[b].is_nan() {
+                let od: f64 = pt
+                    .lengths
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &len)| len > 0.0)
+                    .map(|(mi, &len)| table.sigma_t[mi][b] as f64 * len as f64)
+                    .sum();
+                weight[b] = pt.factor as f64 * (-od).exp();
+            }
+            phi[b] += weight[b] * in_scatter(skin, pt.medium, cos, b, power);
+        }
+    }
+    found.len()
 }
 
 /// The volumetric progressive rule for a point with count `n` and radius `r` that found `m`
@@ -259,61 +347,34 @@ pub fn progressive_update(n: f64, r: f64, m: f64, alpha: f64) -> (f64, f64) {
     (n + alpha * m, r * ((n + alpha * m) / (n + m)).cbrt())
 }
 
-/// Gathers one pass's photons at every point and applies the progressive update.
+/// Gathers one pass's photons at every point and applies the progressive update. With
+/// `spectral`, each point's flux is also kept per bin (one entry per point).
 pub fn gather_pass(
     skin: &Skin,
     points: &mut [Point],
+    spectral: Option<&mut [[f32; N_BINS]]>,
     map: &PhotonMap,
     alpha: f64,
     initial_nearest: usize,
 ) {
-    let table = &skin.medium.table;
     let cmf: Vec<[f64; 3]> = (0..N_BINS).map(cie::cmf_weight).collect();
-    points.par_iter_mut().for_each(|pt| {
+    let update = |pt: &mut Point, tau_s: Option<&mut [f32; N_BINS]>| {
         let Some(lm) = map.layer(pt.layer as usize) else {
             return;
         };
         // The first radius, at the first pass with photons in the point's layer.
         if pt.r <= 0.0 {
-            let k = NonZero::new(initial_nearest.min(lm.photons.len()))
-                .unwrap_or(NonZero::<usize>::MIN);
-            let nn = lm.tree.nearest_n::<SquaredEuclidean>(&pt.pos, k);
-            pt.r = nn
-                .iter()
-                .fold(0.0f32, |m, n| m.max(n.distance))
-                .sqrt()
-                .max(1e-5);
+            pt.r = first_radius(pt, &lm, initial_nearest);
         }
-        let found = lm
-            .tree
-            .within_unsorted::<SquaredEuclidean>(&pt.pos, pt.r * pt.r);
-        let m = found.len() as f64;
+        let mut phi_s = [0.0f64; N_BINS];
+        let m = point_flux(skin, pt, &lm, pt.r, &mut phi_s) as f64;
         if m == 0.0 {
             return;
         }
-        let wo = glam::DVec3::new(pt.wo[0] as f64, pt.wo[1] as f64, pt.wo[2] as f64);
         let mut phi = [0.0f64; 3];
-        // The point's weight (factor × transmittance) per bin, computed the first time a photon
-        // of that bin turns up: at most 81 per point and pass instead of one per photon and bin.
-        let mut weight = [f64::NAN; N_BINS];
-        for n in &found {
-            let ph = &lm.photons[n.item as usize];
-            let cos = photon_cos(ph, wo);
-            for (b, power) in ph.spectral() {
-                if weight[b].is_nan() {
-                    let od: f64 = pt
-                        .lengths
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, &len)| len > 0.0)
-                        .map(|(mi, &len)| table.sigma_t[mi][b] as f64 * len as f64)
-                        .sum();
-                    weight[b] = pt.factor as f64 * (-od).exp();
-                }
-                let c = weight[b] * in_scatter(skin, pt.medium, cos, b, power);
-                for ch in 0..3 {
-                    phi[ch] += c * cmf[b][ch];
-                }
+        for (b, v) in phi_s.iter().enumerate() {
+            for ch in 0..3 {
+                phi[ch] += v * cmf[b][ch];
             }
         }
         let r_old = pt.r as f64;
@@ -325,23 +386,110 @@ pub fn gather_pass(
         for ch in 0..3 {
             pt.tau[ch] = (pt.tau[ch] + phi[ch]) * ratio;
         }
-    });
+        if let Some(ts) = tau_s {
+            for (t, v) in ts.iter_mut().zip(&phi_s) {
+                *t = ((*t as f64 + v) * ratio) as f32;
+            }
+        }
+    };
+    match spectral {
+        Some(ts) => points
+            .par_iter_mut()
+            .zip(ts.par_iter_mut())
+            .for_each(|(pt, t)| update(pt, Some(t))),
+        None => points.par_iter_mut().for_each(|pt| update(pt, None)),
+    }
 }
 
-/// The image of the points after `emitted` photons, plus the specular film, scaled by `norm`.
-pub fn resolve(points: &[Point], specular: &Film, emitted: u64, norm: f64) -> Film {
+/// One pass of the pass schedule: every point gathers within R_0·`scale` and the pixel sums of
+/// Φ/V(R) are added, exactly, to `sums` (`k` converts to the sums' fixed-point scale).
+/// `pixel_start[p]..pixel_start[p + 1]` are pixel p's points.
+pub fn gather_pass_sums(
+    skin: &Skin,
+    points: &[Point],
+    pixel_start: &[usize],
+    map: &PhotonMap,
+    scale: f64,
+    k: f64,
+    sums: &mut PassSums,
+) {
+    let w = sums.width as usize;
+    let rejected: u64 = sums
+        .sums
+        .par_chunks_mut(w)
+        .enumerate()
+        .map(|(y, row)| {
+            let mut rejected = 0;
+            for (x, acc) in row.iter_mut().enumerate() {
+                let p = y * w + x;
+                let mut v = [0.0f64; N_BINS];
+                for pt in &points[pixel_start[p]..pixel_start[p + 1]] {
+                    if pt.r <= 0.0 {
+                        continue;
+                    }
+                    let Some(lm) = map.layer(pt.layer as usize) else {
+                        continue;
+                    };
+                    let r = pt.r as f64 * scale;
+                    let mut phi = [0.0f64; N_BINS];
+                    if point_flux(skin, pt, &lm, r as f32, &mut phi) == 0 {
+                        continue;
+                    }
+                    let inv_v = k / layer_volume(r, pt.bounds[0] as f64, pt.bounds[1] as f64);
+                    for (a, f) in v.iter_mut().zip(&phi) {
+                        *a += f * inv_v;
+                    }
+                }
+                if !PassSums::add(acc, &v) {
+                    rejected += 1;
+                }
+            }
+            rejected
+        })
+        .sum();
+    sums.rejected += rejected;
+}
+
+/// The image of the points after `emitted` photons, plus the specular film, scaled by `norm`
+/// (the per-point spectra too, when kept and the specular film is spectral).
+pub fn resolve(
+    points: &[Point],
+    spectral: Option<&[[f32; N_BINS]]>,
+    specular: &Film,
+    emitted: u64,
+    norm: f64,
+) -> Film {
     let mut film = specular.clone();
     film.scale(norm);
     let inv = 1.0 / emitted.max(1) as f64;
-    for pt in points {
+    for (i, pt) in points.iter().enumerate() {
         if pt.r <= 0.0 {
             continue;
         }
         let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
         let k = inv / v * norm;
-        film.add(pt.pixel as usize, pt.tau.map(|t| t * k));
+        let xyz = pt.tau.map(|t| t * k);
+        if !xyz.iter().all(|c| c.is_finite()) {
+            film.rejected += 1;
+            continue;
+        }
+        film.add(pt.pixel as usize, xyz);
+        if let (Some(sp), Some(ts)) = (&mut film.spectral, spectral) {
+            for (a, t) in sp[pt.pixel as usize].iter_mut().zip(&ts[i]) {
+                *a += *t as f64 * k;
+            }
+        }
     }
     film
+}
+
+/// What a progressive render is asked to produce besides the image.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Options {
+    /// 0-based index of the first pass (a part of a split render starts later; pass schedule).
+    pub first_pass: u32,
+    /// Keep each pixel's spectrum (for the spectral EXR).
+    pub spectral: bool,
 }
 
 /// A progressive render in progress: the sample points and their state after some passes.
@@ -353,9 +501,17 @@ pub struct Progressive<'a> {
     bins: BinSampler,
     /// The sample points.
     pub points: Vec<Point>,
+    /// Per-sample-point spectra (per-point schedule with a spectral output).
+    pub tau_spectral: Option<Vec<[f32; N_BINS]>>,
+    /// Exact per-pixel sums of the passes so far (pass schedule).
+    pub sums: Option<PassSums>,
+    pixel_start: Vec<usize>,
+    radii_ready: bool,
     specular: Film,
-    /// Passes done.
+    /// Passes done (counted from `first_pass`).
     pub passes_done: u32,
+    /// 0-based index of the first pass.
+    pub first_pass: u32,
     /// Statistics so far.
     pub stats: PpmStats,
 }
@@ -369,12 +525,44 @@ impl<'a> Progressive<'a> {
         settings: &'a PpmSettings,
         seed: u64,
     ) -> Self {
+        Self::with_options(skin, light, camera, settings, seed, Options::default())
+    }
+
+    /// Runs the eye pass, for a render starting at `o.first_pass` (pass schedule only).
+    pub fn with_options(
+        skin: &'a Skin,
+        light: &'a Light,
+        camera: &Camera,
+        settings: &'a PpmSettings,
+        seed: u64,
+        o: Options,
+    ) -> Self {
         let t = Instant::now();
-        let (points, specular) = eye_pass(skin, light, camera, settings, seed);
+        let pass_mode = settings.radius_schedule == RadiusSchedule::Pass;
+        // A pass-schedule render keeps the specular spectrum: its sums are spectral anyway and a
+        // partial file carries both.
+        let (points, specular) =
+            eye_pass(skin, light, camera, settings, seed, o.spectral || pass_mode);
+        let mut pixel_start = Vec::new();
+        if pass_mode {
+            let npix = camera.width as usize * camera.height as usize;
+            pixel_start = vec![0usize; npix + 1];
+            for pt in &points {
+                pixel_start[pt.pixel as usize + 1] += 1;
+            }
+            for p in 0..npix {
+                pixel_start[p + 1] += pixel_start[p];
+            }
+        }
+        let per_point_spectral = o.spectral && !pass_mode;
+        let mut bytes = std::mem::size_of::<Point>() as u64;
+        if per_point_spectral {
+            bytes += (N_BINS * 4) as u64;
+        }
         let stats = PpmStats {
             eye_seconds: t.elapsed().as_secs_f64(),
             sample_points: points.len() as u64,
-            bytes_per_point: std::mem::size_of::<Point>() as u64,
+            bytes_per_point: bytes,
             ..Default::default()
         };
         Progressive {
@@ -387,9 +575,14 @@ impl<'a> Progressive<'a> {
                 settings.wavelength_sampling,
                 settings.hero_wavelengths,
             ),
+            tau_spectral: per_point_spectral.then(|| vec![[0.0f32; N_BINS]; points.len()]),
+            sums: pass_mode.then(|| PassSums::new(camera.width, camera.height, o.first_pass)),
             points,
+            pixel_start,
+            radii_ready: false,
             specular,
             passes_done: 0,
+            first_pass: o.first_pass,
             stats,
         }
     }
@@ -400,36 +593,90 @@ impl<'a> Progressive<'a> {
         self.stats.emitted = emitted;
     }
 
-    /// Runs the next photon pass and the progressive update.
-    pub fn run_pass(&mut self) -> PassLog {
-        let t = Instant::now();
-        let i = self.passes_done;
-        let s = self.settings;
-        let pass = trace_pass(
+    /// Continues a pass-schedule render from restored sums (see `partial`).
+    pub fn restore_sums(&mut self, sums: PassSums) {
+        self.passes_done = sums.passes;
+        self.stats.emitted = sums.emitted;
+        self.stats.stored = sums.stored;
+        self.sums = Some(sums);
+    }
+
+    fn trace(&self, i: u32) -> crate::photon::PhotonPass {
+        trace_pass(
             self.skin,
             self.light,
             &self.bins,
             self.seed,
             pass_base(i),
-            s.photons_per_pass,
+            self.settings.photons_per_pass,
             u64::MAX / 4,
-            s.store_probability,
-        );
-        self.stats.emitted += pass.emitted;
+            self.settings.store_probability,
+        )
+    }
+
+    /// The pass schedule's first radii, from pass 0's photons (traced again by a part that
+    /// does not start at pass 0, so every part uses the same radii).
+    fn set_first_radii(&mut self, map: &PhotonMap) {
+        let k = self.settings.initial_nearest;
+        self.points.par_iter_mut().for_each(|pt| {
+            if let Some(lm) = map.layer(pt.layer as usize) {
+                pt.r = first_radius(pt, &lm, k);
+            }
+        });
+        self.radii_ready = true;
+    }
+
+    /// Runs the next photon pass and the progressive update.
+    pub fn run_pass(&mut self) -> PassLog {
+        let t = Instant::now();
+        let i = self.first_pass + self.passes_done;
+        let s = self.settings;
+        let pass = self.trace(i);
+        let emitted = pass.emitted;
+        self.stats.emitted += emitted;
         self.stats.stored += pass.photons.len() as u64;
         let map = PhotonMap::new(pass, self.skin.layers());
-        gather_pass(
-            self.skin,
-            &mut self.points,
-            &map,
-            s.alpha,
-            s.initial_nearest,
-        );
+        let mean_r = if self.sums.is_some() {
+            if !self.radii_ready {
+                if i == 0 {
+                    self.set_first_radii(&map);
+                } else {
+                    let pilot = PhotonMap::new(self.trace(0), self.skin.layers());
+                    self.set_first_radii(&pilot);
+                }
+            }
+            let scale = radius_scale(i, s.alpha);
+            let k = self.sum_unit();
+            let sums = self.sums.as_mut().expect("pass schedule");
+            gather_pass_sums(
+                self.skin,
+                &self.points,
+                &self.pixel_start,
+                &map,
+                scale,
+                k,
+                sums,
+            );
+            sums.passes += 1;
+            sums.extend_range();
+            sums.emitted += emitted;
+            sums.stored += map.stored;
+            scale * self.points.iter().map(|p| p.r as f64).sum::<f64>()
+                / self.points.len().max(1) as f64
+        } else {
+            gather_pass(
+                self.skin,
+                &mut self.points,
+                self.tau_spectral.as_deref_mut(),
+                &map,
+                s.alpha,
+                s.initial_nearest,
+            );
+            self.points.iter().map(|p| p.r as f64).sum::<f64>() / self.points.len().max(1) as f64
+        };
         self.passes_done += 1;
-        let mean_r =
-            self.points.iter().map(|p| p.r as f64).sum::<f64>() / self.points.len().max(1) as f64;
         let row = PassLog {
-            pass: self.passes_done,
+            pass: i + 1,
             emitted: self.stats.emitted,
             stored: map.stored,
             seconds: t.elapsed().as_secs_f64(),
@@ -439,10 +686,46 @@ impl<'a> Progressive<'a> {
         row
     }
 
+    /// The white-reference normalisation of the image.
+    pub fn norm(&self) -> f64 {
+        1.0 / white_reference(self.light, self.skin.extent)
+    }
+
+    /// What one unit of the pass sums is in pixel terms before dividing by the photons emitted:
+    /// norm / photons per pass, so the fixed-point sums hold numbers of the image's order.
+    fn sum_unit(&self) -> f64 {
+        self.norm() / self.settings.photons_per_pass as f64
+    }
+
+    /// The specular film (unscaled; the same for every pass range of a scene).
+    pub fn specular(&self) -> &Film {
+        &self.specular
+    }
+
+    /// The pass sums so far as a partial render (pass schedule only).
+    pub fn partial(&self, scene_hash: u64, settings: String) -> Option<super::partial::Partial> {
+        Some(super::partial::Partial {
+            sums: self.sums.clone()?,
+            specular: self.specular.clone(),
+            scene_hash,
+            photons_per_pass: self.settings.photons_per_pass,
+            norm: self.norm(),
+            settings,
+        })
+    }
+
     /// The image after the passes so far.
     pub fn image(&self) -> Film {
-        let norm = 1.0 / white_reference(self.light, self.skin.extent);
-        resolve(&self.points, &self.specular, self.stats.emitted, norm)
+        match &self.sums {
+            Some(sums) => sums.image(&self.specular, self.norm(), self.settings.photons_per_pass),
+            None => resolve(
+                &self.points,
+                self.tau_spectral.as_deref(),
+                &self.specular,
+                self.stats.emitted,
+                self.norm(),
+            ),
+        }
     }
 }
 
@@ -464,4 +747,27 @@ pub fn render(
     let mut stats = p.stats;
     stats.rejected = film.rejected;
     (film, stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pass_schedule_radius_follows_the_volume_rule() {
+        let a = 0.7;
+        assert_eq!(radius_scale(0, a), 1.0);
+        // Step by step the ratio rule; in closed form c_i³ = Γ(i + 1 + α)/(Γ(1 + α)·Γ(i + 2)),
+        // whose asymptote is i^{α − 1}/Γ(1 + α).
+        for i in 0..50u32 {
+            let r = (radius_scale(i + 1, a) / radius_scale(i, a)).powi(3);
+            let want = (i as f64 + 1.0 + a) / (i as f64 + 2.0);
+            assert!((r - want).abs() < 1e-12, "pass {i}: {r} vs {want}");
+        }
+        // Γ(1.7) = 0.908638732853290.
+        let i = 100_000u32;
+        let c3 = radius_scale(i, a).powi(3);
+        let asym = (i as f64 + 1.0).powf(a - 1.0) / 0.908_638_732_853_290;
+        assert!((c3 / asym - 1.0).abs() < 1e-3, "{c3} vs {asym}");
+    }
 }
