@@ -213,7 +213,15 @@ impl Manifest {
     pub fn load(path: &Path) -> Result<Manifest> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let base = path.parent().unwrap_or(Path::new("."));
-        Self::parse(&path.display().to_string(), &text, base)
+        let m = Self::parse(&path.display().to_string(), &text, base)?;
+        // A missing scene is the manifest's mistake: say so before any job runs.
+        if let Some(j) = m.jobs.iter().find(|j| !j.scene.is_file()) {
+            return Err(Error::data(
+                path.display().to_string(),
+                format!("job `{}`: scene {} not found", j.name, j.scene.display()),
+            ));
+        }
+        Ok(m)
     }
 }
 

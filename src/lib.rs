@@ -11,6 +11,8 @@ pub mod cli;
 pub mod compare;
 pub mod error;
 pub mod film;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod geometry;
 pub mod integrator;
 pub mod light;

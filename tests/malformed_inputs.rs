@@ -57,6 +57,13 @@ fn png16(w: u32, h: u32) -> Vec<u8> {
     buf.into_inner()
 }
 
+fn plain_exr() -> Vec<u8> {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("plain.exr");
+    derma::output::write_exr(&p, &derma::film::Film::new(4, 3), true).unwrap();
+    std::fs::read(p).unwrap()
+}
+
 fn cases() -> Vec<Case> {
     let c = |name, scene, want: Vec<&'static str>| Case {
         name,
@@ -71,6 +78,17 @@ fn cases() -> Vec<Case> {
         files,
         args: render(),
         want,
+    };
+    let b = |name, text: &str, extra: Vec<&'static str>, want: Vec<&'static str>| {
+        let mut args = vec!["batch", "{dir}/m.toml"];
+        args.extend(extra);
+        Case {
+            name,
+            scene: None,
+            files: vec![("m.toml", obj(text))],
+            args,
+            want,
+        }
     };
     let good_png = png16(20, 20);
     let mut v = vec![
@@ -131,6 +149,23 @@ fn cases() -> Vec<Case> {
         // Images for compare.
         Case { name: "compare missing file", scene: None, files: vec![], args: vec!["compare", "{dir}/a.exr", "{dir}/b.exr"], want: vec!["a.exr"] },
         Case { name: "compare not an exr", scene: None, files: vec![("a.exr", obj("hello")), ("b.exr", obj("hello"))], args: vec!["compare", "{dir}/a.exr", "{dir}/b.exr"], want: vec!["a.exr"] },
+        // Batch manifests.
+        b("manifest syntax", "out_dir = [\n", vec![], vec!["m.toml", "line 2"]),
+        b("manifest unknown key", "out_dri = \"x\"\n[[job]]\nname = \"a\"\nscene = \"s.toml\"\n", vec![], vec!["m.toml", "out_dri"]),
+        b("manifest without jobs", "out_dir = \"o\"\n", vec![], vec!["m.toml", "no [[job]]"]),
+        b("manifest empty sweep", "[defaults]\nscene = \"s.toml\"\n[[sweep]]\nname = \"a{pm.nearest}\"\nover = { \"pm.nearest\" = [] }\n", vec![], vec!["m.toml", "no values"]),
+        b("manifest duplicate names", "[defaults]\nscene = \"s.toml\"\n[[job]]\nname = \"a\"\n[[job]]\nname = \"a\"\n", vec![], vec!["m.toml", "named `a`"]),
+        b("manifest missing scene", "[[job]]\nname = \"a\"\nscene = \"nope.toml\"\n", vec![], vec!["m.toml", "nope.toml"]),
+        b("manifest job out of range", "[defaults]\nscene = \"s.toml\"\n[[job]]\nname = \"a\"\n", vec!["--job", "5"], vec!["--job 5"]),
+        b("manifest wrong type", "[defaults]\nscene = 3\n[[job]]\nname = \"a\"\n", vec![], vec!["m.toml", "scene"]),
+        // Partial renders and pass ranges.
+        Case { name: "merge garbage partial", scene: None, files: vec![("p.exr", obj("garbage"))], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr"] },
+        Case { name: "merge plain exr", scene: None, files: vec![("p.exr", plain_exr())], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr", "not a derma partial"] },
+        Case { name: "merge missing part", scene: None, files: vec![], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr"] },
+        Case { name: "reversed pass range", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[ppm]\nradius_schedule = \"pass\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--passes", "3..2"], want: vec!["3..2"] },
+        Case { name: "partial under per-point schedule", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--passes", "1..2", "--partial", "{dir}/out.png"], want: vec!["radius_schedule"] },
+        Case { name: "unknown radius schedule", scene: Some(base().replace("[pm]", "[ppm]\nradius_schedule = \"shrinking\"\n[pm]")), files: vec![], args: render(), want: vec!["radius_schedule", "shrinking"] },
+        Case { name: "resume partial of a pm scene", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[ppm]\nradius_schedule = \"pass\"\n[pm]")), files: vec![("p.ckpt", plain_exr())], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--resume", "{dir}/p.ckpt"], want: vec!["p.ckpt"] },
         // Checkpoints.
         Case { name: "resume missing checkpoint", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--resume", "{dir}/none.ckpt"], want: vec!["none.ckpt"] },
         Case { name: "resume garbage checkpoint", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![("g.ckpt", obj("garbage"))], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--resume", "{dir}/g.ckpt"], want: vec!["g.ckpt"] },
@@ -168,7 +203,8 @@ fn every_malformed_input_gets_one_clear_error_and_no_output() {
         let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
         let problem = if o.status.success() {
             Some("exit status 0".to_string())
-        } else if o.status.code() != Some(1) {
+        } else if !matches!(o.status.code(), Some(1) | Some(2)) {
+            // 1: bad input; 2: bad command line (clap's usage errors).
             Some(format!("exit status {:?}", o.status.code()))
         } else if err.contains("panicked") {
             Some("panic".into())

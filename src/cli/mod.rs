@@ -10,6 +10,7 @@ mod optics;
 mod preview;
 mod render;
 mod slab;
+mod study;
 
 use clap::{Parser, Subcommand};
 
@@ -46,6 +47,11 @@ enum Command {
     Batch(batch::Args),
     /// Merge partial renders (pass ranges) into one image, exactly.
     Merge(merge::Args),
+    /// Make a converged reference image (two independent long PPM renders, averaged).
+    Reference(study::RefArgs),
+    /// Measure error against a reference versus wall time for voxel sizes, Δx, cut-off, photon
+    /// and pass counts, and the grid-shift spread; writes a report.
+    Study(study::StudyArgs),
 }
 
 /// Exit status of a PPM render stopped by Ctrl-C or SIGTERM after writing its image and
@@ -92,6 +98,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Compare(a) => compare::run(&a),
         Command::Batch(a) => batch::run(&a),
         Command::Merge(a) => merge::run(&a),
+        Command::Reference(a) => study::run_reference(&a),
+        Command::Study(a) => study::run_study(&a),
     }
 }
 

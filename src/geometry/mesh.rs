@@ -136,14 +136,22 @@ pub fn load_obj(path: &Path) -> Result<TriMesh> {
     if !path.exists() {
         return Err(Error::mesh(path, "file not found"));
     }
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_obj(path, &bytes)
+}
+
+/// Parses OBJ text (`name` for the errors) as [`load_obj`] does; materials are ignored.
+pub fn parse_obj(path: &Path, bytes: &[u8]) -> Result<TriMesh> {
     let opts = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, _materials) = tobj::load_obj(path, &opts)
-        .map_err(|e| Error::mesh(path, format!("cannot parse OBJ: {e}")))?;
+    let (models, _materials) = tobj::load_obj_buf(&mut std::io::Cursor::new(bytes), &opts, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| Error::mesh(path, format!("cannot parse OBJ: {e}")))?;
     let mut mesh = TriMesh::default();
     let mut all_normals = true;
     let mut parts = Vec::new();

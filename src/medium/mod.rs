@@ -145,16 +145,18 @@ impl SkinMedium {
         let origin = DVec3::new(x0, y0, model.bottom_z);
         let mut grid = VoxelGrid::new(origin, size, [nx, ny, nz], AIR);
         let (vx, vy, vz) = (size.x, size.y, size.z);
+        // Sampling point inside each voxel: the centre, shifted for the grid-shift test.
+        let [ox, oy, oz] = model.voxel_offset.map(|o| o + 0.5);
         let layer_slab = nx * ny;
         grid.data
             .par_chunks_mut(layer_slab)
             .enumerate()
             .for_each(|(k, slab)| {
-                let z = model.bottom_z + (k as f64 + 0.5) * vz;
+                let z = model.bottom_z + (k as f64 + oz) * vz;
                 for j in 0..ny {
-                    let y = y0 + (j as f64 + 0.5) * vy;
+                    let y = y0 + (j as f64 + oy) * vy;
                     for i in 0..nx {
-                        let x = x0 + (i as f64 + 0.5) * vx;
+                        let x = x0 + (i as f64 + ox) * vx;
                         slab[j * nx + i] = match model.layer_at(x, y, z) {
                             None => AIR,
                             Some(l) => model.medium_in_layer(l, x, y, z),

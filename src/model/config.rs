@@ -124,6 +124,10 @@ pub struct ModelConfig {
     pub mesh_resolution_mm: f64,
     /// Edge of a voxel of the media grid [mm].
     pub voxel_mm: f64,
+    /// Where inside its voxel each voxel samples the model, as a shift of the sampling point
+    /// from the centre in fractions of a voxel (x, y, z; each in [−0.5, 0.5]): the grid-shift
+    /// test of voxelisation error.
+    pub voxel_offset: [f64; 3],
     /// Seed of the synthetic relief and junction.
     pub seed: u64,
     /// The skin surface.
@@ -146,6 +150,7 @@ impl Default for ModelConfig {
             depth_mm: 8.0,
             mesh_resolution_mm: 0.0625,
             voxel_mm: 0.02,
+            voxel_offset: [0.0; 3],
             seed: 1,
             surface: SurfaceSource::Synthetic,
             junction: None,
@@ -190,6 +195,13 @@ impl ModelConfig {
         chk("depth_mm", self.depth_mm, 0.01, 50.0)?;
         chk("mesh_resolution_mm", self.mesh_resolution_mm, 1e-4, 1.0)?;
         chk("voxel_mm", self.voxel_mm, 1e-3, 1.0)?;
+        for (c, v) in ["x", "y", "z"].iter().zip(self.voxel_offset) {
+            if !(-0.5..=0.5).contains(&v) {
+                return Err(Error::Invalid(format!(
+                    "model.voxel_offset {c} = {v} must be in [-0.5, 0.5] (fractions of a voxel)"
+                )));
+            }
+        }
         if self.size_mm / self.mesh_resolution_mm > 8192.0 {
             return Err(Error::Invalid(format!(
                 "model.mesh_resolution_mm = {} gives more than 8192 samples across the patch",

@@ -220,13 +220,26 @@ pub fn load_png(path: &Path, pixel_pitch_mm: f64, height_scale_mm: f64) -> Resul
     if !path.exists() {
         return Err(Error::data(&name, "file not found"));
     }
-    let img = image::open(path).map_err(|e| Error::data(&name, format!("cannot read PNG: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_png(&name, &bytes, pixel_pitch_mm, height_scale_mm)
+}
+
+/// Decodes PNG bytes (`name` for the errors) as [`load_png`] does.
+pub fn decode_png(
+    name: &str,
+    bytes: &[u8],
+    pixel_pitch_mm: f64,
+    height_scale_mm: f64,
+) -> Result<HeightField> {
+    check_scales(name, pixel_pitch_mm, height_scale_mm)?;
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::data(name, format!("cannot read PNG: {e}")))?;
     let gray: Vec<f32> = match &img {
         image::DynamicImage::ImageLuma16(b) => b.pixels().map(|p| p.0[0] as f32).collect(),
         image::DynamicImage::ImageLuma8(b) => b.pixels().map(|p| p.0[0] as f32).collect(),
         other => {
             return Err(Error::data(
-                &name,
+                name,
                 format!(
                     "expected a grayscale height map (16-bit), got {:?}",
                     other.color()
@@ -242,7 +255,7 @@ pub fn load_png(path: &Path, pixel_pitch_mm: f64, height_scale_mm: f64) -> Resul
             z[(h - 1 - r) * w + c] = (gray[r * w + c] as f64 * height_scale_mm) as f32;
         }
     }
-    finish(&name, w, h, pixel_pitch_mm, z)
+    finish(name, w, h, pixel_pitch_mm, z)
 }
 
 /// Writes a height field as a 16-bit grayscale PNG with `height_scale_mm` per count, the minimum
@@ -276,6 +289,26 @@ pub fn load_text(
 ) -> Result<HeightField> {
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_text(
+        &name,
+        &text,
+        format,
+        pixel_pitch_mm,
+        xy_scale_mm,
+        height_scale_mm,
+    )
+}
+
+/// Parses a plain-text height map (`name` for the errors) as [`load_text`] does.
+pub fn parse_text(
+    name: &str,
+    text: &str,
+    format: TextFormat,
+    pixel_pitch_mm: f64,
+    xy_scale_mm: f64,
+    height_scale_mm: f64,
+) -> Result<HeightField> {
+    let name = name.to_string();
     let mut rows: Vec<Vec<f64>> = Vec::new();
     for (ln, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();

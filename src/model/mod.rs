@@ -82,6 +82,8 @@ pub struct SkinModel {
     pub basal_medium: Vec<Option<u8>>,
     /// The junction's waviness used.
     pub junction: JunctionSpec,
+    /// Where voxels sample the model, as a shift from their centres in voxels (grid-shift test).
+    pub voxel_offset: [f64; 3],
 }
 
 /// Medium id of air.
@@ -232,6 +234,7 @@ impl SkinModel {
             media,
             basal_medium,
             junction,
+            voxel_offset: cfg.voxel_offset,
         })
     }
 
@@ -312,6 +315,7 @@ impl SkinModel {
                 period_mm: 1.0,
                 jitter: 0.0,
             },
+            voxel_offset: [0.0; 3],
         })
     }
 
