@@ -457,6 +457,12 @@ fn check_scales(name: &str, pitch: f64, zscale: f64) -> Result<()> {
 }
 
 fn finish(name: &str, w: usize, h: usize, pitch: f64, z: Vec<f32>) -> Result<HeightField> {
+    if w < 2 || h < 2 {
+        return Err(Error::data(
+            name,
+            format!("a height map needs at least 2 × 2 samples, this one has {w} × {h}"),
+        ));
+    }
     let hf = HeightField {
         nx: w,
         ny: h,
