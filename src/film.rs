@@ -34,8 +34,15 @@ impl Film {
 
     /// A black film that also keeps each pixel's spectrum.
     pub fn new_spectral(width: u32, height: u32) -> Film {
+        Film::with_spectrum(width, height, true)
+    }
+
+    /// A black film, keeping each pixel's spectrum if `spectral`.
+    pub fn with_spectrum(width: u32, height: u32, spectral: bool) -> Film {
         let mut f = Film::new(width, height);
-        f.spectral = Some(vec![[0.0; N_BINS]; f.xyz.len()]);
+        if spectral {
+            f.spectral = Some(vec![[0.0; N_BINS]; f.xyz.len()]);
+        }
         f
     }
 
@@ -69,15 +76,18 @@ impl Film {
     }
 
     /// Adds an XYZ contribution to pixel `i`; non-finite contributions are dropped and counted.
+    /// Returns whether it was added.
     #[inline]
-    pub fn add(&mut self, i: usize, xyz: [f64; 3]) {
+    pub fn add(&mut self, i: usize, xyz: [f64; 3]) -> bool {
         if xyz.iter().all(|v| v.is_finite()) {
             let p = &mut self.xyz[i];
             for c in 0..3 {
                 p[c] += xyz[c];
             }
+            true
         } else {
             self.rejected += 1;
+            false
         }
     }
 

@@ -59,40 +59,108 @@ pub fn write_png(path: &Path, film: &Film, exposure: f64) -> Result<()> {
     write_png_rgb8(path, film.width, film.height, rgb8)
 }
 
-/// Writes the film as a linear float EXR with channels R, G, B (linear sRGB) and, if `with_xyz`,
-/// X, Y, Z.
-pub fn write_exr(path: &Path, film: &Film, with_xyz: bool) -> Result<()> {
-    use exr::prelude::*;
+/// One EXR channel of samples.
+pub type ExrChannel = exr::prelude::AnyChannel<exr::prelude::FlatSamples>;
+
+/// An f32 channel.
+pub fn f32_channel(name: &str, v: Vec<f32>) -> ExrChannel {
+    exr::prelude::AnyChannel::new(name, exr::prelude::FlatSamples::F32(v))
+}
+
+/// The film's linear sRGB as channels R, G, B.
+pub fn rgb_channels(film: &Film) -> Vec<ExrChannel> {
     let rgb = film.linear_srgb();
-    let chan = |name: &str, v: Vec<f32>| AnyChannel::new(name, FlatSamples::F32(v));
-    let mut channels: Vec<AnyChannel<FlatSamples>> = (0..3)
-        .map(|c| {
-            chan(
-                ["R", "G", "B"][c],
-                rgb.iter().map(|p| p[c] as f32).collect(),
-            )
-        })
-        .collect();
-    if with_xyz {
-        for c in 0..3 {
-            channels.push(chan(
-                ["X", "Y", "Z"][c],
-                film.xyz.iter().map(|p| p[c] as f32).collect(),
-            ));
-        }
+    ["R", "G", "B"]
+        .iter()
+        .enumerate()
+        .map(|(c, n)| f32_channel(n, rgb.iter().map(|p| p[c] as f32).collect()))
+        .collect()
+}
+
+/// Writes a one-layer EXR (atomically). `attrs` are text attributes: at most one goes into the
+/// layer's and one into the image's attribute map, because `exr` keeps each map in a hash map
+/// whose order would otherwise change the file's bytes from run to run.
+pub fn write_exr_channels(
+    path: &Path,
+    (width, height): (u32, u32),
+    channels: Vec<ExrChannel>,
+    attrs: &[(&str, &str)],
+    encoding: exr::prelude::Encoding,
+) -> Result<()> {
+    use exr::prelude::*;
+    if attrs.len() > 2 {
+        return Err(DermaError::image(
+            path,
+            "at most two text attributes per file",
+        ));
+    }
+    let size = (width as usize, height as usize);
+    let text = |v: &str| {
+        Text::new_or_none(v)
+            .ok_or_else(|| DermaError::image(path, "an attribute is not representable in EXR text"))
+    };
+    let mut layer_attrs = LayerAttributes::named("derma");
+    let mut image_attrs = ImageAttributes::new(IntegerBounds::new((0, 0), size));
+    for (i, (k, v)) in attrs.iter().enumerate() {
+        let map = if i == 0 {
+            &mut layer_attrs.other
+        } else {
+            &mut image_attrs.other
+        };
+        map.insert(text(k)?, AttributeValue::Text(text(v)?));
     }
     let layer = Layer::new(
-        (film.width as usize, film.height as usize),
-        LayerAttributes::named("derma"),
-        Encoding::FAST_LOSSLESS,
+        size,
+        layer_attrs,
+        encoding,
         AnyChannels::sort(channels.into()),
     );
     let mut buf = Cursor::new(Vec::new());
-    Image::from_layer(layer)
+    Image::new(image_attrs, layer)
         .write()
         .to_buffered(&mut buf)
         .map_err(|e| DermaError::image(path, e.to_string()))?;
     write_atomic(path, buf.get_ref())
+}
+
+/// The first valid layer of an EXR file, with all its channels and attributes.
+pub fn read_exr_layer(
+    path: &Path,
+) -> Result<exr::prelude::Layer<exr::prelude::AnyChannels<exr::prelude::FlatSamples>>> {
+    use exr::prelude::*;
+    if !path.exists() {
+        return Err(DermaError::image(path, "file not found"));
+    }
+    let img = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)
+        .map_err(|e| DermaError::image(path, format!("cannot read EXR: {e}")))?;
+    Ok(img.layer_data)
+}
+
+/// Writes the film as a linear float EXR with channels R, G, B (linear sRGB) and, if `with_xyz`,
+/// X, Y, Z.
+pub fn write_exr(path: &Path, film: &Film, with_xyz: bool) -> Result<()> {
+    let mut channels = rgb_channels(film);
+    if with_xyz {
+        for (c, n) in ["X", "Y", "Z"].iter().enumerate() {
+            channels.push(f32_channel(
+                n,
+                film.xyz.iter().map(|p| p[c] as f32).collect(),
+            ));
+        }
+    }
+    write_exr_channels(
+        path,
+        (film.width, film.height),
+        channels,
+        &[],
+        exr::prelude::Encoding::FAST_LOSSLESS,
+    )
 }
 
 /// The channel name of bin `b` in the OpenEXR spectral layout (Fichet, Pacanowski & Wilkie
@@ -108,54 +176,29 @@ pub fn spectral_channel_name(b: usize) -> String {
 /// R, G, B for viewers that do not read spectra. The values are spectral radiance relative to
 /// the white reference (Y = Σ S·ȳ·5 nm, 1 for a white diffuser under the scene's light).
 pub fn write_spectral_exr(path: &Path, film: &Film) -> Result<()> {
-    use exr::prelude::*;
     let spec = film.spectral.as_ref().ok_or_else(|| {
         DermaError::image(
             path,
             "the film kept no spectra (internal: render without spectral)",
         )
     })?;
-    let rgb = film.linear_srgb();
-    let mut channels: Vec<AnyChannel<FlatSamples>> = (0..3)
-        .map(|c| {
-            AnyChannel::new(
-                ["R", "G", "B"][c],
-                FlatSamples::F32(rgb.iter().map(|p| p[c] as f32).collect()),
-            )
-        })
-        .collect();
+    let mut channels = rgb_channels(film);
     for b in 0..crate::spectrum::N_BINS {
-        channels.push(AnyChannel::new(
-            spectral_channel_name(b).as_str(),
-            FlatSamples::F32(spec.iter().map(|p| p[b] as f32).collect()),
+        channels.push(f32_channel(
+            &spectral_channel_name(b),
+            spec.iter().map(|p| p[b] as f32).collect(),
         ));
     }
-    // One custom attribute per attribute map: `exr` keeps them in hash maps, whose order would
-    // otherwise change the file's bytes from run to run.
-    let text = |v: &str| AttributeValue::Text(Text::new_or_panic(v));
-    let mut attrs = LayerAttributes::named("derma");
-    attrs
-        .other
-        .insert(Text::new_or_panic("emissiveUnits"), text("W.m^-2.sr^-1"));
-    let mut image_attrs = ImageAttributes::new(IntegerBounds::new(
-        (0, 0),
-        (film.width as usize, film.height as usize),
-    ));
-    image_attrs
-        .other
-        .insert(Text::new_or_panic("spectralLayoutVersion"), text("1.0"));
-    let layer = Layer::new(
-        (film.width as usize, film.height as usize),
-        attrs,
-        Encoding::FAST_LOSSLESS,
-        AnyChannels::sort(channels.into()),
-    );
-    let mut buf = Cursor::new(Vec::new());
-    Image::new(image_attrs, layer)
-        .write()
-        .to_buffered(&mut buf)
-        .map_err(|e| DermaError::image(path, e.to_string()))?;
-    write_atomic(path, buf.get_ref())
+    write_exr_channels(
+        path,
+        (film.width, film.height),
+        channels,
+        &[
+            ("emissiveUnits", "W.m^-2.sr^-1"),
+            ("spectralLayoutVersion", "1.0"),
+        ],
+        exr::prelude::Encoding::FAST_LOSSLESS,
+    )
 }
 
 /// A float image read back from an EXR: named channels of `width × height` samples.
@@ -181,19 +224,7 @@ impl ExrImage {
 
 /// Reads the first layer of an EXR file.
 pub fn read_exr(path: &Path) -> Result<ExrImage> {
-    use exr::prelude::*;
-    if !path.exists() {
-        return Err(DermaError::image(path, "file not found"));
-    }
-    let img = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| DermaError::image(path, format!("cannot read EXR: {e}")))?;
-    let layer = &img.layer_data;
+    let layer = read_exr_layer(path)?;
     let size = layer.size;
     let channels = layer
         .channel_data

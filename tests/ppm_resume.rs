@@ -20,16 +20,7 @@ step_mm = 0.02
     )
 }
 
-fn derma(args: &[&str]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_derma"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
-}
+use common::derma;
 
 fn exr(p: &Path) -> Vec<f32> {
     let img = derma::output::read_exr(p).unwrap();

@@ -4,7 +4,6 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn scene_text(schedule: &str) -> String {
     common::small_scene(
@@ -24,16 +23,7 @@ radius_schedule = "{schedule}"
     )
 }
 
-fn derma(args: &[&str]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_derma"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
-}
+use common::derma;
 
 fn ok(args: &[&str]) {
     let (good, err) = derma(args);
@@ -336,7 +326,7 @@ fn pass_schedule_estimates_the_per_point_image() {
     let m = diffs.iter().sum::<f64>() / n;
     let sd = (diffs.iter().map(|d| (d - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     assert!(
-        m.abs() < 4.0 * sd / n.sqrt() + 1e-4,
+        m.abs() <= 4.0 * sd / n.sqrt(),
         "pass − per-point mean Y {m:.5} (paired sd {sd:.5}, diffs {diffs:?})"
     );
 }

@@ -1,7 +1,6 @@
 //! `derma merge PART.exr... --out IMAGE.png`: adds the exact sums of pass-schedule partial
 //! renders into the image one machine would have made for all their passes.
 use crate::integrator::partial;
-use crate::output;
 use std::path::PathBuf;
 
 /// Arguments of `derma merge`.
@@ -10,21 +9,11 @@ pub struct Args {
     /// Partial renders (`derma render --passes A..B --partial FILE`), in any order.
     #[arg(required = true)]
     pub parts: Vec<PathBuf>,
-    /// Output PNG (sRGB).
-    #[arg(long, default_value = "out/merged.png")]
-    pub out: PathBuf,
-    /// Also write a linear EXR (RGB + XYZ).
-    #[arg(long)]
-    pub exr: Option<PathBuf>,
-    /// Also write a spectral EXR.
-    #[arg(long)]
-    pub spectral: Option<PathBuf>,
+    #[command(flatten)]
+    pub img: super::ImageOutputs,
     /// Also write the merged sums as one partial (to merge further).
     #[arg(long)]
     pub partial: Option<PathBuf>,
-    /// JSON sidecar [default: OUT.json].
-    #[arg(long)]
-    pub stats: Option<PathBuf>,
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -42,14 +31,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let film = merged.image();
     let label = merged.sums.ranges_label();
     let contiguous = merged.sums.ranges.len() == 1 && merged.sums.ranges[0][0] == 0;
-    output::write_png(&a.out, &film, cfg.render.exposure)?;
-    if let Some(e) = &a.exr {
-        output::write_exr(e, &film, true)?;
-    }
-    if let Some(e) = &a.spectral {
-        output::write_spectral_exr(e, &film)?;
-    }
+    let mut wrote = a.img.write(&film, cfg.render.exposure, true)?;
     if let Some(p) = &a.partial {
+        wrote.push(p.display().to_string());
         partial::write(p, &merged)?;
     }
     let j = serde_json::json!({
@@ -63,18 +47,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "mean_y": film.mean_y(),
         "rejected_contributions": film.rejected,
         "interrupted": false,
-        "outputs": {
-            "png": a.out.display().to_string(),
-            "exr": a.exr.as_ref().map(|p| p.display().to_string()),
-            "spectral_exr": a.spectral.as_ref().map(|p| p.display().to_string()),
-            "partial": a.partial.as_ref().map(|p| p.display().to_string()),
-        },
+        "outputs": a.img.json(true, a.partial.as_deref()),
     });
-    let sidecar = a
-        .stats
-        .clone()
-        .unwrap_or_else(|| a.out.with_extension("json"));
-    output::write_atomic(&sidecar, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    a.img.write_sidecar(None, &j)?;
     eprintln!(
         "derma: merged {} parts: passes {label}{}, {} photons emitted; mean Y {:.4}; wrote {}",
         a.parts.len(),
@@ -85,7 +60,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         },
         merged.sums.emitted,
         film.mean_y(),
-        a.out.display()
+        wrote.join(", ")
     );
     Ok(())
 }

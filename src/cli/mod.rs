@@ -13,6 +13,75 @@ mod slab;
 mod study;
 
 use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+
+/// The image files `render` and `merge` write.
+#[derive(clap::Args, Debug)]
+pub struct ImageOutputs {
+    /// Output PNG (sRGB).
+    #[arg(long, default_value = "out/image.png")]
+    pub out: PathBuf,
+    /// Also write a linear EXR (RGB + XYZ).
+    #[arg(long)]
+    pub exr: Option<PathBuf>,
+    /// Also write a spectral EXR (one channel per 5 nm bin, OpenEXR spectral layout).
+    #[arg(long)]
+    pub spectral: Option<PathBuf>,
+    /// The JSON sidecar: every setting needed to reproduce the image, and what was measured
+    /// [default: OUT.json, or PARTIAL.json for a partial render].
+    #[arg(long)]
+    pub stats: Option<PathBuf>,
+}
+
+impl ImageOutputs {
+    /// Writes the PNG (if `png`), the EXR and the spectral EXR asked for; returns their paths.
+    pub fn write(
+        &self,
+        film: &crate::film::Film,
+        exposure: f64,
+        png: bool,
+    ) -> anyhow::Result<Vec<String>> {
+        let mut wrote = Vec::new();
+        if png {
+            crate::output::write_png(&self.out, film, exposure)?;
+            wrote.push(self.out.display().to_string());
+        }
+        if let Some(e) = &self.exr {
+            crate::output::write_exr(e, film, true)?;
+            wrote.push(e.display().to_string());
+        }
+        if let Some(e) = &self.spectral {
+            crate::output::write_spectral_exr(e, film)?;
+            wrote.push(e.display().to_string());
+        }
+        Ok(wrote)
+    }
+
+    /// The outputs for the sidecar: the PNG if `png`, the partial file if one was written.
+    pub fn json(&self, png: bool, partial: Option<&Path>) -> serde_json::Value {
+        let s = |p: &Path| p.display().to_string();
+        serde_json::json!({
+            "png": png.then(|| s(&self.out)),
+            "exr": self.exr.as_deref().map(s),
+            "spectral_exr": self.spectral.as_deref().map(s),
+            "partial": partial.map(s),
+        })
+    }
+
+    /// Writes the sidecar `j` (atomically) to `--stats`, or beside the PNG (or `partial`).
+    pub fn write_sidecar(
+        &self,
+        partial: Option<&Path>,
+        j: &serde_json::Value,
+    ) -> anyhow::Result<()> {
+        let path = self
+            .stats
+            .clone()
+            .unwrap_or_else(|| partial.unwrap_or(&self.out).with_extension("json"));
+        crate::output::write_atomic(&path, serde_json::to_string_pretty(j)?.as_bytes())?;
+        Ok(())
+    }
+}
 
 /// derma: a spectral renderer of human skin.
 #[derive(Parser, Debug)]

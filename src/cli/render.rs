@@ -34,19 +34,8 @@ pub struct Args {
     /// Override any scene field: `--set pm.nearest=3000 --set model.layer.living_epidermis.melanin=0.1`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Output PNG (sRGB).
-    #[arg(long, default_value = "out/image.png")]
-    pub out: PathBuf,
-    /// Also write a linear EXR (RGB + XYZ).
-    #[arg(long)]
-    pub exr: Option<PathBuf>,
-    /// Also write a spectral EXR (one channel per 5 nm bin, OpenEXR spectral layout).
-    #[arg(long)]
-    pub spectral: Option<PathBuf>,
-    /// The JSON sidecar: every setting needed to reproduce the image, and what the render
-    /// measured [default: OUT.json].
-    #[arg(long)]
-    pub stats: Option<PathBuf>,
+    #[command(flatten)]
+    pub img: super::ImageOutputs,
     /// PPM pass schedule: write the exact sums of the passes rendered (a partial EXR for
     /// `derma merge`) instead of an image.
     #[arg(long)]
@@ -88,6 +77,16 @@ pub enum Passes {
     Range(u32, u32),
 }
 
+impl Passes {
+    /// 0-based index of the first pass to render.
+    fn first(a: Option<Passes>) -> u32 {
+        match a {
+            Some(Passes::Range(from, _)) => from - 1,
+            _ => 0,
+        }
+    }
+}
+
 fn parse_passes(s: &str) -> Result<Passes, String> {
     let num = |t: &str| {
         t.trim()
@@ -109,7 +108,7 @@ fn parse_passes(s: &str) -> Result<Passes, String> {
 }
 
 /// A hash of everything that determines a PPM render except the pass count.
-pub fn scene_hash(cfg: &SceneConfig) -> u64 {
+fn scene_hash(cfg: &SceneConfig) -> u64 {
     let mut c = cfg.clone();
     c.ppm.passes = 0;
     crate::integrator::checkpoint::fnv1a(&serde_json::to_vec(&c).unwrap_or_default())
@@ -123,19 +122,21 @@ pub fn peak_rss() -> Option<u64> {
     Some(kb * 1024)
 }
 
+/// What the PPM loop leaves.
+struct PpmRun {
+    film: crate::film::Film,
+    stats: crate::integrator::ppm::PpmStats,
+    /// Stopped by a signal.
+    signalled: bool,
+    /// Every pass asked for was rendered.
+    finished: bool,
+    /// The pass sums (pass schedule).
+    part: Option<crate::integrator::partial::Partial>,
+}
+
 /// The PPM loop: passes with a progress bar, periodic images, and on a signal (or
-/// `--stop-after`) a checkpoint after the current pass. Returns (image, stats, interrupted by a
-/// signal, the pass sums under the pass schedule).
-fn run_ppm(
-    a: &Args,
-    cfg: &SceneConfig,
-    scene: &Scene,
-) -> anyhow::Result<(
-    crate::film::Film,
-    crate::integrator::ppm::PpmStats,
-    bool,
-    Option<crate::integrator::partial::Partial>,
-)> {
+/// `--stop-after`) a checkpoint after the current pass.
+fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun> {
     use crate::integrator::{checkpoint, partial, ppm::Progressive};
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
@@ -146,10 +147,7 @@ fn run_ppm(
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
     let hash = scene_hash(cfg);
-    let first = match a.passes {
-        Some(Passes::Range(from, _)) => from - 1,
-        _ => 0,
-    };
+    let first = Passes::first(a.passes);
     let end = cfg.ppm.passes;
     let mut p = Progressive::with_options(
         &scene.skin,
@@ -159,7 +157,7 @@ fn run_ppm(
         cfg.render.seed,
         crate::integrator::ppm::Options {
             first_pass: first,
-            spectral: a.spectral.is_some(),
+            spectral: a.img.spectral.is_some(),
         },
     );
     let settings_json = serde_json::to_string(cfg)?;
@@ -194,7 +192,7 @@ fn run_ppm(
     let ckpt = a
         .checkpoint
         .clone()
-        .unwrap_or_else(|| a.out.with_extension("ckpt"));
+        .unwrap_or_else(|| a.img.out.with_extension("ckpt"));
     let save_ckpt = |p: &Progressive| -> anyhow::Result<()> {
         match p.partial(hash, settings_json.clone()) {
             Some(part) => partial::write(&ckpt, &part)?,
@@ -233,7 +231,7 @@ fn run_ppm(
     let log_path = a
         .log
         .clone()
-        .unwrap_or_else(|| a.out.with_extension("passes.csv"));
+        .unwrap_or_else(|| a.img.out.with_extension("passes.csv"));
     let mut csv = String::from(
         "pass,photons_emitted,photons_stored,seconds,mean_radius_mm,mean_y,rmse_vs_reference\n",
     );
@@ -274,7 +272,7 @@ fn run_ppm(
         ));
         let unfinished = row.pass < end;
         if a.write_every > 0 && row.pass % a.write_every == 0 && unfinished && a.partial.is_none() {
-            output::write_png(&a.out, &p.image(), cfg.render.exposure)?;
+            output::write_png(&a.img.out, &img, cfg.render.exposure)?;
         }
         if a.checkpoint_every > 0 && row.pass % a.checkpoint_every == 0 && unfinished {
             save_ckpt(&p)?;
@@ -296,7 +294,7 @@ fn run_ppm(
         }
     }
     bar.finish_and_clear();
-    if !interrupted && first + p.passes_done >= end && a.checkpoint_every > 0 {
+    if first + p.passes_done >= end && a.checkpoint_every > 0 {
         // The periodic checkpoint of a finished render is stale.
         let _ = std::fs::remove_file(&ckpt);
     }
@@ -330,9 +328,16 @@ fn run_ppm(
     }
     let film = p.image();
     let part = p.partial(hash, settings_json.clone());
+    let finished = first + p.passes_done >= end;
     let mut stats = p.stats;
     stats.rejected = film.rejected;
-    Ok((film, stats, interrupted, part))
+    Ok(PpmRun {
+        film,
+        stats,
+        signalled: interrupted,
+        finished,
+        part,
+    })
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -393,6 +398,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         rayon::current_num_threads()
     );
     let mut signalled = false;
+    let mut finished = true;
     let mut part = None;
     let (film, stats, ppm_stats) = match cfg.render.method {
         Method::Pm => {
@@ -402,13 +408,13 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 &scene.camera,
                 &cfg.pm,
                 cfg.render.seed,
-                a.spectral.is_some(),
+                a.img.spectral.is_some(),
             );
             (f, s, None)
         }
         Method::Ppm => {
-            let (f, s, interrupted, sums) = run_ppm(a, &cfg, &scene)?;
-            part = sums;
+            let r = run_ppm(a, &cfg, &scene)?;
+            let s = r.stats;
             let pm_like = pm::PmStats {
                 emitted: s.emitted,
                 stored: s.stored,
@@ -418,36 +424,21 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 rejected: s.rejected,
                 ..Default::default()
             };
-            signalled = interrupted;
-            (f, pm_like, Some(s))
+            (signalled, finished, part) = (r.signalled, r.finished, r.part);
+            (r.film, pm_like, Some(s))
         }
     };
-    let first = match a.passes {
-        Some(Passes::Range(from, _)) => from - 1,
-        _ => 0,
-    };
-    let complete = part
-        .as_ref()
-        .map_or(true, |p| first + p.sums.passes >= cfg.ppm.passes);
-    let mut wrote = Vec::new();
-    match (&a.partial, &part) {
-        (Some(path), Some(p)) if complete => {
-            crate::integrator::partial::write(path, p)?;
-            wrote.push(path.display().to_string());
-        }
-        (Some(_), _) => {}
-        (None, _) => {
-            output::write_png(&a.out, &film, cfg.render.exposure)?;
-            wrote.push(a.out.display().to_string());
-        }
+    // A partial render writes its sums, and only once all its passes are in: an unfinished
+    // part leaves just its checkpoint.
+    let partial_out = a.partial.as_deref();
+    if let (Some(path), Some(p), true) = (partial_out, &part, finished) {
+        crate::integrator::partial::write(path, p)?;
     }
-    if let Some(e) = &a.exr {
-        output::write_exr(e, &film, true)?;
-        wrote.push(e.display().to_string());
-    }
-    if let Some(e) = &a.spectral {
-        output::write_spectral_exr(e, &film)?;
-        wrote.push(e.display().to_string());
+    let mut wrote = a
+        .img
+        .write(&film, cfg.render.exposure, partial_out.is_none())?;
+    if let (Some(path), true) = (partial_out, finished) {
+        wrote.insert(0, path.display().to_string());
     }
     let total = t0.elapsed().as_secs_f64();
     let mean_rgb = {
@@ -477,18 +468,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "rejected_contributions": stats.rejected,
         "ppm": ppm_stats,
         "interrupted": signalled,
-        "outputs": {
-            "png": a.partial.is_none().then(|| a.out.display().to_string()),
-            "exr": a.exr.as_ref().map(|p| p.display().to_string()),
-            "spectral_exr": a.spectral.as_ref().map(|p| p.display().to_string()),
-            "partial": a.partial.as_ref().map(|p| p.display().to_string()),
-        },
+        "outputs": a.img.json(partial_out.is_none(), partial_out.filter(|_| finished)),
     });
-    let sidecar = a
-        .stats
-        .clone()
-        .unwrap_or_else(|| a.partial.as_ref().unwrap_or(&a.out).with_extension("json"));
-    output::write_atomic(&sidecar, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    a.img.write_sidecar(partial_out, &j)?;
     eprintln!(
         "derma: {} photons emitted, {} stored; photon pass {:.2} s, eye pass {:.2} s, total {:.2} s; mean Y {:.4}; wrote {}",
         stats.emitted,
@@ -502,9 +484,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if signalled {
         return Err(crate::cli::Exit {
             code: crate::cli::EXIT_INTERRUPTED,
-            message:
-                "interrupted by a signal: image and checkpoint written; continue with --resume"
-                    .into(),
+            message: format!(
+                "interrupted by a signal: {}checkpoint written; continue with --resume",
+                if partial_out.is_none() {
+                    "image and "
+                } else {
+                    ""
+                }
+            ),
         }
         .into());
     }

@@ -59,6 +59,7 @@ pub struct StudyArgs {
 }
 
 /// One child render's result.
+#[derive(Clone)]
 struct Run {
     experiment: &'static str,
     setting: String,
@@ -247,37 +248,49 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
     let ref_mean = mean(&luminance(&reference).unwrap_or_default());
     let rd = out.join("renders");
     let mut runs: Vec<Run> = Vec::new();
-    let mut measure = |experiment: &'static str,
-                       setting: String,
-                       sets: Vec<String>,
-                       extra: Vec<String>|
-     -> anyhow::Result<()> {
-        let mut all = base.clone();
-        all.extend(sets);
-        let name = format!("{experiment}-{}", setting.replace([' ', '/', '='], "_"));
-        eprintln!("derma study: {name} …");
-        let (v, exr) = child(&a.scene, &all, &extra, &rd, &name)?;
-        let img = read_exr(&exr)?;
-        let c = compare(&img, &reference, None)?;
-        let y = c.channel("Y").cloned().unwrap_or_default();
-        runs.push(Run {
-            experiment,
-            setting,
-            seconds: v["seconds"]["total"].as_f64().unwrap_or(f64::NAN),
-            mean_y: y.mean_a,
-            rmse_y: y.rmse,
-            rel_l2_y: y.relative_l2,
-            peak_rss: v["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN),
-        });
-        Ok(())
-    };
+    // Settings already rendered (resolved scene as JSON → index in `runs`): a variant that
+    // equals an earlier one (e.g. the scene's own Δx or the mesh baseline) is not rendered again.
+    let mut done: Vec<(String, usize)> = Vec::new();
+    let mut measure =
+        |experiment: &'static str, setting: String, sets: Vec<String>| -> anyhow::Result<()> {
+            let mut all = base.clone();
+            all.extend(sets);
+            let key =
+                serde_json::to_string(&crate::scene::SceneConfig::load_with(&a.scene, &all)?)?;
+            if let Some(&(_, k)) = done.iter().find(|(c, _)| *c == key) {
+                let mut r = runs[k].clone();
+                eprintln!(
+                    "derma study: {experiment} {setting}: same render as {} {}",
+                    r.experiment, r.setting
+                );
+                (r.experiment, r.setting) = (experiment, setting);
+                runs.push(r);
+                return Ok(());
+            }
+            let name = format!("{experiment}-{}", setting.replace([' ', '/', '='], "_"));
+            eprintln!("derma study: {name} …");
+            let (v, exr) = child(&a.scene, &all, &[], &rd, &name)?;
+            let img = read_exr(&exr)?;
+            let c = compare(&img, &reference, None)?;
+            let y = c.channel("Y").cloned().unwrap_or_default();
+            done.push((key, runs.len()));
+            runs.push(Run {
+                experiment,
+                setting,
+                seconds: v["seconds"]["total"].as_f64().unwrap_or(f64::NAN),
+                mean_y: y.mean_a,
+                rmse_y: y.rmse,
+                rel_l2_y: y.relative_l2,
+                peak_rss: v["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN),
+            });
+            Ok(())
+        };
     let s = |k: &str, v: String| format!("{k}={v}");
     // Geometry: voxel-only at several voxel sizes, and mesh boundaries.
     measure(
         "geometry",
         "mesh".into(),
         vec![s("render.geometry", "\"mesh\"".into())],
-        vec![],
     )?;
     for um in [80, 40, 20, 10] {
         measure(
@@ -287,7 +300,6 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
                 s("render.geometry", "\"voxel\"".into()),
                 s("model.voxel_mm", format!("{}", um as f64 / 1000.0)),
             ],
-            vec![],
         )?;
     }
     let ppm = cfg0.render.method == crate::scene::Method::Ppm;
@@ -297,7 +309,6 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
             "step",
             format!("{dx} mm"),
             vec![s(&format!("{key}.step_mm"), format!("{dx}"))],
-            vec![],
         )?;
     }
     for c in [0.1, 0.03, 0.01, 0.001] {
@@ -305,7 +316,6 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
             "cutoff",
             format!("{c}"),
             vec![s(&format!("{key}.cutoff"), format!("{c}"))],
-            vec![],
         )?;
     }
     for k in [0.1, 0.3, 1.0, 3.0] {
@@ -317,7 +327,6 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
                 s("render.method", "\"pm\"".into()),
                 s("pm.photons", n.to_string()),
             ],
-            vec![],
         )?;
     }
     // Grid shift: voxel sampling points moved by sub-voxel offsets, voxel-only and mesh mode.
@@ -331,7 +340,6 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
                     s("model.voxel_mm", "0.02".into()),
                     s("model.voxel_offset", format!("[{d}, {d}, {d}]")),
                 ],
-                vec![],
             )?;
         }
     }

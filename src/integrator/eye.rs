@@ -25,6 +25,41 @@ pub struct MarchSettings {
     pub offset: f64,
 }
 
+/// Eye ray `sidx` of `spp` through pixel (x, y) and its march settings: the pixel centre for one
+/// ray per pixel, jittered otherwise, and a jittered first-point offset — all drawn from the
+/// ray's own stream (seed, EYE, pixel·spp + sidx), so PM and PPM place identical eye paths.
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_ray(
+    camera: &crate::camera::Camera,
+    seed: u64,
+    (x, y): (u32, u32),
+    sidx: u32,
+    spp: u32,
+    step_mm: f64,
+    cutoff: f64,
+    roughness: f64,
+) -> (Ray, MarchSettings) {
+    let pixel = y as u64 * camera.width as u64 + x as u64;
+    let mut rng = crate::rng::stream(
+        seed,
+        crate::rng::domain::EYE,
+        pixel * spp as u64 + sidx as u64,
+    );
+    let (jx, jy) = if spp == 1 {
+        (0.5, 0.5)
+    } else {
+        (rng.uniform(), rng.uniform())
+    };
+    let ray = camera.generate_ray(x as f32 + jx as f32, y as f32 + jy as f32);
+    let ms = MarchSettings {
+        step_mm,
+        cutoff,
+        roughness,
+        offset: rng.uniform(),
+    };
+    (ray, ms)
+}
+
 /// One sample point along an eye ray inside the skin.
 pub struct SamplePoint<'a> {
     /// Position [mm].

@@ -29,10 +29,8 @@ pub struct PassSums {
     pub width: u32,
     /// Height [pixels].
     pub height: u32,
-    /// Pass ranges summed, 0-based, `[first, end)`, sorted and disjoint.
+    /// Pass ranges summed, 0-based, `[first, end)`: non-empty, sorted and disjoint.
     pub ranges: Vec<[u32; 2]>,
-    /// Passes summed.
-    pub passes: u32,
     /// Photons emitted in those passes.
     pub emitted: u64,
     /// Photons stored in those passes.
@@ -44,13 +42,12 @@ pub struct PassSums {
 }
 
 impl PassSums {
-    /// Empty sums for a render whose first pass is `first` (0-based).
-    pub fn new(width: u32, height: u32, first: u32) -> PassSums {
+    /// Empty sums.
+    pub fn new(width: u32, height: u32) -> PassSums {
         PassSums {
             width,
             height,
-            ranges: vec![[first, first]],
-            passes: 0,
+            ranges: Vec::new(),
             emitted: 0,
             stored: 0,
             rejected: 0,
@@ -71,18 +68,26 @@ impl PassSums {
         true
     }
 
-    /// Records that the pass after the current range's end was added.
-    pub fn extend_range(&mut self) {
-        if let Some(r) = self.ranges.last_mut() {
-            r[1] += 1;
+    /// Records that pass `i` (0-based, after every pass already summed) was added, with the
+    /// photons it emitted and stored.
+    pub fn record_pass(&mut self, i: u32, emitted: u64, stored: u64) {
+        match self.ranges.last_mut() {
+            Some(r) if r[1] == i => r[1] += 1,
+            _ => self.ranges.push([i, i + 1]),
         }
+        self.emitted += emitted;
+        self.stored += stored;
+    }
+
+    /// Passes summed.
+    pub fn passes(&self) -> u32 {
+        self.ranges.iter().map(|r| r[1] - r[0]).sum()
     }
 
     /// The ranges as users write them (1-based, inclusive): "1..8,17..24".
     pub fn ranges_label(&self) -> String {
         self.ranges
             .iter()
-            .filter(|r| r[1] > r[0])
             .map(|r| format!("{}..{}", r[0] + 1, r[1]))
             .collect::<Vec<_>>()
             .join(",")
@@ -92,9 +97,6 @@ impl PassSums {
     pub fn image(&self, specular: &Film, norm: f64, photons_per_pass: u64) -> Film {
         let mut film = specular.clone();
         film.scale(norm);
-        if film.spectral.is_none() {
-            film.spectral = Some(vec![[0.0; N_BINS]; film.xyz.len()]);
-        }
         if self.emitted > 0 {
             let k = photons_per_pass as f64 / self.emitted as f64 / SCALE;
             for (i, s) in self.sums.iter().enumerate() {
@@ -112,9 +114,16 @@ impl PassSums {
                 *x = x.wrapping_add(*y);
             }
         }
-        self.ranges.extend(o.ranges.iter().filter(|r| r[1] > r[0]));
-        self.ranges.sort();
-        self.passes += o.passes;
+        // Adjacent ranges read as one.
+        let mut all: Vec<[u32; 2]> = self.ranges.iter().chain(&o.ranges).copied().collect();
+        all.sort();
+        self.ranges.clear();
+        for r in all {
+            match self.ranges.last_mut() {
+                Some(l) if l[1] == r[0] => l[1] = r[1],
+                _ => self.ranges.push(r),
+            }
+        }
         self.emitted += o.emitted;
         self.stored += o.stored;
         self.rejected += o.rejected;
@@ -162,44 +171,28 @@ const ATTR: &str = "derma.partial";
 
 /// Writes a partial file (atomically).
 pub fn write(path: &Path, p: &Partial) -> DResult<()> {
-    use exr::prelude::*;
-    let bad = |m: String| DErr::image(path, m);
+    use exr::prelude::{AnyChannel, Encoding, FlatSamples};
     let s = &p.sums;
-    let img = p.image();
-    let rgb = img.linear_srgb();
-    let n = s.sums.len();
     let spec = p
         .specular
         .spectral
         .as_ref()
-        .ok_or_else(|| bad("partial renders need a spectral specular film".into()))?;
-    let mut channels: Vec<AnyChannel<FlatSamples>> = Vec::with_capacity(3 + N_BINS * 6);
-    for (c, name) in ["R", "G", "B"].iter().enumerate() {
-        channels.push(AnyChannel::new(
-            *name,
-            FlatSamples::F32(rgb.iter().map(|v| v[c] as f32).collect()),
-        ));
-    }
+        .ok_or_else(|| DErr::image(path, "partial renders need a spectral specular film"))?;
+    let mut channels = crate::output::rgb_channels(&p.image());
+    let u32s = |name: String, v: Vec<u32>| AnyChannel::new(name.as_str(), FlatSamples::U32(v));
     for b in 0..N_BINS {
         for w in 0..4 {
-            let v: Vec<u32> = s.sums.iter().map(|q| (q[b] >> (32 * w)) as u32).collect();
-            channels.push(AnyChannel::new(
-                format!("derma.sum.{b:02}.{w}").as_str(),
-                FlatSamples::U32(v),
-            ));
+            let v = s.sums.iter().map(|q| (q[b] >> (32 * w)) as u32).collect();
+            channels.push(u32s(format!("derma.sum.{b:02}.{w}"), v));
         }
         for (half, shift) in [("hi", 32), ("lo", 0)] {
-            let v: Vec<u32> = spec
+            let v = spec
                 .iter()
                 .map(|x| (x[b].to_bits() >> shift) as u32)
                 .collect();
-            channels.push(AnyChannel::new(
-                format!("derma.spec.{b:02}.{half}").as_str(),
-                FlatSamples::U32(v),
-            ));
+            channels.push(u32s(format!("derma.spec.{b:02}.{half}"), v));
         }
     }
-    debug_assert_eq!(n, (s.width * s.height) as usize);
     let values = [
         "1".to_string(),
         format!("{:016x}", p.scene_hash),
@@ -208,7 +201,7 @@ pub fn write(path: &Path, p: &Partial) -> DResult<()> {
             .map(|r| format!("{}-{}", r[0], r[1]))
             .collect::<Vec<_>>()
             .join(","),
-        format!("{} {} {}", s.passes, s.emitted, s.stored),
+        format!("{} {}", s.emitted, s.stored),
         p.photons_per_pass.to_string(),
         format!("{:016x}", p.norm.to_bits()),
         s.rejected.to_string(),
@@ -219,47 +212,25 @@ pub fn write(path: &Path, p: &Partial) -> DResult<()> {
         .zip(values)
         .map(|(k, v)| format!("{k}={v}\n"))
         .collect();
-    let text = Text::new_or_none(&body)
-        .ok_or_else(|| bad("settings are not representable in EXR text".into()))?;
-    let mut attrs = LayerAttributes::named("derma-partial");
-    attrs
-        .other
-        .insert(Text::new_or_panic(ATTR), AttributeValue::Text(text));
-    let layer = Layer::new(
-        (s.width as usize, s.height as usize),
-        attrs,
+    crate::output::write_exr_channels(
+        path,
+        (s.width, s.height),
+        channels,
+        &[(ATTR, &body)],
         Encoding::SMALL_LOSSLESS,
-        AnyChannels::sort(channels.into()),
-    );
-    let mut buf = std::io::Cursor::new(Vec::new());
-    Image::from_layer(layer)
-        .write()
-        .to_buffered(&mut buf)
-        .map_err(|e| bad(e.to_string()))?;
-    crate::output::write_atomic(path, buf.get_ref())
+    )
 }
 
 /// Reads a partial file, checking that it is complete and consistent.
 pub fn read(path: &Path) -> DResult<Partial> {
-    use exr::prelude::*;
+    use exr::prelude::{AttributeValue, FlatSamples, Text};
     let bad = |m: &str| {
         DErr::data(
             path.display().to_string(),
             format!("not a derma partial: {m}"),
         )
     };
-    if !path.exists() {
-        return Err(DErr::image(path, "file not found"));
-    }
-    let img = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| DErr::image(path, format!("cannot read EXR: {e}")))?;
-    let layer = &img.layer_data;
+    let layer = crate::output::read_exr_layer(path)?;
     let body = match layer.attributes.other.get(&Text::new_or_panic(ATTR)) {
         Some(AttributeValue::Text(t)) => t.to_string(),
         _ => return Err(bad(&format!("attribute {ATTR} missing"))),
@@ -289,8 +260,10 @@ pub fn read(path: &Path) -> DResult<Partial> {
             .split_once('-')
             .ok_or_else(|| bad("field ranges malformed"))?;
         let (a, b) = (num(a, "ranges")? as u32, num(b, "ranges")? as u32);
-        if b < a {
-            return Err(bad("field ranges has a range that ends before it starts"));
+        if b <= a || ranges.last().is_some_and(|l: &[u32; 2]| l[1] > a) {
+            return Err(bad(
+                "field ranges is not a sorted list of disjoint, non-empty ranges",
+            ));
         }
         ranges.push([a, b]);
     }
@@ -298,12 +271,8 @@ pub fn read(path: &Path) -> DResult<Partial> {
         .split(' ')
         .map(|t| num(t, "counts"))
         .collect::<DResult<_>>()?;
-    if counts.len() != 3 {
+    if counts.len() != 2 {
         return Err(bad("field counts malformed"));
-    }
-    let passes = counts[0] as u32;
-    if passes as u64 != ranges.iter().map(|r| (r[1] - r[0]) as u64).sum::<u64>() {
-        return Err(bad("pass count does not match its ranges"));
     }
     let photons_per_pass = num(&attr("photons_per_pass")?, "photons_per_pass")?;
     let norm = f64::from_bits(hex("norm_bits")?);
@@ -353,9 +322,8 @@ pub fn read(path: &Path) -> DResult<Partial> {
             width: w,
             height: h,
             ranges,
-            passes,
-            emitted: counts[1],
-            stored: counts[2],
+            emitted: counts[0],
+            stored: counts[1],
             rejected,
             sums,
         },
@@ -407,14 +375,5 @@ pub fn merge(parts: Vec<(String, Partial)>) -> DResult<Partial> {
         }
         acc.sums.absorb(&p.sums);
     }
-    // Adjacent ranges read as one.
-    let mut joined: Vec<[u32; 2]> = Vec::new();
-    for r in acc.sums.ranges.iter().filter(|r| r[1] > r[0]) {
-        match joined.last_mut() {
-            Some(l) if l[1] == r[0] => l[1] = r[1],
-            _ => joined.push(*r),
-        }
-    }
-    acc.sums.ranges = joined;
     Ok(acc)
 }

@@ -4,13 +4,12 @@
 //! function: L += T·Δx·Σ p(ω_p, ω)·ΔΦ_p / ((4/3)π r³) (σs cancels; `docs/PHYSICS.md`).
 //! One spatial query serves all wavelengths: each photon adds to XYZ through its own bin's
 //! transmittance and colour matching, so the gather does not grow 81-fold.
-use super::eye::{trace_eye, MarchSettings};
+use super::eye::{pixel_ray, trace_eye};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::{Light, LightConfig};
 use crate::optics::phase::hg_eval;
 use crate::photon::{trace_pass, BinSampler, PhotonPass, StoredPhoton, WavelengthSampling};
-use crate::rng::{domain, stream};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -331,21 +330,17 @@ pub fn render_with(
             let mut row = vec![[0.0f64; N_BINS]; w];
             let mut points = 0u64;
             for (x, px) in row.iter_mut().enumerate() {
-                let pixel = (y * w + x) as u64;
-                for sidx in 0..s.spp as u64 {
-                    let mut rng = stream(seed, domain::EYE, pixel * s.spp as u64 + sidx);
-                    let (jx, jy) = if s.spp == 1 {
-                        (0.5, 0.5)
-                    } else {
-                        (rng.uniform(), rng.uniform())
-                    };
-                    let ray = camera.generate_ray(x as f32 + jx as f32, y as f32 + jy as f32);
-                    let ms = MarchSettings {
-                        step_mm: s.step_mm,
-                        cutoff: s.cutoff,
-                        roughness: s.roughness,
-                        offset: rng.uniform(),
-                    };
+                for sidx in 0..s.spp {
+                    let (ray, ms) = pixel_ray(
+                        camera,
+                        seed,
+                        (x as u32, y as u32),
+                        sidx,
+                        s.spp,
+                        s.step_mm,
+                        s.cutoff,
+                        s.roughness,
+                    );
                     let mut acc = [0.0f64; N_BINS];
                     let hit = trace_eye(skin, light, &ray, &ms, |sp| {
                         // Only photons of the sample point's own layer, over the part of the sphere
@@ -392,11 +387,7 @@ pub fn render_with(
             (row, points)
         })
         .collect();
-    let mut film = if spectral {
-        Film::new_spectral(camera.width, camera.height)
-    } else {
-        Film::new(camera.width, camera.height)
-    };
+    let mut film = Film::with_spectrum(camera.width, camera.height, spectral);
     for (y, (row, points)) in rows.into_iter().enumerate() {
         stats.sample_points += points;
         for (x, v) in row.iter().enumerate() {

@@ -18,14 +18,13 @@
 //! and every pass is an independent estimate Φ_i/V(R_i). The image is Σ_i Φ_i/V(R_i) / Σ_i E_i.
 //! Because R_i depends only on i, any pass range can be rendered on its own and the exact sums
 //! (`partial::PassSums`, fixed point) added up: a split render equals the one-machine render.
-use super::eye::{trace_eye, MarchSettings, MAX_MEDIA};
+use super::eye::{pixel_ray, trace_eye, MAX_MEDIA};
 use super::partial::PassSums;
 use super::pm::{in_scatter, layer_volume, photon_cos, white_reference, PhotonMap};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
 use crate::photon::{trace_pass, BinSampler, WavelengthSampling};
-use crate::rng::{domain, stream};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
 use kiddo::SquaredEuclidean;
@@ -212,20 +211,17 @@ pub fn eye_pass(
             let inv = 1.0 / spp as f64;
             for (x, sp_px) in spec.iter_mut().enumerate() {
                 let pixel = (y * w + x) as u32;
-                for sidx in 0..spp as u64 {
-                    let mut rng = stream(seed, domain::EYE, pixel as u64 * spp as u64 + sidx);
-                    let (jx, jy) = if spp == 1 {
-                        (0.5, 0.5)
-                    } else {
-                        (rng.uniform(), rng.uniform())
-                    };
-                    let ray = camera.generate_ray(x as f32 + jx as f32, y as f32 + jy as f32);
-                    let ms = MarchSettings {
-                        step_mm: s.step_mm,
-                        cutoff: s.cutoff,
-                        roughness: s.roughness,
-                        offset: rng.uniform(),
-                    };
+                for sidx in 0..spp {
+                    let (ray, ms) = pixel_ray(
+                        camera,
+                        seed,
+                        (x as u32, y as u32),
+                        sidx,
+                        spp,
+                        s.step_mm,
+                        s.cutoff,
+                        s.roughness,
+                    );
                     let hit = trace_eye(skin, light, &ray, &ms, |sp| {
                         let wo = (-sp.dir).as_vec3().to_array();
                         let layer = skin.medium.table.layer[sp.medium as usize];
@@ -254,11 +250,7 @@ pub fn eye_pass(
             (pts, spec)
         })
         .collect();
-    let mut film = if spectral {
-        Film::new_spectral(camera.width, camera.height)
-    } else {
-        Film::new(camera.width, camera.height)
-    };
+    let mut film = Film::with_spectrum(camera.width, camera.height, spectral);
     let mut points = Vec::new();
     for (y, (pts, spec)) in rows.into_iter().enumerate() {
         points.extend(pts);
@@ -468,12 +460,9 @@ pub fn resolve(
         }
         let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
         let k = inv / v * norm;
-        let xyz = pt.tau.map(|t| t * k);
-        if !xyz.iter().all(|c| c.is_finite()) {
-            film.rejected += 1;
+        if !film.add(pt.pixel as usize, pt.tau.map(|t| t * k)) {
             continue;
         }
-        film.add(pt.pixel as usize, xyz);
         if let (Some(sp), Some(ts)) = (&mut film.spectral, spectral) {
             for (a, t) in sp[pt.pixel as usize].iter_mut().zip(&ts[i]) {
                 *a += *t as f64 * k;
@@ -576,7 +565,7 @@ impl<'a> Progressive<'a> {
                 settings.hero_wavelengths,
             ),
             tau_spectral: per_point_spectral.then(|| vec![[0.0f32; N_BINS]; points.len()]),
-            sums: pass_mode.then(|| PassSums::new(camera.width, camera.height, o.first_pass)),
+            sums: pass_mode.then(|| PassSums::new(camera.width, camera.height)),
             points,
             pixel_start,
             radii_ready: false,
@@ -595,7 +584,7 @@ impl<'a> Progressive<'a> {
 
     /// Continues a pass-schedule render from restored sums (see `partial`).
     pub fn restore_sums(&mut self, sums: PassSums) {
-        self.passes_done = sums.passes;
+        self.passes_done = sums.passes();
         self.stats.emitted = sums.emitted;
         self.stats.stored = sums.stored;
         self.sums = Some(sums);
@@ -657,10 +646,7 @@ impl<'a> Progressive<'a> {
                 k,
                 sums,
             );
-            sums.passes += 1;
-            sums.extend_range();
-            sums.emitted += emitted;
-            sums.stored += map.stored;
+            sums.record_pass(i, emitted, map.stored);
             scale * self.points.iter().map(|p| p.r as f64).sum::<f64>()
                 / self.points.len().max(1) as f64
         } else {
@@ -695,11 +681,6 @@ impl<'a> Progressive<'a> {
     /// norm / photons per pass, so the fixed-point sums hold numbers of the image's order.
     fn sum_unit(&self) -> f64 {
         self.norm() / self.settings.photons_per_pass as f64
-    }
-
-    /// The specular film (unscaled; the same for every pass range of a scene).
-    pub fn specular(&self) -> &Film {
-        &self.specular
     }
 
     /// The pass sums so far as a partial render (pass schedule only).

@@ -23,3 +23,16 @@ height = {height}
 {extra}"#
     )
 }
+
+/// Runs the `derma` binary: (success, stderr).
+#[allow(dead_code)]
+pub fn derma(args: &[&str]) -> (bool, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
