@@ -91,6 +91,27 @@ impl Film {
         }
     }
 
+    /// Stacks films of one row each (top row first) into one film; rows are rendered in
+    /// parallel, each into its own one-row film (spectra only if the rows keep them).
+    pub fn from_rows(rows: Vec<Film>) -> Film {
+        let width = rows.first().map_or(0, |r| r.width);
+        let spectral = rows.first().is_some_and(|r| r.spectral.is_some());
+        let mut f = Film::with_spectrum(width, rows.len() as u32, spectral);
+        f.xyz.clear();
+        if let Some(sp) = &mut f.spectral {
+            sp.clear();
+        }
+        for r in rows {
+            assert_eq!((r.width, r.height), (width, 1), "rows of one width");
+            f.xyz.extend_from_slice(&r.xyz);
+            if let (Some(a), Some(b)) = (&mut f.spectral, &r.spectral) {
+                a.extend_from_slice(b);
+            }
+            f.rejected += r.rejected;
+        }
+        f
+    }
+
     /// Adds another film of the same size pixel by pixel.
     pub fn merge(&mut self, o: &Film) {
         assert_eq!((self.width, self.height), (o.width, o.height));

@@ -77,17 +77,19 @@ pub fn rgb_channels(film: &Film) -> Vec<ExrChannel> {
         .collect()
 }
 
-/// Writes a one-layer EXR (atomically). `attrs` are text attributes: at most one goes into the
-/// layer's and one into the image's attribute map, because `exr` keeps each map in a hash map
-/// whose order would otherwise change the file's bytes from run to run.
+/// Writes a one-layer EXR (atomically), byte for byte the same for the same pixels: blocks in
+/// increasing order (the `exr` presets leave the order to the parallel compressor), and text
+/// `attrs` at most one in the layer's and one in the image's attribute map (`exr` keeps each map
+/// in a hash map, whose order would otherwise change from run to run).
 pub fn write_exr_channels(
     path: &Path,
     (width, height): (u32, u32),
     channels: Vec<ExrChannel>,
     attrs: &[(&str, &str)],
-    encoding: exr::prelude::Encoding,
+    mut encoding: exr::prelude::Encoding,
 ) -> Result<()> {
     use exr::prelude::*;
+    encoding.line_order = LineOrder::Increasing;
     if attrs.len() > 2 {
         return Err(DermaError::image(
             path,
@@ -270,6 +272,25 @@ mod tests {
         assert!(read_exr(&dir.path().join("missing.exr")).is_err());
         std::fs::write(dir.path().join("bad.exr"), b"not an exr").unwrap();
         assert!(read_exr(&dir.path().join("bad.exr")).is_err());
+    }
+
+    #[test]
+    fn exr_bytes_depend_only_on_the_pixels() {
+        // Many blocks, compressed in parallel: the file must not depend on which finishes first.
+        let dir = tempfile::tempdir().unwrap();
+        let mut f = Film::new(640, 480);
+        for i in 0..f.xyz.len() {
+            let x = (i as f64 * 0.7311).sin().abs();
+            f.add(i, [x, 0.9 * x, 0.5 + x]);
+        }
+        let first = dir.path().join("first.exr");
+        write_exr(&first, &f, true).unwrap();
+        let want = std::fs::read(&first).unwrap();
+        for k in 0..8 {
+            let p = dir.path().join(format!("again{k}.exr"));
+            write_exr(&p, &f, true).unwrap();
+            assert!(std::fs::read(&p).unwrap() == want, "write {k} differs");
+        }
     }
 
     #[test]

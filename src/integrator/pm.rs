@@ -324,12 +324,13 @@ pub fn render_with(
     let norm = 1.0 / white_reference(light, skin.extent);
     let inv_emitted = 1.0 / map.emitted.max(1) as f64;
     let w = camera.width as usize;
-    let rows: Vec<(Vec<[f64; N_BINS]>, u64)> = (0..camera.height as usize)
+    let rows: Vec<(Film, u64)> = (0..camera.height as usize)
         .into_par_iter()
         .map(|y| {
-            let mut row = vec![[0.0f64; N_BINS]; w];
+            let mut row = Film::with_spectrum(w as u32, 1, spectral);
             let mut points = 0u64;
-            for (x, px) in row.iter_mut().enumerate() {
+            for x in 0..w {
+                let mut px = [0.0f64; N_BINS];
                 for sidx in 0..s.spp {
                     let (ray, ms) = pixel_ray(
                         camera,
@@ -383,18 +384,13 @@ pub fn render_with(
                         *p += a * k;
                     }
                 }
+                row.add_spectral(x, &px);
             }
             (row, points)
         })
         .collect();
-    let mut film = Film::with_spectrum(camera.width, camera.height, spectral);
-    for (y, (row, points)) in rows.into_iter().enumerate() {
-        stats.sample_points += points;
-        for (x, v) in row.iter().enumerate() {
-            let i = film.index(x as u32, y as u32);
-            film.add_spectral(i, v);
-        }
-    }
+    stats.sample_points = rows.iter().map(|r| r.1).sum();
+    let film = Film::from_rows(rows.into_iter().map(|r| r.0).collect());
     stats.eye_seconds = t.elapsed().as_secs_f64();
     stats.rejected = film.rejected;
     (film, stats)

@@ -202,15 +202,16 @@ pub fn eye_pass(
     spectral: bool,
 ) -> (Vec<Point>, Film) {
     let w = camera.width as usize;
-    let rows: Vec<(Vec<Point>, Vec<[f64; N_BINS]>)> = (0..camera.height as usize)
+    let rows: Vec<(Vec<Point>, Film)> = (0..camera.height as usize)
         .into_par_iter()
         .map(|y| {
             let mut pts = Vec::new();
-            let mut spec = vec![[0.0; N_BINS]; w];
+            let mut spec = Film::with_spectrum(w as u32, 1, spectral);
             let spp = s.spp.max(1);
             let inv = 1.0 / spp as f64;
-            for (x, sp_px) in spec.iter_mut().enumerate() {
+            for x in 0..w {
                 let pixel = (y * w + x) as u32;
+                let mut sp_px = [0.0f64; N_BINS];
                 for sidx in 0..spp {
                     let (ray, ms) = pixel_ray(
                         camera,
@@ -246,20 +247,18 @@ pub fn eye_pass(
                         }
                     }
                 }
+                spec.add_spectral(x, &sp_px);
             }
             (pts, spec)
         })
         .collect();
-    let mut film = Film::with_spectrum(camera.width, camera.height, spectral);
     let mut points = Vec::new();
-    for (y, (pts, spec)) in rows.into_iter().enumerate() {
+    let mut films = Vec::with_capacity(rows.len());
+    for (pts, spec) in rows {
         points.extend(pts);
-        for (x, v) in spec.iter().enumerate() {
-            let i = film.index(x as u32, y as u32);
-            film.add_spectral(i, v);
-        }
+        films.push(spec);
     }
-    (points, film)
+    (points, Film::from_rows(films))
 }
 
 /// Photon indices of pass `i` start here, so every pass draws its own streams.
