@@ -48,6 +48,10 @@ pub struct Args {
     /// Radial bins of the diffuse reflectance R(r).
     #[arg(long, default_value_t = 0)]
     pub radial_bins: usize,
+    /// Bins of the diffuse exitant radiance against exit angle, equal in cos θ (reported as
+    /// reflectance factors π·L/E; with `--spectrum` also weighted to luminance under D65).
+    #[arg(long, default_value_t = 0)]
+    pub angular_bins: usize,
     /// Width of a radial bin [mm].
     #[arg(long, default_value_t = 0.05)]
     pub dr: f64,
@@ -76,6 +80,10 @@ pub struct Args {
     /// subjects) into this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// With `--site` or `--scene`: write the flat stack traced (per layer: name, thickness, n and
+    /// the 81-bin μa, μs, g of the exact phase function) as JSON, for independent methods.
+    #[arg(long)]
+    pub stack_json: Option<PathBuf>,
 }
 
 #[derive(Deserialize)]
@@ -145,13 +153,39 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         geometry: a.geometry,
         voxel_mm: a.voxel_um * 1e-3,
         radial: (0, 0.0),
+        angular: a.angular_bins,
     };
+    if let Some(p) = &a.stack_json {
+        let layers: Vec<serde_json::Value> = setup
+            .layers
+            .iter()
+            .map(|(name, t, o)| {
+                serde_json::json!({
+                    "name": name,
+                    "thickness_mm": t,
+                    "n": o.n,
+                    "mua_per_mm": o.mu_a.as_slice(),
+                    "mus_per_mm": o.mu_s.as_slice(),
+                    "g": o.g.as_slice(),
+                })
+            })
+            .collect();
+        let j = serde_json::json!({
+            "site": site.name(),
+            "lambda_nm": (0..crate::spectrum::N_BINS).map(crate::spectrum::lambda_nm).collect::<Vec<_>>(),
+            "n_above": n_above,
+            "n_below": n_below,
+            "layers": layers,
+        });
+        crate::output::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    }
     let (mut skin, notes) = setup.skin()?;
     if a.phase == crate::scene::PhaseModel::DeltaEddington {
         skin.medium.table.apply_delta_eddington();
     }
     let t = Instant::now();
     let mut rows = Vec::new();
+    let mut tallies = Vec::new();
     for b in 0..crate::spectrum::N_BINS {
         let tally = slab::run(
             &skin,
@@ -164,7 +198,18 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         let (rd, sed) = tally.fraction(tally.diffuse_r);
         let (rn, _) = tally.normal_reflectance_factor();
         rows.push((crate::spectrum::lambda_nm(b), rt, se, rd, sed, rn));
+        tallies.push(tally);
     }
+    // What a camera sees under D65: the bins' factors weighted by D65·ȳ (luminance).
+    let ybar = crate::spectrum::cie::ybar();
+    let d65 = crate::spectrum::cie::d65();
+    let wsum: f64 = (0..crate::spectrum::N_BINS).map(|b| ybar[b] * d65[b]).sum();
+    let weighted: Vec<(f64, &slab::Tally)> = tallies
+        .iter()
+        .enumerate()
+        .map(|(b, t)| (ybar[b] * d65[b] / wsum, t))
+        .collect();
+    let angular_y = angular_json(&weighted);
     let secs = t.elapsed().as_secs_f64();
     let env = crate::spectrum::nist_forearm_envelope();
     // Bins where the total reflectance leaves the measured 5–95 % band and the full range.
@@ -231,6 +276,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
             "diffuse_reflectance": rows.iter().map(|r| r.3).collect::<Vec<_>>(),
             "diffuse_reflectance_se": rows.iter().map(|r| r.4).collect::<Vec<_>>(),
             "normal_reflectance_factor": rows.iter().map(|r| r.5).collect::<Vec<_>>(),
+            "angular_reflectance_factor_y": angular_y,
             "wall_seconds": secs,
             "notes": notes,
         });
@@ -253,6 +299,28 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Angular bins as JSON: the weighted sum Σ w·(π L/E) over the tallies (one tally of weight 1
+/// for a single run; D65·ȳ weights over the 81 bins for luminance) with its standard error.
+fn angular_json(weighted: &[(f64, &slab::Tally)]) -> Vec<serde_json::Value> {
+    let n = weighted.first().map_or(0, |(_, t)| t.angular.len());
+    (0..n)
+        .map(|k| {
+            let (mut v, mut var) = (0.0, 0.0);
+            for (w, t) in weighted {
+                let (f, se) = t.angular_reflectance_factor(k);
+                v += w * f;
+                var += (w * se).powi(2);
+            }
+            serde_json::json!({
+                "cos_min": k as f64 / n as f64,
+                "cos_max": (k + 1) as f64 / n as f64,
+                "value": v,
+                "se": var.sqrt(),
+            })
+        })
+        .collect()
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -295,6 +363,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         geometry: a.geometry,
         voxel_mm: a.voxel_um * 1e-3,
         radial: (a.radial_bins, a.dr),
+        angular: a.angular_bins,
     };
     let (mut skin, notes) = setup.skin()?;
     if a.phase == crate::scene::PhaseModel::DeltaEddington {
@@ -334,6 +403,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "interactions_per_photon": tally.interactions as f64 / tally.photons as f64,
         "radial_diffuse_reflectance": radial,
         "normal_reflectance_factor": {"value": tally.normal_reflectance_factor().0, "se": tally.normal_reflectance_factor().1},
+        "angular_reflectance_factor": angular_json(&[(1.0, &tally)]),
         "photons_per_second": tally.photons as f64 / secs.max(1e-9),
         "wall_seconds": secs,
         "threads": rayon::current_num_threads(),

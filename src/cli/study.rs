@@ -226,7 +226,15 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
     base.push(format!("camera.height={height}"));
     let t_all = std::time::Instant::now();
     let (ref_path, ref_err, ref_s) = match &a.reference {
-        Some(p) => (p.clone(), f64::NAN, f64::NAN),
+        Some(p) => {
+            // The reference's own figures, when it was made by `derma reference` (reference.json beside it).
+            let j: serde_json::Value = std::fs::read_to_string(p.with_extension("json"))
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or_default();
+            let f = |k: &str| j[k].as_f64().unwrap_or(f64::NAN);
+            (p.clone(), f("estimated_rmse_y"), f("seconds"))
+        }
         None => make_reference(
             &a.scene,
             &base,
@@ -480,7 +488,8 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
         md,
         "Made by `derma study {} --width {}{}` (derma {}, {} threads, {:.0} min in all). Every render is \
          {}×{height} px; error = luminance RMSE against the reference (linear, white = 1), bias = \
-         mean Y / reference mean Y − 1. Times are whole-process wall times of the child render \
+         mean Y / reference mean Y − 1, excess RMSE = √(RMSE² − reference RMSE²) (the setting's own error once the \
+         reference's noise is taken out). Times are whole-process wall times of the child render \
          (model build included).\n",
         a.scene.display(),
         a.width,
@@ -501,15 +510,25 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
         ref_s,
         ref_mean
     );
+    // The reference's own noise adds in quadrature to every measured RMSE; what is left is the
+    // setting's error (its own noise and bias).
+    let excess = |e: f64| {
+        if ref_err.is_finite() {
+            (e * e - ref_err * ref_err).max(0.0).sqrt()
+        } else {
+            f64::NAN
+        }
+    };
     let table = |md: &mut String, exp: &str, head: &str| {
-        let _ = writeln!(md, "| {head} | seconds | RMSE (Y) | rel. L2 | bias | peak RSS |\n|---|---|---|---|---|---|");
+        let _ = writeln!(md, "| {head} | seconds | RMSE (Y) | excess RMSE | rel. L2 | bias | peak RSS |\n|---|---|---|---|---|---|---|");
         for r in runs.iter().filter(|r| r.experiment == exp) {
             let _ = writeln!(
                 md,
-                "| {} | {:.1} | {:.3e} | {:.4} | {:+.2} % | {:.0} MB |",
+                "| {} | {:.1} | {:.3e} | {:.3e} | {:.4} | {:+.2} % | {:.0} MB |",
                 r.setting,
                 r.seconds,
                 r.rmse_y,
+                excess(r.rmse_y),
                 r.rel_l2_y,
                 100.0 * (r.mean_y / ref_mean - 1.0),
                 r.peak_rss / 1e6

@@ -62,6 +62,10 @@ fn one() -> f64 {
 pub enum Lateral {
     /// It leaves the model and is lost (counted as escaped laterally).
     Escape,
+    /// It re-enters through the opposite side: the patch repeats without end, a laterally
+    /// infinite slab (validation against slab methods). Only for laterally uniform models
+    /// (flat surface, flat junction), which tile without seams. Eye rays stop at a side.
+    Periodic,
 }
 
 /// Overrides of one layer's parameters; absent fields keep the preset's value.
@@ -219,6 +223,16 @@ impl ModelConfig {
             chk("junction.amplitude_mm", j.amplitude_mm, 0.0, 1.0)?;
             chk("junction.period_mm", j.period_mm, 1e-3, 10.0)?;
             chk("junction.jitter", j.jitter, 0.0, 0.5)?;
+        }
+        if self.lateral == Lateral::Periodic {
+            let flat_junction = self.junction.as_ref().is_some_and(|j| j.amplitude_mm == 0.0);
+            if self.surface != SurfaceSource::Flat || !flat_junction {
+                return Err(Error::Invalid(
+                    "model.lateral = \"periodic\" needs a laterally uniform model: surface = { source = \"flat\" } \
+                     and junction.amplitude_mm = 0 (other surfaces do not tile)"
+                        .into(),
+                ));
+            }
         }
         self.layers()?;
         Ok(())

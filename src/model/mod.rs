@@ -12,7 +12,7 @@ pub mod heightfield;
 pub mod relief;
 pub mod site;
 
-pub use config::{ModelConfig, SurfaceSource};
+pub use config::{Lateral, ModelConfig, SurfaceSource};
 pub use heightfield::HeightField;
 pub use site::{Site, LAYER_NAMES};
 

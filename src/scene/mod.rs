@@ -285,7 +285,7 @@ impl Scene {
             &model,
             config.render.geometry,
             config.model.voxel_mm,
-            false,
+            config.model.lateral == crate::model::Lateral::Periodic,
             config.render.n_above,
             None,
         )?;

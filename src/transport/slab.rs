@@ -53,6 +53,9 @@ pub struct SlabSetup {
     pub voxel_mm: f64,
     /// Radial bins of R(r) (0 for none) and their width [mm].
     pub radial: (usize, f64),
+    /// Bins of the diffusely reflected photons' exit cosine, equal in cos θ over [0, 1] (so
+    /// equal in solid angle): the exitant radiance against angle, what a camera sees.
+    pub angular: usize,
 }
 
 /// Outcome counts of a run.
@@ -78,6 +81,8 @@ pub struct Tally {
     pub interactions: u64,
     /// Diffusely reflected photons per radial bin.
     pub radial: Vec<u64>,
+    /// Diffusely reflected photons per exit-cosine bin (`SlabSetup::angular`).
+    pub angular: Vec<u64>,
     /// Diffusely reflected photons leaving within the cone cos θ ≥ `NORMAL_CONE_COS` of the
     /// normal (the radiance a camera looking straight down sees).
     pub normal_cone: u64,
@@ -94,6 +99,16 @@ impl Tally {
         let omega = 2.0 * std::f64::consts::PI * (1.0 - NORMAL_CONE_COS);
         let k = std::f64::consts::PI / (omega * 0.5 * (1.0 + NORMAL_CONE_COS));
         (f * k, se * k)
+    }
+
+    /// Reflectance factor π·L/E of angular bin `k` (exit cosines [k/N, (k+1)/N]) with its
+    /// standard error: π·(ΔR/ΔΩ)/cos θ̄, ΔΩ = 2π/N, cos θ̄ = (k + ½)/N. The exitant radiance
+    /// per unit irradiance under the normal beam, averaged over the bin's solid angle.
+    pub fn angular_reflectance_factor(&self, k: usize) -> (f64, f64) {
+        let nb = self.angular.len() as f64;
+        let (f, se) = self.fraction(self.angular[k]);
+        let kf = std::f64::consts::PI / (2.0 * std::f64::consts::PI / nb * ((k as f64 + 0.5) / nb));
+        (f * kf, se * kf)
     }
 }
 
@@ -112,6 +127,9 @@ impl Tally {
             *a += b;
         }
         for (a, b) in self.radial.iter_mut().zip(&o.radial) {
+            *a += b;
+        }
+        for (a, b) in self.angular.iter_mut().zip(&o.angular) {
             *a += b;
         }
         self
@@ -136,6 +154,7 @@ impl SlabSetup {
             geometry,
             voxel_mm,
             radial: (0, 0.0),
+            angular: 0,
         })
     }
 
@@ -227,12 +246,14 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
     let chunks = photons.div_ceil(CHUNK);
     let layers = skin.layers();
     let (nbins, dr) = setup.radial;
+    let nang = setup.angular;
     (0..chunks)
         .into_par_iter()
         .map(|c| {
             let mut t = Tally {
                 absorbed: vec![0; layers],
                 radial: vec![0; nbins],
+                angular: vec![0; nang],
                 ..Default::default()
             };
             let end = ((c + 1) * CHUNK).min(photons);
@@ -247,6 +268,10 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
                         t.diffuse_r += 1;
                         if p.dir.z >= NORMAL_CONE_COS {
                             t.normal_cone += 1;
+                        }
+                        if nang > 0 {
+                            let b = ((p.dir.z * nang as f64) as usize).min(nang - 1);
+                            t.angular[b] += 1;
                         }
                         if nbins > 0 {
                             let q = p.unwrapped();
@@ -273,6 +298,7 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
             Tally {
                 absorbed: vec![0; layers],
                 radial: vec![0; nbins],
+                angular: vec![0; nang],
                 ..Default::default()
             },
             Tally::merge,
