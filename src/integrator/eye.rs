@@ -23,6 +23,8 @@ pub struct MarchSettings {
     pub roughness: f64,
     /// Offset of the first sample point, as a fraction of Δx (jittered per eye ray).
     pub offset: f64,
+    /// Seed of the ray's choices between reflection and refraction at voxel faces (voxel mode).
+    pub branch_seed: u64,
 }
 
 /// Eye ray `sidx` of `spp` through pixel (x, y) and its march settings: the pixel centre for one
@@ -56,6 +58,7 @@ pub fn pixel_ray(
         cutoff,
         roughness,
         offset: rng.uniform(),
+        branch_seed: (rng.uniform() * 9_007_199_254_740_992.0) as u64,
     };
     (ray, ms)
 }
@@ -104,7 +107,8 @@ pub fn trace_eye(
         specular: Spectrum::default(),
         hit: false,
     };
-    // Where and with which normals the ray meets the skin.
+    // Where and with which normals the ray meets the skin (and, in voxel mode, in which voxel).
+    let mut cell = None;
     let (x, ng, ns) = match skin.mode {
         GeometryMode::Mesh => {
             let Some(h) = acc.intersect(ray, 0.0, f32::INFINITY) else {
@@ -116,7 +120,10 @@ pub fn trace_eye(
             (o + d * h.t as f64, h.ng.as_dvec3(), h.ns.as_dvec3())
         }
         GeometryMode::Voxel => match voxel_surface(skin, o, d) {
-            Some((x, n)) => (x, DVec3::Z, n),
+            Some((x, n, c)) => {
+                cell = Some(c);
+                (x, DVec3::Z, n)
+            }
             None => return out,
         },
     };
@@ -140,26 +147,12 @@ pub fn trace_eye(
     let (r, cos_t) = fresnel(cos_i, skin.n_above, n0);
     if r < 1.0 {
         let dir = refract(d, ns, skin.n_above / n0, cos_i, cos_t);
-        march(skin, s, x - ng * 2e-5, dir, 0, 1.0 - r, &mut visit);
-    }
-    out
-}
-
-/// The medium an eye sample point at `p` in `layer` sees (mesh mode: the layer's own media; voxel
-/// mode: the voxel's).
-#[inline]
-fn medium_at(skin: &Skin, p: DVec3, layer: usize) -> u8 {
-    let med = &skin.medium;
-    match skin.mode {
-        GeometryMode::Voxel => med.medium_at(p),
-        GeometryMode::Mesh => {
-            if med.layer_varies.get(layer).copied().unwrap_or(false) {
-                med.medium_in_layer(layer, med.medium_at(p), skin.basal[layer])
-            } else {
-                (layer + 1) as u8
-            }
+        match cell {
+            Some(c) => march_voxel(skin, s, x, dir, c, 1.0 - r, &mut visit),
+            None => march(skin, s, x - ng * 2e-5, dir, 0, 1.0 - r, &mut visit),
         }
     }
+    out
 }
 
 /// Marches from `pos` along `dir` inside the skin, crossing interfaces along their transmitted
@@ -185,18 +178,13 @@ fn march(
     let (bottom, top) = (skin.bottom_z, skin.medium.grid.upper().z);
     loop {
         let (side, _, _) = skin.lateral_exit(pos, dir);
-        let (seg, hit) = match skin.mode {
-            GeometryMode::Mesh => {
-                let r = Ray {
-                    o: pos.as_vec3(),
-                    d: dir.as_vec3(),
-                };
-                match acc.intersect(&r, 0.0, f32::INFINITY) {
-                    Some(h) if (h.t as f64) < side => (h.t as f64, Some(h)),
-                    _ => (side, None),
-                }
-            }
-            GeometryMode::Voxel => (side, None),
+        let r = Ray {
+            o: pos.as_vec3(),
+            d: dir.as_vec3(),
+        };
+        let (seg, hit) = match acc.intersect(&r, 0.0, f32::INFINITY) {
+            Some(h) if (h.t as f64) < side => (h.t as f64, Some(h)),
+            _ => (side, None),
         };
         let mut h = s.step_mm;
         if hit.is_some() && seg.is_finite() {
@@ -205,25 +193,40 @@ fn march(
         }
         let mut t = 0.0;
         let mut id = (layer + 1) as u8;
+        // A layer with a basal band: the straight piece in pieces of constant medium, so the
+        // transmittance through the 10 µm band is exact whatever Δx.
+        let mut band = skin
+            .bands
+            .get(layer)
+            .and_then(|b| b.as_ref())
+            .map(|b| b.walk(pos, dir));
         while t < seg {
             let step = to_next.min(seg - t);
+            let end = t + step;
             let mid = pos + dir * (t + 0.5 * step);
             if mid.z < bottom || mid.z > top {
                 return;
             }
-            id = medium_at(skin, mid, layer);
-            if id == AIR {
-                // Voxel mode: the ray left the skin (into a furrow or above); stop.
-                return;
+            let mut through = |id: u8, dt: f64| {
+                let st = &table.sigma_t[id as usize];
+                for b in 0..N_BINS {
+                    trans[b] *= (-(st[b] as f64) * dt).exp();
+                }
+                lengths[(id as usize).min(MAX_MEDIA - 1)] += dt as f32;
+            };
+            match &mut band {
+                None => through(id, step),
+                Some(w) => {
+                    while w.t < end {
+                        let t0 = w.t;
+                        let (t1, piece) = w.next_piece(end);
+                        through(piece, t1 - t0);
+                        id = piece;
+                    }
+                }
             }
-            let st = &table.sigma_t[id as usize];
-            let mut alive = false;
-            for b in 0..N_BINS {
-                trans[b] *= (-(st[b] as f64) * step).exp();
-                alive |= trans[b] * boundary_w > s.cutoff;
-            }
-            lengths[(id as usize).min(MAX_MEDIA - 1)] += step as f32;
-            t += step;
+            let alive = trans.iter().any(|&tb| tb * boundary_w > s.cutoff);
+            t = end;
             to_next -= step;
             if to_next <= 1e-12 {
                 let k = boundary_w * (skin.n_above / table.n[id as usize] as f64).powi(2) * h;
@@ -275,8 +278,117 @@ fn march(
     }
 }
 
-/// Voxel mode: where a ray from above first enters a skin voxel, with the surface voxel's normal.
-fn voxel_surface(skin: &Skin, o: DVec3, d: DVec3) -> Option<(DVec3, DVec3)> {
+/// Voxel mode: marches voxel by voxel. A run of voxels of one medium, of length L, is a straight
+/// piece like one between two interfaces in mesh mode: it gets ⌈L/Δx⌉ evenly spaced points
+/// (spacing h = L/n, first at the ray's offset·h), so a medium one voxel thick is sampled by
+/// every ray with its true path length; its transmittance is exact (σt constant in the run). At
+/// a face where the index changes the ray is reflected with probability R (the Fresnel
+/// reflectance for the face's normal) and refracted otherwise, as photons cross voxel faces: on a
+/// staircase boundary many faces are met at grazing angles, where dropping the reflected branch
+/// (or stopping at total internal reflection) would darken the image. It stops in air or outside
+/// the grid.
+fn march_voxel(
+    skin: &Skin,
+    s: &MarchSettings,
+    mut pos: DVec3,
+    mut dir: DVec3,
+    cell: [i64; 3],
+    boundary_w: f64,
+    visit: &mut impl FnMut(&SamplePoint),
+) {
+    let grid = &skin.medium.grid;
+    let table = &skin.medium.table;
+    let mut trans = [1.0f64; N_BINS];
+    let mut lengths = [0f32; MAX_MEDIA];
+    let mut weight = [0.0f64; N_BINS];
+    let offset = s.offset.clamp(1e-6, 1.0);
+    let mut rng = crate::rng::Sampler::seeded(s.branch_seed);
+    let mut w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(cell));
+    loop {
+        if !w.inside() {
+            return;
+        }
+        let id = grid.data[w.index(grid)];
+        if id == AIR {
+            return;
+        }
+        // The run of voxels of this medium: its length and the crossing that ends it.
+        let (len, crossing, next, last) = loop {
+            let last = w.cell;
+            let c = w.advance();
+            if !w.inside() {
+                break (c.t, c, None, last);
+            }
+            let nx = grid.data[w.index(grid)];
+            if nx != id {
+                break (c.t, c, Some(nx), last);
+            }
+        };
+        let n1 = table.n[id as usize] as f64;
+        let st = &table.sigma_t[id as usize];
+        let li = (id as usize).min(MAX_MEDIA - 1);
+        let pieces = (len / s.step_mm).ceil().max(1.0);
+        let h = len / pieces;
+        let k = boundary_w * (skin.n_above / n1).powi(2) * h;
+        let mut t = 0.0;
+        let advance = |dt: f64, trans: &mut [f64; N_BINS], lengths: &mut [f32; MAX_MEDIA]| {
+            let mut alive = false;
+            for b in 0..N_BINS {
+                trans[b] *= (-(st[b] as f64) * dt).exp();
+                alive |= trans[b] * boundary_w > s.cutoff;
+            }
+            lengths[li] += dt as f32;
+            alive
+        };
+        for i in 0..pieces as usize {
+            let tp = (i as f64 + offset) * h;
+            let alive = advance(tp - t, &mut trans, &mut lengths);
+            t = tp;
+            for b in 0..N_BINS {
+                weight[b] = trans[b] * k;
+            }
+            visit(&SamplePoint {
+                pos: pos + dir * tp,
+                dir,
+                medium: id,
+                weight: &weight,
+                lengths: &lengths,
+                factor: k,
+            });
+            if !alive {
+                return;
+            }
+        }
+        if !advance(len - t, &mut trans, &mut lengths) {
+            return;
+        }
+        let Some(next) = next else { return };
+        if next == AIR {
+            return;
+        }
+        let n2 = table.n[next as usize] as f64;
+        pos += dir * len;
+        let mut into = w.cell;
+        if n1 != n2 {
+            // The face's normal on the side the ray comes from.
+            let mut nn = DVec3::ZERO;
+            nn[crossing.axis] = -(crossing.sign as f64);
+            let ci = (-dir.dot(nn)).max(0.0);
+            let (rf, ct) = fresnel(ci, n1, n2);
+            if rng.uniform() < rf {
+                dir = crate::optics::fresnel::reflect(dir, nn);
+                into = last;
+            } else {
+                dir = refract(dir, nn, n1 / n2, ci, ct);
+            }
+        }
+        w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(into));
+    }
+}
+
+/// Voxel mode: where a ray from above first enters a skin voxel, with the surface voxel's normal
+/// and the voxel.
+fn voxel_surface(skin: &Skin, o: DVec3, d: DVec3) -> Option<(DVec3, DVec3, [i64; 3])> {
     let med = &skin.medium;
     let grid = &med.grid;
     let top = grid.upper().z;
@@ -302,7 +414,7 @@ fn voxel_surface(skin: &Skin, o: DVec3, d: DVec3) -> Option<(DVec3, DVec3)> {
             let x = p + d * w.t_enter;
             let i = w.cell[0] as usize;
             let j = w.cell[1] as usize;
-            return Some((x, med.surface_normal[j * grid.n[0] + i].as_dvec3()));
+            return Some((x, med.surface_normal[j * grid.n[0] + i].as_dvec3(), w.cell));
         }
         w.advance();
     }

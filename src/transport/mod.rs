@@ -13,6 +13,7 @@
 //! found by Embree in mesh mode or at a voxel face in voxel-only mode — and **medium events** —
 //! exact free flights through piecewise-constant media (`medium::VoxelWalk`), ending in
 //! Henyey–Greenstein scattering or absorption. Formulas: `docs/PHYSICS.md`.
+pub mod band;
 pub mod slab;
 mod walk_mesh;
 mod walk_voxel;
@@ -191,8 +192,11 @@ pub struct Skin {
     pub geometry: LayeredGeometry,
     /// Refractive index of each modelled layer.
     pub layer_n: Vec<f64>,
-    /// Basal sub-medium of each layer.
+    /// Basal sub-medium of each layer (voxel mode finds it in the voxels).
     pub basal: Vec<Option<u8>>,
+    /// Each layer's basal band as mesh mode sees it: bounded by its lower interface's height
+    /// field, no voxels.
+    pub bands: Vec<Option<band::BasalBand>>,
     /// Refractive index above the skin.
     pub n_above: f64,
     /// Refractive index below the model's bottom.
@@ -280,6 +284,24 @@ impl Skin {
             geometry,
             layer_n,
             basal: model.basal_medium.clone(),
+            bands: (0..layers)
+                .map(|l| {
+                    let id = model.basal_medium[l]?;
+                    let field = match model.interfaces.get(l + 1) {
+                        Some(i) => i.field.clone(),
+                        None => {
+                            let [x0, x1, y0, _] = model.extent;
+                            crate::model::HeightField::flat(2, 2, x1 - x0, x0, y0, model.bottom_z as f32)
+                        }
+                    };
+                    Some(band::BasalBand::new(
+                        id,
+                        (l + 1) as u8,
+                        model.layers[l].basal_thickness_mm,
+                        field,
+                    ))
+                })
+                .collect(),
             n_above,
             n_below,
             extent: model.extent,

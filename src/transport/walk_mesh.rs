@@ -2,7 +2,6 @@
 //! layer's medium the free-flight distance; whichever is shorter decides the event.
 use super::{collide, cross_boundary, sample_tau, Fate, Photon, Skin, Visitor, SURFACE_EPS};
 use crate::geometry::{Ray, RayQuery};
-use crate::medium::VoxelWalk;
 use crate::rng::Sampler;
 
 #[inline]
@@ -13,9 +12,9 @@ fn ray(p: &Photon) -> Ray {
     }
 }
 
-/// Distance to a collision inside `layer` before `t_lim`, sampling the voxel sub-media exactly,
-/// and the medium id there. The distance flown (to the collision or to `t_lim`) is added to the
-/// photon's per-bin optical depths.
+/// Distance to a collision inside `layer` before `t_lim`, with the layer's basal band (if any)
+/// bounded exactly by its height field, and the medium id there. The distance flown (to the
+/// collision or to `t_lim`) is added to the photon's per-bin optical depths.
 #[inline]
 fn free_flight(
     skin: &Skin,
@@ -25,36 +24,19 @@ fn free_flight(
     t_lim: f64,
 ) -> Option<(f64, u8)> {
     let table = &skin.medium.table;
-    let bulk = (layer + 1) as u8;
-    let varies = skin
-        .medium
-        .layer_varies
-        .get(layer)
-        .copied()
-        .unwrap_or(false);
-    if !varies {
+    let Some(band) = skin.bands.get(layer).and_then(|b| b.as_ref()) else {
+        let bulk = (layer + 1) as u8;
         let row = &table.sigma_t[bulk as usize];
         let s = tau / row[p.bin] as f64;
         let hit = s < t_lim;
         p.travel(row, if hit { s } else { t_lim });
         return hit.then_some((s, bulk));
-    }
-    let grid = &skin.medium.grid;
-    let mut w = VoxelWalk::new(grid, skin.medium.wrap(p.pos), p.dir, None);
-    if skin.periodic {
-        w = w.periodic();
-    }
-    let basal = skin.basal[layer];
+    };
+    let mut w = band.walk(p.pos, p.dir);
     let mut acc = 0.0;
-    let mut t0 = 0.0;
     loop {
-        let t1 = w.t_exit().min(t_lim);
-        let id = if w.inside() {
-            skin.medium
-                .medium_in_layer(layer, grid.data[w.index(grid)], basal)
-        } else {
-            bulk
-        };
+        let t0 = w.t;
+        let (t1, id) = w.next_piece(t_lim);
         let row = &table.sigma_t[id as usize];
         let st = row[p.bin] as f64;
         let dt = t1 - t0;
@@ -68,8 +50,6 @@ fn free_flight(
         if t1 >= t_lim {
             return None;
         }
-        t0 = t1;
-        w.advance();
     }
 }
 
@@ -89,7 +69,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         // without asking Embree (the same arithmetic and random numbers as the general path).
         let side = layer.map(|_| skin.lateral_exit(p.pos, p.dir));
         if let (Some(l), Some((t_side, _, _))) = (layer, side) {
-            if skin.skip_embree && !skin.medium.layer_varies.get(l).copied().unwrap_or(false) {
+            if skin.skip_embree && !matches!(skin.bands.get(l), Some(Some(_))) {
                 let row = &skin.medium.table.sigma_t[l + 1];
                 let s = tau / row[p.bin] as f64;
                 if s < t_side && s < skin.safe_distance(p.pos, l) {

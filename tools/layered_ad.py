@@ -73,7 +73,7 @@ def main():
                   "(simple_layer_matrices) added top to bottom (add_layers), then the top and bottom "
                   "boundaries (add_slide_above/below), UX1_and_UXU; normal collimated incidence; "
                   "16 and 24 quadrature points",
-        "made_by": "scripts/oracles/layered_ad.py " + " ".join(sys.argv[1:]),
+        "made_by": "tools/layered_ad.py " + " ".join(sys.argv[1:]),
         "site": st["site"], "n": a.n, "n_above": st["n_above"], "n_below": 1.0,
         "cases": cases,
     }
