@@ -53,23 +53,26 @@ fn check(mode: GeometryMode, bins: Option<&[u64]>, photons: u64) {
             t.photons
         );
         let f = |k: &str| c[k].as_f64().unwrap();
-        let (ur1, ut1) = (0.5 * (f("ur1_q16") + f("ur1_q24")), 0.5 * (f("ut1_q16") + f("ut1_q24")));
+        let (ur1, ut1) = (
+            0.5 * (f("ur1_q16") + f("ur1_q24")),
+            0.5 * (f("ut1_q16") + f("ut1_q24")),
+        );
         let spread = (f("ur1_q16") - f("ur1_q24"))
             .abs()
             .max((f("ut1_q16") - f("ut1_q24")).abs());
         let (r, sr) = t.fraction(t.specular + t.diffuse_r);
         let (tt, st) = t.fraction(t.unscattered_t + t.diffuse_t);
+        let (tol_r, tol_t) = (4.0 * sr + spread + 5e-4, 4.0 * st + spread + 5e-4);
         worst = worst
-            .max((r - ur1).abs() / sr.max(1e-12))
-            .max((tt - ut1).abs() / st.max(1e-12));
+            .max((r - ur1).abs() / tol_r)
+            .max((tt - ut1).abs() / tol_t);
         assert!(
-            (r - ur1).abs() <= 4.0 * sr + spread + 5e-4
-                && (tt - ut1).abs() <= 4.0 * st + spread + 5e-4,
+            (r - ur1).abs() <= tol_r && (tt - ut1).abs() <= tol_t,
             "{mode:?} {} nm: R {r:.5}±{sr:.5} vs {ur1:.5}, T {tt:.5}±{st:.5} vs {ut1:.5}",
             c["lambda_nm"]
         );
     }
-    eprintln!("{mode:?}: worst deviation {worst:.2} standard errors");
+    eprintln!("{mode:?}: worst deviation {worst:.2} of the tolerance");
 }
 
 #[test]

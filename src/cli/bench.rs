@@ -1,6 +1,12 @@
-//! `derma bench transport`: whole-process throughput figures (photons/s and interactions/s) of the
-//! transport on the classic slab and on the forearm model in both geometry modes, and the PM
-//! render time of the forearm scene, as JSON and a Markdown table.
+//! `derma bench`: whole-process figures, as JSON and a Markdown table.
+//! - `transport`: photons/s and interactions/s on the classic slab and the forearm model in both
+//!   geometry modes (and a PM render of `--scene`);
+//! - `slabs`: the three slab cases of the peer comparison (MCML's), one thread, mesh mode with
+//!   Embree: diffuse reflectance, its standard error and the figure of merit 1/(σ²·t);
+//! - `original`: the original paper's PPM workload — forearm scene, 320×240, 100 passes of
+//!   10 000 stored photons per wavelength (81 × 10⁴ bin-stores per pass; a stored photon here
+//!   carries the scene's hero wavelengths, so 810 000 / heroes stored photons per pass) — as a
+//!   child render, with wall time, peak RSS and bytes per sample point.
 use crate::light::{Light, LightConfig};
 use crate::model::{ModelConfig, Site, SkinModel};
 use crate::photon::{trace_pass, BinSampler, WavelengthSampling};
@@ -12,9 +18,15 @@ use std::time::Instant;
 /// Arguments of `derma bench`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Which workload: `transport`.
+    /// Which workload: `transport`, `slabs` or `original`.
     #[arg(default_value = "transport")]
     pub what: String,
+    /// `original`: passes (the paper's 100).
+    #[arg(long, default_value_t = 100)]
+    pub passes: u32,
+    /// `original`: the scene (the paper's set-up is scenes/forearm.toml).
+    #[arg(long, default_value = "scenes/forearm.toml")]
+    pub original_scene: PathBuf,
     /// Photons per measurement.
     #[arg(long, default_value_t = 200_000)]
     pub photons: u64,
@@ -34,12 +46,168 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-pub fn run(a: &Args) -> anyhow::Result<()> {
-    if a.what != "transport" {
-        anyhow::bail!("unknown benchmark {:?} (available: transport)", a.what);
+/// Machine facts for the tables.
+fn machine() -> serde_json::Value {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|v| v.trim().to_string())
+        })
+        .unwrap_or_default();
+    serde_json::json!({
+        "cpu": cpu,
+        "logical_cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        "os": std::env::consts::OS,
+    })
+}
+
+fn write_json(p: &Option<PathBuf>, j: &serde_json::Value) -> anyhow::Result<()> {
+    if let Some(p) = p {
+        crate::output::write_atomic(p, serde_json::to_string_pretty(j)?.as_bytes())?;
     }
+    Ok(())
+}
+
+/// The three slab cases of the peer comparison: (μa, μs, g, n, d) in 1/mm and mm.
+pub const PEER_SLABS: [(f64, f64, f64, f64, f64); 3] = [
+    (1.0, 9.0, 0.75, 1.0, 0.2),
+    (1.0, 9.0, 0.75, 1.5, 0.2),
+    (0.1, 10.0, 0.9, 1.0, 1.0),
+];
+
+fn run_slabs(a: &Args) -> anyhow::Result<()> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let mut rows = Vec::new();
+    println!(
+        "| slab (μa, μs, g, n, d) | Rd | σ(Rd) | photons/s | σ² per photon | FOM 1/(σ²·t) [1/s] |\n|---|---|---|---|---|---|"
+    );
+    for (mua, mus, g, n, d) in PEER_SLABS {
+        let layer = SlabLayer {
+            mua,
+            mus,
+            g,
+            n,
+            thickness: d,
+        };
+        let setup = SlabSetup::single(layer, GeometryMode::Mesh, 0.01)?;
+        let (skin, _) = setup.skin()?;
+        let mut runs = Vec::new();
+        for r in 0..a.repeat {
+            let t = Instant::now();
+            let tally = pool.install(|| slab::run(&skin, &setup, a.photons, r as u64 + 1, 0));
+            runs.push((t.elapsed().as_secs_f64(), tally));
+        }
+        runs.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let (secs, tally) = &runs[runs.len() / 2];
+        let (rd, se) = tally.fraction(tally.diffuse_r);
+        let fom = 1.0 / (se * se * secs);
+        let rate = tally.photons as f64 / secs;
+        println!(
+            "| {mua}, {mus}, {g}, {n}, {d} | {rd:.5} | {se:.5} | {rate:.3e} | {:.3e} | {fom:.3e} |",
+            se * se * tally.photons as f64
+        );
+        rows.push(serde_json::json!({
+            "mua_per_mm": mua, "mus_per_mm": mus, "g": g, "n": n, "thickness_mm": d,
+            "photons": tally.photons, "seconds": secs, "rd": rd, "rd_se": se,
+            "photons_per_s": rate, "fom_per_s": fom,
+        }));
+    }
+    println!(
+        "\n1 thread, mesh mode (Embree), analog photons; median of {} runs, derma {}",
+        a.repeat,
+        env!("CARGO_PKG_VERSION")
+    );
+    write_json(
+        &a.json,
+        &serde_json::json!({
+            "workload": "slabs", "version": env!("CARGO_PKG_VERSION"), "threads": 1,
+            "repeat": a.repeat, "machine": machine(), "rows": rows,
+        }),
+    )
+}
+
+fn run_original(a: &Args) -> anyhow::Result<()> {
+    let sc = crate::scene::SceneConfig::load(&a.original_scene)?;
+    let heroes = sc.ppm.hero_wavelengths.max(1) as u64;
+    let per_pass = (crate::spectrum::N_BINS as u64 * 10_000).div_ceil(heroes);
+    let dir = std::env::temp_dir().join(format!("derma-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let out = dir.join("original.png");
+    let exe = std::env::current_exe()?;
+    let mut walls = Vec::new();
+    let mut last = serde_json::Value::Null;
+    for _ in 0..a.repeat {
+        let t = Instant::now();
+        let st = std::process::Command::new(&exe)
+            .arg("render")
+            .arg(&a.original_scene)
+            .args(["--set", "render.method=\"ppm\""])
+            .args(["--set", &format!("ppm.passes={}", a.passes)])
+            .args(["--set", &format!("ppm.photons_per_pass={per_pass}")])
+            .args(["--set", "camera.width=320", "--set", "camera.height=240"])
+            .arg("--out")
+            .arg(&out)
+            .stderr(std::process::Stdio::null())
+            .status()?;
+        if !st.success() {
+            anyhow::bail!("the child render failed ({st})");
+        }
+        walls.push(t.elapsed().as_secs_f64());
+        last = serde_json::from_str(&std::fs::read_to_string(out.with_extension("json"))?)?;
+    }
+    let wall = median(walls.clone());
+    let rss = last["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN);
+    let points = last["sample_points"].as_f64().unwrap_or(f64::NAN);
+    let point_bytes = std::mem::size_of::<crate::integrator::ppm::Point>();
+    println!("| workload | wall [s] | peak RSS | sample points | bytes/point | mean Y |\n|---|---|---|---|---|---|");
+    println!(
+        "| original: {} passes × {per_pass} stored ({heroes} wavelengths each = 81 × 10⁴ per pass), 320×240 | {wall:.1} | {:.0} MB | {points:.0} | {point_bytes} | {:.4} |",
+        a.passes,
+        rss / 1e6,
+        last["mean_y"].as_f64().unwrap_or(f64::NAN)
+    );
+    println!(
+        "\n{} threads, median of {} runs (all: {:?}), derma {}; target ≤ 60 s",
+        rayon::current_num_threads(),
+        a.repeat,
+        walls
+            .iter()
+            .map(|w| (w * 10.0).round() / 10.0)
+            .collect::<Vec<_>>(),
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    write_json(
+        &a.json,
+        &serde_json::json!({
+            "workload": "original", "version": env!("CARGO_PKG_VERSION"),
+            "threads": rayon::current_num_threads(), "repeat": a.repeat, "machine": machine(),
+            "scene": a.original_scene.display().to_string(), "passes": a.passes,
+            "stored_per_pass": per_pass, "hero_wavelengths": heroes,
+            "wall_seconds": wall, "wall_seconds_all": walls, "peak_rss_bytes": rss,
+            "sample_points": points, "bytes_per_sample_point": point_bytes,
+            "mean_y": last["mean_y"], "target_seconds": 60,
+        }),
+    )
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.photons == 0 || a.repeat == 0 {
         anyhow::bail!("--photons and --repeat must be ≥ 1");
+    }
+    match a.what.as_str() {
+        "transport" => {}
+        "slabs" => return run_slabs(a),
+        "original" => {
+            if a.passes == 0 {
+                anyhow::bail!("--passes must be ≥ 1");
+            }
+            return run_original(a);
+        }
+        w => anyhow::bail!("unknown benchmark {w:?} (available: transport, slabs, original)"),
     }
     let mut rows: Vec<(String, f64, f64)> = Vec::new();
     for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {

@@ -112,8 +112,6 @@ pub struct SkinMedium {
     pub surface_k: Vec<u32>,
     /// Whether x and y wrap around.
     pub periodic: bool,
-    /// For each layer, whether its optics vary inside it (it has sub-media).
-    pub layer_varies: Vec<bool>,
 }
 
 impl SkinMedium {
@@ -179,16 +177,12 @@ impl SkinMedium {
             }
         }
         let table = MediaTable::from_model(model);
-        let layer_varies = (0..model.layers.len())
-            .map(|l| model.basal_medium[l].is_some())
-            .collect();
         SkinMedium {
             grid,
             table,
             surface_normal,
             surface_k,
             periodic,
-            layer_varies,
         }
     }
 
@@ -218,22 +212,6 @@ impl SkinMedium {
             o.y + (p.y - o.y).rem_euclid(w.y),
             p.z,
         )
-    }
-
-    /// The medium a point of layer `layer` sees in mesh mode: the voxel's own medium when it
-    /// belongs to that layer, else the layer's medium nearest in kind (its basal band when the
-    /// voxel lies below the layer, its bulk otherwise). Keeps mesh-mode optics consistent with
-    /// the exact layer from the meshes.
-    #[inline]
-    pub fn medium_in_layer(&self, layer: usize, voxel_id: u8, basal: Option<u8>) -> u8 {
-        let vl = self.table.layer[voxel_id as usize];
-        if voxel_id != AIR && vl == layer {
-            voxel_id
-        } else if voxel_id != AIR && vl > layer && vl != usize::MAX {
-            basal.unwrap_or((layer + 1) as u8)
-        } else {
-            (layer + 1) as u8
-        }
     }
 
     /// Optical depth ∫σt ds from `a` to `b` at wavelength bin `bin`, exact for the voxels.

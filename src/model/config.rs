@@ -225,7 +225,10 @@ impl ModelConfig {
             chk("junction.jitter", j.jitter, 0.0, 0.5)?;
         }
         if self.lateral == Lateral::Periodic {
-            let flat_junction = self.junction.as_ref().is_some_and(|j| j.amplitude_mm == 0.0);
+            let flat_junction = self
+                .junction
+                .as_ref()
+                .is_some_and(|j| j.amplitude_mm == 0.0);
             if self.surface != SurfaceSource::Flat || !flat_junction {
                 return Err(Error::Invalid(
                     "model.lateral = \"periodic\" needs a laterally uniform model: surface = { source = \"flat\" } \

@@ -192,8 +192,6 @@ pub struct Skin {
     pub geometry: LayeredGeometry,
     /// Refractive index of each modelled layer.
     pub layer_n: Vec<f64>,
-    /// Basal sub-medium of each layer (voxel mode finds it in the voxels).
-    pub basal: Vec<Option<u8>>,
     /// Each layer's basal band as mesh mode sees it: bounded by its lower interface's height
     /// field, no voxels.
     pub bands: Vec<Option<band::BasalBand>>,
@@ -283,7 +281,6 @@ impl Skin {
             medium,
             geometry,
             layer_n,
-            basal: model.basal_medium.clone(),
             bands: (0..layers)
                 .map(|l| {
                     let id = model.basal_medium[l]?;
@@ -291,7 +288,14 @@ impl Skin {
                         Some(i) => i.field.clone(),
                         None => {
                             let [x0, x1, y0, _] = model.extent;
-                            crate::model::HeightField::flat(2, 2, x1 - x0, x0, y0, model.bottom_z as f32)
+                            crate::model::HeightField::flat(
+                                2,
+                                2,
+                                x1 - x0,
+                                x0,
+                                y0,
+                                model.bottom_z as f32,
+                            )
                         }
                     };
                     Some(band::BasalBand::new(

@@ -24,6 +24,29 @@ fn face_normal(c: &Crossing) -> DVec3 {
     n
 }
 
+/// Periodic patches: moves a photon at a collision in voxel `cell` (unwrapped index) and the
+/// cell into the primary cell, by whole periods taken from the cell index so the two stay
+/// consistent, and books the shift in `p.wrap`. Stored photons then lie inside the patch, where
+/// the gathers look for them.
+#[inline]
+fn rewrap(skin: &Skin, p: &mut Photon, cell: &mut [i64; 3]) {
+    if !skin.periodic {
+        return;
+    }
+    let grid = &skin.medium.grid;
+    let w = grid.upper() - grid.origin;
+    for a in 0..2 {
+        let n = grid.n[a] as i64;
+        let k = cell[a].div_euclid(n);
+        if k != 0 {
+            let shift = k as f64 * w[a];
+            p.pos[a] -= shift;
+            p.wrap[a] += shift;
+            cell[a] -= k * n;
+        }
+    }
+}
+
 pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl Visitor) -> Fate {
     let med = &skin.medium;
     let grid = &med.grid;
@@ -65,12 +88,14 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             let s = t0 + (tau - acc) / st;
             p.travel(row, s - t0);
             p.pos = origin + p.dir * s;
+            let mut cell = w.cell;
+            rewrap(skin, p, &mut cell);
             let layer = table.layer[id as usize];
             if !collide(skin, p, id, layer, rng, v) {
                 return Fate::Absorbed(layer);
             }
             origin = p.pos;
-            w = start_walk(skin, origin, p.dir, Some(w.cell));
+            w = start_walk(skin, origin, p.dir, Some(cell));
             tau = sample_tau(rng);
             acc = 0.0;
             t0 = 0.0;
