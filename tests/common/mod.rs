@@ -1,4 +1,6 @@
 //! Shared fixtures of the integration tests.
+// Each test crate compiles this module and uses only part of it.
+#![allow(dead_code)]
 
 /// A small forearm scene (2 mm patch, point light above, `width × height` pixels) followed by
 /// `extra` TOML (method sections).
