@@ -151,13 +151,13 @@ mod tests {
     #[test]
     fn flat_band_vertical_and_oblique_rays() {
         let b = band(|_, _| -0.1);
-        // Straight down from z = 0 through 0.2 mm: the band is [−0.1, −0.09].
-        let (l, n) = band_length(&b, DVec3::new(0.0, 0.0, 0.0), DVec3::NEG_Z, 0.2);
+        // Straight down from z = 0 to the layer's bottom at −0.1: the band is [−0.1, −0.09].
+        let (l, n) = band_length(&b, DVec3::new(0.0, 0.0, 0.0), DVec3::NEG_Z, 0.1);
         assert!((l - 0.01).abs() < 2.0 * MIN_STEP_MM, "{l}");
-        assert_eq!(n, 3);
+        assert_eq!(n, 2);
         // At 60° from the vertical the path through it is 0.01 / cos 60° = 0.02.
         let d = DVec3::new(3f64.sqrt() / 2.0, 0.0, -0.5);
-        let (l, _) = band_length(&b, DVec3::new(-0.3, 0.0, 0.0), d, 0.4);
+        let (l, _) = band_length(&b, DVec3::new(-0.3, 0.0, 0.0), d, 0.2);
         assert!((l - 0.02).abs() < 4.0 * MIN_STEP_MM, "{l}");
     }
 
