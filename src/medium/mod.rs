@@ -126,6 +126,26 @@ impl SkinMedium {
         Self::build_with(model, DVec3::splat(voxel_mm), [nx, ny], periodic)
     }
 
+    /// The media table and the model's bounds without voxels, for mesh mode (which finds layers
+    /// by Embree and the basal band by its height field, and never looks into voxels): one
+    /// cell spanning the patch, with the top of the grid [`build`](Self::build) would make.
+    /// Saves the voxelisation (~5 s and 100 MB on the 10 mm forearm at 20 µm).
+    pub fn bounds_only(model: &SkinModel, voxel_mm: f64, periodic: bool) -> SkinMedium {
+        let [x0, x1, y0, y1] = model.extent;
+        let (_, smax) = model.interfaces[0].field.range();
+        let top = smax as f64 + voxel_mm;
+        let nz = (((top - model.bottom_z) / voxel_mm - 1e-9).ceil() as usize).max(1);
+        let size = DVec3::new(x1 - x0, y1 - y0, nz as f64 * voxel_mm);
+        let origin = DVec3::new(x0, y0, model.bottom_z);
+        SkinMedium {
+            grid: VoxelGrid::new(origin, size, [1, 1, 1], AIR),
+            table: MediaTable::from_model(model),
+            surface_normal: vec![Vec3::Z],
+            surface_k: vec![u32::MAX],
+            periodic,
+        }
+    }
+
     /// Voxelises with voxels of size `size` and `lateral` = [nx, ny] columns (e.g. one wide voxel
     /// for a laterally uniform slab). Vertically the grid runs from the bottom to one voxel above
     /// the highest surface point.

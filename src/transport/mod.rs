@@ -260,7 +260,10 @@ impl Skin {
         n_above: f64,
         n_below: Option<f64>,
     ) -> Result<Skin> {
-        let medium = SkinMedium::build(model, voxel_mm, periodic);
+        let medium = match mode {
+            GeometryMode::Mesh => SkinMedium::bounds_only(model, voxel_mm, periodic),
+            GeometryMode::Voxel => SkinMedium::build(model, voxel_mm, periodic),
+        };
         let meshes: Vec<_> = model.interfaces.iter().map(|i| &i.mesh).collect();
         let geometry = LayeredGeometry::new(&Device::new()?, &meshes, &model.bottom_mesh())?;
         let layers = model.modelled_layers();
