@@ -246,6 +246,16 @@ impl PhotonMap {
             ranges.push(start..end);
             start = end;
         }
+        // Each layer's photons in Morton order: a gather's photons then lie close together in
+        // memory (the tree's leaves index runs of neighbours) instead of anywhere in the pass.
+        let mut rest = &mut photons[..];
+        let mut slices = Vec::with_capacity(layers);
+        for r in &ranges {
+            let (head, tail) = rest.split_at_mut(r.len());
+            slices.push(head);
+            rest = tail;
+        }
+        slices.into_par_iter().for_each(sort_morton);
         let trees: Vec<_> = ranges
             .par_iter()
             .map(|r| {
@@ -276,6 +286,37 @@ impl PhotonMap {
     pub fn bytes(&self) -> u64 {
         self.stored * (std::mem::size_of::<StoredPhoton>() + 16) as u64
     }
+}
+
+/// Sorts photons along the Morton (Z-order) curve of their positions in their bounding box,
+/// 21 bits per axis; ties keep their order (a stable sort), so the result is deterministic.
+fn sort_morton(photons: &mut [StoredPhoton]) {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in photons.iter() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p.pos[a]);
+            hi[a] = hi[a].max(p.pos[a]);
+        }
+    }
+    let scale: [f64; 3] =
+        std::array::from_fn(|a| ((1u64 << 21) - 1) as f64 / (hi[a] - lo[a]).max(1e-12) as f64);
+    photons.sort_by_cached_key(|p| {
+        (0..3).fold(0u64, |key, a| {
+            let q = ((p.pos[a] - lo[a]) as f64 * scale[a]) as u64;
+            key | (spread3(q) << a)
+        })
+    });
+}
+
+/// The low 21 bits of `x` spread to every third bit.
+#[inline]
+fn spread3(x: u64) -> u64 {
+    let mut x = x & 0x1f_ffff;
+    x = (x | x << 32) & 0x001f_0000_0000_ffff;
+    x = (x | x << 16) & 0x001f_0000_ff00_00ff;
+    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+    (x | x << 2) & 0x1249_2492_4924_9249
 }
 
 /// Renders with photon mapping.
@@ -394,4 +435,18 @@ pub fn render_with(
     stats.eye_seconds = t.elapsed().as_secs_f64();
     stats.rejected = film.rejected;
     (film, stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread3_puts_bit_k_at_3k() {
+        for k in 0..21 {
+            assert_eq!(spread3(1 << k), 1 << (3 * k), "bit {k}");
+        }
+        assert_eq!(spread3(0x1f_ffff), 0x1249_2492_4924_9249);
+        assert_eq!(spread3(1 << 21), 0, "bits above 21 are dropped");
+    }
 }

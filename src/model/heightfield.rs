@@ -128,8 +128,9 @@ impl HeightField {
     pub fn height(&self, x: f64, y: f64) -> f32 {
         let fx = ((x - self.x0) / self.dx).clamp(0.0, (self.nx - 1) as f64);
         let fy = ((y - self.y0) / self.dx).clamp(0.0, (self.ny - 1) as f64);
-        let i = (fx.floor() as usize).min(self.nx - 2);
-        let j = (fy.floor() as usize).min(self.ny - 2);
+        // fx, fy ≥ 0, so truncation is the floor (and no libm call on the band walk's hot path).
+        let i = (fx as usize).min(self.nx - 2);
+        let j = (fy as usize).min(self.ny - 2);
         let (u, v) = ((fx - i as f64) as f32, (fy - j as f64) as f32);
         let a = self.at(i, j);
         let b = self.at(i + 1, j);

@@ -1,0 +1,85 @@
+//! The PPM hot paths besides the random walk: one pass's photon gather over the sample points
+//! of the forearm scene (160 × 120, one pass of 50 000 stored photons), Henyey–Greenstein
+//! sampling, and film accumulation.
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use derma::film::Film;
+use derma::integrator::pm::PhotonMap;
+use derma::integrator::ppm::{gather_pass, Progressive};
+use derma::optics::phase::hg_sample;
+use derma::photon::{trace_pass, BinSampler};
+use derma::scene::{Scene, SceneConfig};
+use glam::DVec3;
+use std::hint::black_box;
+use std::path::Path;
+
+fn gather(c: &mut Criterion) {
+    let path = Path::new("scenes/forearm.toml");
+    let sets = ["camera.width=160", "camera.height=120"].map(String::from);
+    let cfg = SceneConfig::load_with(path, &sets).unwrap();
+    let scene = Scene::build(cfg.clone(), &Scene::base_of(path)).unwrap();
+    let s = &cfg.ppm;
+    let prog = Progressive::new(&scene.skin, &scene.light, &scene.camera, s, 1);
+    let bins = BinSampler::with_heroes(&scene.light, s.wavelength_sampling, s.hero_wavelengths);
+    let pass = trace_pass(
+        &scene.skin,
+        &scene.light,
+        &bins,
+        1,
+        0,
+        50_000,
+        u64::MAX / 4,
+        s.store_probability,
+    );
+    let map = PhotonMap::new(pass, scene.skin.layers());
+    // Points after a first pass (radii set), so the measured pass is a typical later one.
+    let mut warm = prog.points.clone();
+    gather_pass(
+        &scene.skin,
+        &mut warm,
+        None,
+        &map,
+        s.alpha,
+        s.initial_nearest,
+    );
+    let mut g = c.benchmark_group("gather");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(warm.len() as u64));
+    g.bench_function("forearm_160x120_pass", |b| {
+        b.iter_batched_ref(
+            || warm.clone(),
+            |pts| gather_pass(&scene.skin, pts, None, &map, s.alpha, s.initial_nearest),
+            BatchSize::LargeInput,
+        )
+    });
+    g.finish();
+}
+
+fn phase_and_film(c: &mut Criterion) {
+    let mut g = c.benchmark_group("kernels");
+    let n = 100_000u64;
+    g.throughput(Throughput::Elements(n));
+    g.bench_function("hg_sample_g0.9", |b| {
+        b.iter(|| {
+            let mut d = DVec3::Z;
+            for k in 0..n {
+                let u = (k as f64 + 0.5) / n as f64;
+                d = hg_sample(d, 0.9, u, 1.0 - u);
+            }
+            black_box(d)
+        })
+    });
+    let mut film = Film::new(320, 240);
+    let pixels = (film.width * film.height) as u64;
+    g.bench_function("film_add", |b| {
+        b.iter(|| {
+            for k in 0..n {
+                let i = ((k * 7919) % pixels) as usize;
+                film.add(i, black_box([0.1, 0.2, 0.3]));
+            }
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, gather, phase_and_film);
+criterion_main!(benches);
