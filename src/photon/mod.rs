@@ -186,7 +186,10 @@ pub const CHUNK: u64 = 1024;
 
 /// Emits chunks of photons (photon indices from `first_index`) until at least `target_stored`
 /// photons are stored, or `max_emitted` are emitted. The result depends only on the seed and the
-/// indices: chunks run in parallel and are concatenated in chunk order.
+/// indices: it is the shortest prefix of chunks that reaches the target, whatever the threads.
+/// Workers take the next chunk index from a shared counter (no barrier between rounds, so one
+/// long photon path holds up only its own worker) and stop once the finished chunks hold enough
+/// photons; at most one chunk per worker is traced in vain.
 #[allow(clippy::too_many_arguments)]
 pub fn trace_pass(
     skin: &Skin,
@@ -198,50 +201,62 @@ pub fn trace_pass(
     max_emitted: u64,
     keep: f64,
 ) -> PhotonPass {
+    use std::sync::atomic::{AtomicU64, Ordering};
     let zmax = skin.medium.grid.upper().z;
-    let batch = (rayon::current_num_threads() as u64 * 4).max(4);
-    let mut out = PhotonPass::default();
-    let mut next_chunk = 0u64;
-    while (out.photons.len() as u64) < target_stored && out.emitted < max_emitted {
-        let chunks: Vec<(Vec<StoredPhoton>, u64, u64)> = (next_chunk..next_chunk + batch)
-            .into_par_iter()
-            .map(|c| {
-                let mut stored = Vec::with_capacity(CHUNK as usize * 16);
-                let mut capped = 0;
-                for k in 0..CHUNK {
-                    let index = first_index + c * CHUNK + k;
-                    let mut rng = stream(seed, domain::PHOTON, index);
-                    let u = rng.uniform();
-                    let u_hero = if bins.heroes > 1 { rng.uniform() } else { 0.0 };
-                    let set = bins.sample_set(u, u_hero);
-                    let e = light.emit(skin.extent, zmax, [rng.uniform(), rng.uniform()]);
-                    let mut power = [0.0; MAX_HEROES];
-                    for k in 0..set.n {
-                        power[k] = e.scale * light.spectrum[set.bins[k]] * set.inv_pdf[k];
-                    }
-                    let mut p = Photon::with_heroes(e.pos, e.dir, &set.bins[..set.n], set.hero);
-                    let mut store = Store {
-                        out: &mut stored,
-                        power,
-                        keep,
-                        index,
-                    };
-                    if skin.trace(&mut p, &mut rng, &mut store) == Fate::Capped {
-                        capped += 1;
-                    }
-                }
-                (stored, CHUNK, capped)
-            })
-            .collect();
-        for (stored, emitted, capped) in chunks {
-            if (out.photons.len() as u64) >= target_stored || out.emitted >= max_emitted {
-                break;
+    let max_chunks = max_emitted.div_ceil(CHUNK);
+    let next = AtomicU64::new(0);
+    let stored_total = AtomicU64::new(0);
+    let done = std::sync::Mutex::new(std::collections::BTreeMap::new());
+    let chunk = |c: u64| {
+        let mut stored = Vec::with_capacity(CHUNK as usize * 16);
+        let mut capped = 0;
+        for k in 0..CHUNK {
+            let index = first_index + c * CHUNK + k;
+            let mut rng = stream(seed, domain::PHOTON, index);
+            let u = rng.uniform();
+            let u_hero = if bins.heroes > 1 { rng.uniform() } else { 0.0 };
+            let set = bins.sample_set(u, u_hero);
+            let e = light.emit(skin.extent, zmax, [rng.uniform(), rng.uniform()]);
+            let mut power = [0.0; MAX_HEROES];
+            for k in 0..set.n {
+                power[k] = e.scale * light.spectrum[set.bins[k]] * set.inv_pdf[k];
             }
-            out.photons.extend_from_slice(&stored);
-            out.emitted += emitted;
-            out.capped += capped;
+            let mut p = Photon::with_heroes(e.pos, e.dir, &set.bins[..set.n], set.hero);
+            let mut store = Store {
+                out: &mut stored,
+                power,
+                keep,
+                index,
+            };
+            if skin.trace(&mut p, &mut rng, &mut store) == Fate::Capped {
+                capped += 1;
+            }
         }
-        next_chunk += batch;
+        (stored, capped)
+    };
+    (0..rayon::current_num_threads())
+        .into_par_iter()
+        .for_each(|_| {
+            while stored_total.load(Ordering::Acquire) < target_stored {
+                let c = next.fetch_add(1, Ordering::AcqRel);
+                if c >= max_chunks {
+                    break;
+                }
+                let r = chunk(c);
+                stored_total.fetch_add(r.0.len() as u64, Ordering::AcqRel);
+                done.lock().expect("no worker panics").insert(c, r);
+            }
+        });
+    // Every chunk below the last one taken is finished: keep the shortest prefix that reaches
+    // the target (or all of them at the emission limit).
+    let mut out = PhotonPass::default();
+    for (_, (stored, capped)) in done.into_inner().expect("no worker panics") {
+        if (out.photons.len() as u64) >= target_stored || out.emitted >= max_emitted {
+            break;
+        }
+        out.photons.extend_from_slice(&stored);
+        out.emitted += CHUNK;
+        out.capped += capped;
     }
     out
 }
