@@ -303,22 +303,24 @@ fn point_flux(
         return 0;
     }
     let wo = glam::DVec3::new(pt.wo[0] as f64, pt.wo[1] as f64, pt.wo[2] as f64);
-    // The point's weight (factor × transmittance) per bin, computed the first time a photon of
-    // that bin turns up: at most 81 per point and pass instead of one per photon and bin.
+    // Optical depth back to the surface in every bin at once (one vectorised pass per medium
+    // crossed), and the weight (factor × transmittance) of a bin the first time a photon of it
+    // turns up: at most 81 exponentials per point and pass instead of one per photon and bin.
+    let mut od = [0.0f64; N_BINS];
+    for (mi, &len) in pt.lengths.iter().enumerate() {
+        if len > 0.0 {
+            for (o, &st) in od.iter_mut().zip(&table.sigma_t[mi]) {
+                *o += st as f64 * len as f64;
+            }
+        }
+    }
     let mut weight = [f64::NAN; N_BINS];
     for n in &found {
         let ph = &lm.photons[n.item as usize];
         let cos = photon_cos(ph, wo);
         for (b, power) in ph.spectral() {
             if weight[b].is_nan() {
-                let od: f64 = pt
-                    .lengths
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &len)| len > 0.0)
-                    .map(|(mi, &len)| table.sigma_t[mi][b] as f64 * len as f64)
-                    .sum();
-                weight[b] = pt.factor as f64 * (-od).exp();
+                weight[b] = pt.factor as f64 * (-od[b]).exp();
             }
             phi[b] += weight[b] * in_scatter(skin, pt.medium, cos, b, power);
         }
