@@ -193,3 +193,41 @@ fn ppm_radius_after_10_000_passes_and_counts_past_2_32() {
     let (n2, r2) = progressive_update(1e10, 1e-3, 5e9, 0.7);
     assert!(n2 > 1e10 && r2 < 1e-3 && r2 > 0.0 && r2.is_finite());
 }
+
+#[test]
+fn weighted_photons_at_the_extremes() {
+    // Implicit capture: μa = 0 never plays roulette (all weight leaves, none is deposited);
+    // μa = 1e4 drops the weight to ~1e-3 at the first collision and roulette must end every
+    // path quickly; μs = 1e4 with μa = 1 takes ~1e4 collisions of tiny loss each. The weighted
+    // balance R + T + A is 1 within its statistical error, and every sum is finite.
+    for mode in MODES {
+        for &(mua, mus, g) in &[
+            (0.0, 50.0, 0.0),
+            (1e4, 10.0, 0.9),
+            (1.0, 1e4, 0.9999),
+            (1.0, 10.0, -0.9999),
+        ] {
+            let setup = SlabSetup::single(layer(mua, mus, g, 1.4, 0.1), mode, 0.01).unwrap();
+            let (mut skin, _) = setup.skin().unwrap();
+            skin.implicit_capture = true;
+            let t = slab::run(&skin, &setup, 5_000, 17, 0);
+            assert_eq!(t.capped + t.lost, 0, "{mode:?} μa {mua} μs {mus}");
+            let (spec, s_spec) = t.fraction(t.specular);
+            let (rd, s_rd) = t.diffuse_reflectance();
+            let (tt, st) = t.transmittance();
+            let (a, sa) = t.absorbed_fraction();
+            for v in [spec, rd, tt, a, s_spec, s_rd, st, sa] {
+                assert!(v.is_finite() && v >= 0.0, "{mode:?} μa {mua} μs {mus}: {v}");
+            }
+            let sum = spec + rd + tt + a;
+            let se = (s_spec * s_spec + s_rd * s_rd + st * st + sa * sa).sqrt();
+            assert!(
+                (sum - 1.0).abs() <= 4.0 * se + 1e-9,
+                "{mode:?} μa {mua} μs {mus}: R + T + A = {sum} ± {se}"
+            );
+            if mua == 0.0 {
+                assert_eq!(a, 0.0);
+            }
+        }
+    }
+}

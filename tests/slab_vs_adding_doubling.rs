@@ -158,3 +158,40 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
         }
     }
 }
+
+/// Weighted photons (implicit capture with roulette) must estimate the same totals: R
+/// (specular count + weighted diffuse), T and the absorbed fraction A = 1 − R − T, each within
+/// 4 of its own standard errors (from the photons' Σx and Σx²) plus the same allowances.
+#[test]
+fn weighted_photons_match_adding_doubling() {
+    let mut worst: f64 = 0.0;
+    for (i, c) in cases().iter().enumerate() {
+        let setup = SlabSetup::single(c.layer.clone(), GeometryMode::Mesh, 0.01).unwrap();
+        let (mut skin, _) = setup.skin().unwrap();
+        skin.implicit_capture = true;
+        let t = slab::run(&skin, &setup, 100_000, 3000 + i as u64, 0);
+        assert_eq!(t.capped + t.lost, 0);
+        let (spec, s_spec) = t.fraction(t.specular);
+        let (rd, s_rd) = t.diffuse_reflectance();
+        let (r, sr) = (spec + rd, (s_spec * s_spec + s_rd * s_rd).sqrt());
+        let (tt, st) = t.transmittance();
+        let (a, sa) = t.absorbed_fraction();
+        let w = t.weighted.as_ref().unwrap();
+        let by_layer: f64 = w.absorbed_layer.iter().sum::<f64>() / t.photons as f64;
+        assert!((by_layer - a).abs() < 1e-9, "per-layer deposits add up");
+        for (name, got, se, want) in [
+            ("R", r, sr, c.r),
+            ("T", tt, st, c.t),
+            ("A", a, sa, 1.0 - c.r - c.t),
+        ] {
+            let tol = 4.0 * se + c.spread + 5e-4;
+            worst = worst.max((got - want).abs() / se.max(1e-12));
+            assert!(
+                (got - want).abs() <= tol,
+                "case {i} {:?}: {name} {got:.5}±{se:.5} vs {want:.5}",
+                c.layer
+            );
+        }
+    }
+    eprintln!("weighted: worst deviation {worst:.2} standard errors");
+}

@@ -83,7 +83,7 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
     let all = rayon::current_num_threads();
     let mut rows = Vec::new();
     println!(
-        "| slab (μa, μs, g, n, d) | Rd ± σ | A ± σ | photons/s, 1 thread | FOM(Rd), 1 thread | FOM(A), 1 thread | FOM(A), {all} threads |\n|---|---|---|---|---|---|---|"
+        "| slab (μa, μs, g, n, d) | photons | Rd ± σ | A ± σ | photons/s, 1 thread | FOM(Rd), 1 thread | FOM(A), 1 thread | FOM(A), {all} threads |\n|---|---|---|---|---|---|---|---|"
     );
     for (mua, mus, g, n, d) in PEER_SLABS {
         let layer = SlabLayer {
@@ -94,44 +94,51 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
             thickness: d,
         };
         let setup = SlabSetup::single(layer, GeometryMode::Mesh, 0.01)?;
-        let (skin, _) = setup.skin()?;
-        // Median wall time over the repeats, on one thread and on all.
-        let measure = |pool: Option<&rayon::ThreadPool>| {
-            let mut runs = Vec::new();
-            for r in 0..a.repeat {
-                let t = Instant::now();
-                let go = || slab::run(&skin, &setup, a.photons, r as u64 + 1, 0);
-                let tally = match pool {
-                    Some(p) => p.install(go),
-                    None => go(),
-                };
-                runs.push((t.elapsed().as_secs_f64(), tally));
-            }
-            runs.sort_by(|x, y| x.0.total_cmp(&y.0));
-            runs.swap_remove(runs.len() / 2)
-        };
-        let (s1, t1) = measure(Some(&one));
-        let (sn, _) = measure(None);
-        let (rd, se) = t1.fraction(t1.diffuse_r);
-        let (ab, sa) = t1.fraction(t1.absorbed.iter().sum());
-        let fom = |sig: f64, secs: f64| 1.0 / (sig * sig * secs);
-        let rate = t1.photons as f64 / s1;
-        println!(
-            "| {mua}, {mus}, {g}, {n}, {d} | {rd:.5} ± {se:.5} | {ab:.5} ± {sa:.5} | {rate:.3e} | {:.3e} | {:.3e} | {:.3e} |",
-            fom(se, s1),
-            fom(sa, s1),
-            fom(sa, sn)
-        );
-        rows.push(serde_json::json!({
-            "mua_per_mm": mua, "mus_per_mm": mus, "g": g, "n": n, "thickness_mm": d,
-            "photons": t1.photons, "seconds_1_thread": s1, "seconds_all_threads": sn,
-            "rd": rd, "rd_se": se, "absorbed": ab, "absorbed_se": sa,
-            "photons_per_s_1_thread": rate, "fom_rd_1_thread": fom(se, s1),
-            "fom_absorbed_1_thread": fom(sa, s1), "fom_absorbed_all_threads": fom(sa, sn),
-        }));
+        for weighted in [false, true] {
+            let (mut skin, _) = setup.skin()?;
+            skin.implicit_capture = weighted;
+            let skin = &skin;
+            // Median wall time over the repeats, on one thread and on all.
+            let measure = |pool: Option<&rayon::ThreadPool>| {
+                let mut runs = Vec::new();
+                for r in 0..a.repeat {
+                    let t = Instant::now();
+                    let go = || slab::run(skin, &setup, a.photons, r as u64 + 1, 0);
+                    let tally = match pool {
+                        Some(p) => p.install(go),
+                        None => go(),
+                    };
+                    runs.push((t.elapsed().as_secs_f64(), tally));
+                }
+                runs.sort_by(|x, y| x.0.total_cmp(&y.0));
+                runs.swap_remove(runs.len() / 2)
+            };
+            let (s1, t1) = measure(Some(&one));
+            let (sn, _) = measure(None);
+            let (rd, se) = t1.diffuse_reflectance();
+            let (ab, sa) = t1.absorbed_fraction();
+            let fom = |sig: f64, secs: f64| 1.0 / (sig * sig * secs);
+            let rate = t1.photons as f64 / s1;
+            let kind = if weighted { "weighted" } else { "analog" };
+            println!(
+                "| {mua}, {mus}, {g}, {n}, {d} | {kind} | {rd:.5} ± {se:.5} | {ab:.5} ± {sa:.5} | {rate:.3e} | {:.3e} | {:.3e} | {:.3e} |",
+                fom(se, s1),
+                fom(sa, s1),
+                fom(sa, sn)
+            );
+            rows.push(serde_json::json!({
+                "mua_per_mm": mua, "mus_per_mm": mus, "g": g, "n": n, "thickness_mm": d,
+                "photons_kind": kind,
+                "photons": t1.photons, "seconds_1_thread": s1, "seconds_all_threads": sn,
+                "rd": rd, "rd_se": se, "absorbed": ab, "absorbed_se": sa,
+                "photons_per_s_1_thread": rate, "fom_rd_1_thread": fom(se, s1),
+                "fom_absorbed_1_thread": fom(sa, s1), "fom_absorbed_all_threads": fom(sa, sn),
+            }));
+        }
     }
     println!(
-        "\nmesh mode (Embree), analog photons (σ² = p(1−p)/N); median of {} runs, derma {}",
+        "\nmesh mode (Embree): analog photons (σ² = p(1−p)/N) and weighted ones (implicit capture, \
+         roulette below 1e-4, σ from the photons' Σx and Σx²); median of {} runs, derma {}",
         a.repeat,
         env!("CARGO_PKG_VERSION")
     );

@@ -168,7 +168,7 @@ impl Visitor for Store<'_> {
         let mut power = [0.0f32; MAX_HEROES];
         let mut bins = [0u8; MAX_HEROES];
         for j in 0..p.heroes {
-            power[j] = (self.power[j] * p.weight[j] / self.keep) as f32;
+            power[j] = (self.power[j] * p.weight[j] * p.w / self.keep) as f32;
             bins[j] = p.bins[j] as u8;
         }
         self.out.push(StoredPhoton {

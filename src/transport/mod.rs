@@ -67,6 +67,9 @@ pub struct Photon {
     pub wrap: DVec2,
     /// Number of collisions so far.
     pub interactions: u32,
+    /// Photon weight under implicit capture ([`Skin::implicit_capture`]): the fraction of the
+    /// launched power still travelling. Always 1 in an analog walk.
+    pub w: f64,
 }
 
 impl Photon {
@@ -83,6 +86,7 @@ impl Photon {
             scattered: false,
             wrap: DVec2::ZERO,
             interactions: 0,
+            w: 1.0,
         }
     }
 
@@ -176,6 +180,8 @@ pub enum Fate {
 pub trait Visitor {
     /// A scattering event at `pos` in `layer`, the photon arriving along `dir_in`.
     fn scatter(&mut self, _p: &Photon, _layer: usize) {}
+    /// Under implicit capture: weight `w` (of the launched 1) absorbed in `layer` at a collision.
+    fn deposit(&mut self, _layer: usize, _w: f64) {}
 }
 
 /// A visitor that records nothing.
@@ -216,7 +222,17 @@ pub struct Skin {
     /// Skip the Embree query for a free flight that provably ends before any interface (mesh
     /// mode; the walk is bit-identical either way).
     pub skip_embree: bool,
+    /// Implicit capture (MCML's weighted photons): every collision scatters, the photon's
+    /// weight `w` is multiplied by the hero's albedo and the rest deposited, and Russian
+    /// roulette below [`ROULETTE_W`] ends paths without bias. Off (analog absorption) by
+    /// default; the slab experiment uses it for a far smaller variance per photon.
+    pub implicit_capture: bool,
 }
+
+/// Weight below which an implicit-capture photon plays Russian roulette (MCML's 1e-4).
+pub const ROULETTE_W: f64 = 1e-4;
+/// Survival chance at the roulette (its weight is divided by it: MCML's 1 in 10).
+pub const ROULETTE_SURVIVAL: f64 = 0.1;
 
 /// 1/√(1 + L²) for the steepest triangle slope L of `f`, if `mesh` is exactly `f`'s
 /// triangulation.
@@ -322,6 +338,7 @@ impl Skin {
                 .map(|i| cone_factor(&i.field, &i.mesh))
                 .collect(),
             skip_embree: true,
+            implicit_capture: false,
         })
     }
 
@@ -516,7 +533,20 @@ pub(crate) fn collide(
     p.interactions += 1;
     let t = &skin.medium.table;
     let i = id as usize;
-    if rng.uniform() >= t.albedo[i][p.bin] as f64 {
+    let albedo = t.albedo[i][p.bin] as f64;
+    if skin.implicit_capture {
+        // The hero's collision scatters with weight × albedo: the same expected power as the
+        // analog draw, and the hero's scatter density stays σs·e^{−τ} relative to the others.
+        v.deposit(layer, p.w * (1.0 - albedo));
+        p.w *= albedo;
+        if p.w < ROULETTE_W {
+            if p.w <= 0.0 || rng.uniform() >= ROULETTE_SURVIVAL {
+                p.w = 0.0;
+                return false;
+            }
+            p.w /= ROULETTE_SURVIVAL;
+        }
+    } else if rng.uniform() >= albedo {
         return false;
     }
     if p.heroes > 1 {

@@ -86,6 +86,50 @@ pub struct Tally {
     /// Diffusely reflected photons leaving within the cone cos θ ≥ `NORMAL_CONE_COS` of the
     /// normal (the radiance a camera looking straight down sees).
     pub normal_cone: u64,
+    /// Weighted sums when the skin walks with implicit capture (the counts above then count
+    /// path ends, not power).
+    pub weighted: Option<Weighted>,
+}
+
+/// Σx and Σx² over photons of each photon's weighted contribution (implicit capture).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Weighted {
+    /// Weight leaving the top after scattering.
+    pub diffuse_r: [f64; 2],
+    /// Weight leaving the bottom (scattered or not).
+    pub transmitted: [f64; 2],
+    /// Weight absorbed (all layers).
+    pub absorbed: [f64; 2],
+    /// Weight absorbed per layer (Σx only).
+    pub absorbed_layer: Vec<f64>,
+}
+
+impl Weighted {
+    fn add(&mut self, o: &Weighted) {
+        for k in 0..2 {
+            self.diffuse_r[k] += o.diffuse_r[k];
+            self.transmitted[k] += o.transmitted[k];
+            self.absorbed[k] += o.absorbed[k];
+        }
+        for (a, b) in self.absorbed_layer.iter_mut().zip(&o.absorbed_layer) {
+            *a += b;
+        }
+    }
+}
+
+/// Collects one photon's deposits (implicit capture).
+struct Deposits<'a> {
+    layer: &'a mut [f64],
+    total: f64,
+}
+
+impl super::Visitor for Deposits<'_> {
+    #[inline]
+    fn deposit(&mut self, layer: usize, w: f64) {
+        let n = self.layer.len();
+        self.layer[layer.min(n - 1)] += w;
+        self.total += w;
+    }
 }
 
 /// Lower cosine of the near-normal exit cone counted in [`Tally::normal_cone`].
@@ -132,6 +176,9 @@ impl Tally {
         for (a, b) in self.angular.iter_mut().zip(&o.angular) {
             *a += b;
         }
+        if let (Some(a), Some(b)) = (&mut self.weighted, &o.weighted) {
+            a.add(b);
+        }
         self
     }
 
@@ -140,6 +187,37 @@ impl Tally {
         let n = self.photons.max(1) as f64;
         let p = k as f64 / n;
         (p, (p * (1.0 - p) / n).sqrt())
+    }
+
+    /// Mean and standard error of a weighted sum pair [Σx, Σx²] over the photons.
+    pub fn mean_se(&self, s: [f64; 2]) -> (f64, f64) {
+        let n = self.photons.max(1) as f64;
+        let mean = s[0] / n;
+        (mean, ((s[1] / n - mean * mean).max(0.0) / n).sqrt())
+    }
+
+    /// Diffuse reflectance and its standard error, weighted or counted.
+    pub fn diffuse_reflectance(&self) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.diffuse_r),
+            None => self.fraction(self.diffuse_r),
+        }
+    }
+
+    /// Absorbed fraction and its standard error, weighted or counted.
+    pub fn absorbed_fraction(&self) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.absorbed),
+            None => self.fraction(self.absorbed.iter().sum()),
+        }
+    }
+
+    /// Total transmittance and its standard error, weighted or counted.
+    pub fn transmittance(&self) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.transmitted),
+            None => self.fraction(self.diffuse_t + self.unscattered_t),
+        }
     }
 }
 
@@ -247,20 +325,51 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
     let layers = skin.layers();
     let (nbins, dr) = setup.radial;
     let nang = setup.angular;
+    let weighted = skin.implicit_capture;
+    let empty = |weighted: bool| Tally {
+        absorbed: vec![0; layers],
+        radial: vec![0; nbins],
+        angular: vec![0; nang],
+        weighted: weighted.then(|| Weighted {
+            absorbed_layer: vec![0.0; layers],
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
     (0..chunks)
         .into_par_iter()
         .map(|c| {
-            let mut t = Tally {
-                absorbed: vec![0; layers],
-                radial: vec![0; nbins],
-                angular: vec![0; nang],
-                ..Default::default()
-            };
+            let mut t = empty(weighted);
+            let mut deposits = vec![0.0; layers];
             let end = ((c + 1) * CHUNK).min(photons);
             for i in c * CHUNK..end {
                 let mut rng = stream(seed, domain::SLAB, i);
                 let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, bin);
-                let fate = skin.trace(&mut p, &mut rng, &mut NoVisitor);
+                let fate = if let Some(w) = &mut t.weighted {
+                    deposits.fill(0.0);
+                    let mut d = Deposits {
+                        layer: &mut deposits,
+                        total: 0.0,
+                    };
+                    let fate = skin.trace(&mut p, &mut rng, &mut d);
+                    let total = d.total;
+                    let add = |s: &mut [f64; 2], x: f64| {
+                        s[0] += x;
+                        s[1] += x * x;
+                    };
+                    add(&mut w.absorbed, total);
+                    for (a, b) in w.absorbed_layer.iter_mut().zip(&deposits) {
+                        *a += b;
+                    }
+                    match fate {
+                        Fate::ExitTop if p.scattered => add(&mut w.diffuse_r, p.w),
+                        Fate::ExitBottom => add(&mut w.transmitted, p.w),
+                        _ => {}
+                    }
+                    fate
+                } else {
+                    skin.trace(&mut p, &mut rng, &mut NoVisitor)
+                };
                 t.photons += 1;
                 t.interactions += p.interactions as u64;
                 match fate {
@@ -294,15 +403,7 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
         })
         .collect::<Vec<_>>()
         .into_iter()
-        .fold(
-            Tally {
-                absorbed: vec![0; layers],
-                radial: vec![0; nbins],
-                angular: vec![0; nang],
-                ..Default::default()
-            },
-            Tally::merge,
-        )
+        .fold(empty(weighted), Tally::merge)
 }
 
 /// Per-bin result of [`run_spectral`]: total reflectance and transmittance with standard errors.
@@ -353,7 +454,7 @@ pub fn run_spectral(
                     _ => continue,
                 };
                 for j in 0..n {
-                    let w = p.weight[j];
+                    let w = p.weight[j] * p.w;
                     s[j][slot] += w;
                     s[j][slot + 1] += w * w;
                 }
