@@ -3,31 +3,46 @@
 
 usage: compare.py DERMA_SLABS.json MCX_SLABS.json  (prints a Markdown table)
 
-MCML is not installed here; its figures are the ones measured on a machine of this kind
-(shared/peers/README.md): 3.6e6, 1.3e6, 7.7e5 photons/s on one core, and Rd = 0.09743 ± 0.00009 on
-the classic case, taken as the standard error of 1e6 weighted photons (so its per-photon variance
-is 8.1e-3 there; no σ is known for the other two cases).
+MCML is not installed here; its photon rates are the ones measured on a machine of this kind
+(shared/peers/README.md: 3.6e6, 1.3e6, 7.7e5 photons/s on one core). Its σ per photon is not
+published with a photon count, so it is taken from derma's weighted run: with index-matched
+boundaries (cases 1 and 3) MCML's estimator is the same one (implicit capture, roulette below
+1e-4 with 1 in 10 surviving), so its variance per photon is the same and the FOM ratio is the
+photon-rate ratio. With n = 1.5 MCML splits the weight at the boundary instead of choosing a
+branch, which lowers its variance by an unknown amount: the ratio there is an upper bound (≤).
+(The ±0.00009 quoted with MCML's classic-case Rd would mean a per-photon variance of 8.1e-3 if it
+were for 1e6 photons, below what any weighting can give when ~7 % of photons leave after one or two
+collisions with weight ~0.8; it must be for more photons.)
 """
 import json
 import sys
 
 MCML_RATE = [3.6e6, 1.3e6, 7.7e5]
-MCML_CLASSIC_SE, MCML_CLASSIC_N = 9e-5, 1e6
 
-d = json.load(open(sys.argv[1]))["rows"]
-m = json.load(open(sys.argv[2]))
-print("| slab (μa, μs, g, n, d) | derma photons/s (1 thread) | MCML photons/s | derma FOM(Rd), 1 thread | MCML FOM(Rd) | ratio | derma FOM(A), 2 threads | MCX-CL FOM(A), 2 threads | ratio |")
+derma = json.load(open(sys.argv[1]))
+mcx = json.load(open(sys.argv[2]))
+rows = derma["rows"]
+by_case = {}
+for r in rows:
+    key = (r["mua_per_mm"], r["mus_per_mm"], r["g"], r["n"], r["thickness_mm"])
+    by_case.setdefault(key, {})[r.get("photons_kind", "analog")] = r
+
+print("| slab (μa, μs, g, n, d) | derma photons/s, 1 thread (analog / weighted) | MCML photons/s | "
+      "derma FOM(Rd), 1 thread, weighted | MCML FOM(Rd) (same σ per photon) | ratio | "
+      "derma FOM(A), 2 threads (analog / weighted) | MCX-CL FOM(A), 2 threads | ratio (best) |")
 print("|---|---|---|---|---|---|---|---|---|")
-for i, (r, x) in enumerate(zip(d, m["rows"])):
-    case = f'{r["mua_per_mm"]:g}, {r["mus_per_mm"]:g}, {r["g"]:g}, {r["n"]:g}, {r["thickness_mm"]:g}'
-    if i == 0:
-        t = MCML_CLASSIC_N / MCML_RATE[0]
-        mcml_fom = 1.0 / (MCML_CLASSIC_SE ** 2 * t)
-        mcml = f"{mcml_fom:.2e}"
-        ratio = f'{r["fom_rd_1_thread"] / mcml_fom:.3f}×'
-    else:
-        mcml, ratio = "σ not known", "–"
-    print(f'| {case} | {r["photons_per_s_1_thread"]:.2e} | {MCML_RATE[i]:.1e} | {r["fom_rd_1_thread"]:.2e} | {mcml} | {ratio} | '
-          f'{r["fom_absorbed_all_threads"]:.2e} | {x["fom_per_s"]:.2e} | {r["fom_absorbed_all_threads"] / x["fom_per_s"]:.2f}× |')
-print(f'\nderma: {json.load(open(sys.argv[1]))["version"]}, {json.load(open(sys.argv[1]))["repeat"]} runs of '
-      f'{d[0]["photons"]} photons; MCX-CL: {m["peer"]}, {m["repeat"]} runs of {m["photons"]} photons (σ from their spread)')
+for i, ((case, k), x) in enumerate(zip(by_case.items(), mcx["rows"])):
+    an, w = k["analog"], k["weighted"]
+    var_photon = w["rd_se"] ** 2 * w["photons"]
+    mcml_fom = MCML_RATE[i] / var_photon
+    bound = "≤ " if case[3] != 1.0 else ""
+    best_a = max(an["fom_absorbed_all_threads"], w["fom_absorbed_all_threads"])
+    name = ", ".join(f"{v:g}" for v in case)
+    print(f'| {name} | {an["photons_per_s_1_thread"]:.2e} / {w["photons_per_s_1_thread"]:.2e} | '
+          f'{MCML_RATE[i]:.1e} | {w["fom_rd_1_thread"]:.2e} | {bound}{mcml_fom:.2e} | '
+          f'{"≥ " if bound else ""}{w["fom_rd_1_thread"] / mcml_fom:.2f}× | '
+          f'{an["fom_absorbed_all_threads"]:.2e} / {w["fom_absorbed_all_threads"]:.2e} | '
+          f'{x["fom_per_s"]:.2e} | {best_a / x["fom_per_s"]:.2f}× |')
+print(f'\nderma {derma["version"]}: {derma["repeat"]} runs of {rows[0]["photons"]} photons per '
+      f'setting (median time); MCX-CL: {mcx["peer"]}, {mcx["repeat"]} runs of {mcx["rows"][0]["photons"]} '
+      f'photons (σ from their spread)')
