@@ -39,6 +39,10 @@ pub struct Args {
     /// Write the JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// `original`: scene overrides passed to the render (`KEY=VALUE`, repeatable), e.g.
+    /// `ppm.store_probability=1` to store at every scattering event as the original method did.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -152,7 +156,7 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
 }
 
 fn run_original(a: &Args) -> anyhow::Result<()> {
-    let sc = crate::scene::SceneConfig::load(&a.original_scene)?;
+    let sc = crate::scene::SceneConfig::load_with(&a.original_scene, &a.sets)?;
     let heroes = sc.ppm.hero_wavelengths.max(1) as u64;
     let per_pass = (crate::spectrum::N_BINS as u64 * 10_000).div_ceil(heroes);
     let dir = std::env::temp_dir().join(format!("derma-bench-{}", std::process::id()));
@@ -170,6 +174,7 @@ fn run_original(a: &Args) -> anyhow::Result<()> {
             .args(["--set", &format!("ppm.passes={}", a.passes)])
             .args(["--set", &format!("ppm.photons_per_pass={per_pass}")])
             .args(["--set", "camera.width=320", "--set", "camera.height=240"])
+            .args(a.sets.iter().flat_map(|kv| ["--set", kv.as_str()]))
             .arg("--out")
             .arg(&out)
             .stderr(std::process::Stdio::null())
@@ -186,8 +191,9 @@ fn run_original(a: &Args) -> anyhow::Result<()> {
     let point_bytes = std::mem::size_of::<crate::integrator::ppm::Point>();
     println!("| workload | wall [s] | peak RSS | sample points | bytes/point | mean Y |\n|---|---|---|---|---|---|");
     println!(
-        "| original: {} passes × {per_pass} stored ({heroes} wavelengths each = 81 × 10⁴ per pass), 320×240 | {wall:.1} | {:.0} MB | {points:.0} | {point_bytes} | {:.4} |",
+        "| original: {} passes × {per_pass} stored ({heroes} wavelengths each = 81 × 10⁴ per pass), 320×240, store probability {} | {wall:.1} | {:.0} MB | {points:.0} | {point_bytes} | {:.4} |",
         a.passes,
+        sc.ppm.store_probability,
         rss / 1e6,
         last["mean_y"].as_f64().unwrap_or(f64::NAN)
     );
@@ -207,7 +213,8 @@ fn run_original(a: &Args) -> anyhow::Result<()> {
         &serde_json::json!({
             "workload": "original", "version": env!("CARGO_PKG_VERSION"),
             "threads": rayon::current_num_threads(), "repeat": a.repeat, "machine": machine(),
-            "scene": a.original_scene.display().to_string(), "passes": a.passes,
+            "scene": a.original_scene.display().to_string(), "overrides": a.sets, "passes": a.passes,
+            "store_probability": sc.ppm.store_probability,
             "stored_per_pass": per_pass, "hero_wavelengths": heroes,
             "wall_seconds": wall, "wall_seconds_all": walls, "peak_rss_bytes": rss,
             "sample_points": points, "bytes_per_sample_point": point_bytes,
