@@ -177,7 +177,7 @@ fn weighted_photons_match_adding_doubling() {
         let (tt, st) = t.transmittance();
         let (a, sa) = t.absorbed_fraction();
         let w = t.weighted.as_ref().unwrap();
-        let by_layer: f64 = w.absorbed_layer.iter().sum::<f64>() / t.photons as f64;
+        let by_layer: f64 = w.absorbed_layer.iter().map(|s| s[0]).sum::<f64>() / t.photons as f64;
         assert!((by_layer - a).abs() < 1e-9, "per-layer deposits add up");
         for (name, got, se, want) in [
             ("R", r, sr, c.r),

@@ -84,6 +84,20 @@ pub struct Args {
     /// the 81-bin μa, μs, g of the exact phase function) as JSON, for independent methods.
     #[arg(long)]
     pub stack_json: Option<PathBuf>,
+    /// Weighted photons (implicit capture with Russian roulette, as MCML) instead of analog
+    /// absorption: the same walk, a far smaller error on absorbed fractions for the same photons.
+    #[arg(long)]
+    pub weighted: bool,
+}
+
+/// Total reflectance (specular count + diffuse, weighted or counted) and its standard error.
+fn total_reflectance(t: &slab::Tally) -> (f64, f64) {
+    if t.weighted.is_none() {
+        return t.fraction(t.specular + t.diffuse_r);
+    }
+    let (s, ss) = t.fraction(t.specular);
+    let (d, sd) = t.diffuse_reflectance();
+    (s + d, (ss * ss + sd * sd).sqrt())
 }
 
 #[derive(Deserialize)]
@@ -180,6 +194,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         crate::output::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())?;
     }
     let (mut skin, notes) = setup.skin()?;
+    skin.implicit_capture = a.weighted;
     if a.phase == crate::scene::PhaseModel::DeltaEddington {
         skin.medium.table.apply_delta_eddington();
     }
@@ -194,8 +209,8 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
             a.seed.wrapping_add(b as u64 * 7919),
             b,
         );
-        let (rt, se) = tally.fraction(tally.specular + tally.diffuse_r);
-        let (rd, sed) = tally.fraction(tally.diffuse_r);
+        let (rt, se) = total_reflectance(&tally);
+        let (rd, sed) = tally.diffuse_reflectance();
         let (rn, _) = tally.normal_reflectance_factor();
         rows.push((crate::spectrum::lambda_nm(b), rt, se, rd, sed, rn));
         tallies.push(tally);
@@ -366,38 +381,36 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         angular: a.angular_bins,
     };
     let (mut skin, notes) = setup.skin()?;
+    skin.implicit_capture = a.weighted;
     if a.phase == crate::scene::PhaseModel::DeltaEddington {
         skin.medium.table.apply_delta_eddington();
     }
     let t = Instant::now();
     let tally = slab::run(&skin, &setup, a.photons, a.seed, 0);
     let secs = t.elapsed().as_secs_f64();
-    let f = |k| {
-        let (v, se) = tally.fraction(k);
-        serde_json::json!({"value": v, "se": se})
-    };
-    let absorbed: u64 = tally.absorbed.iter().sum();
+    let v = |(v, se): (f64, f64)| serde_json::json!({"value": v, "se": se});
+    let f = |k| v(tally.fraction(k));
     let radial: Vec<serde_json::Value> = (0..a.radial_bins)
         .map(|b| {
             let (r0, r1) = (b as f64 * a.dr, (b + 1) as f64 * a.dr);
             let area = std::f64::consts::PI * (r1 * r1 - r0 * r0);
-            let n = tally.photons as f64;
-            let c = tally.radial[b] as f64;
-            serde_json::json!({"r_mm": 0.5 * (r0 + r1), "value_per_mm2": c / (n * area), "se_per_mm2": c.sqrt() / (n * area)})
+            let (m, se) = tally.radial_fraction(b);
+            serde_json::json!({"r_mm": 0.5 * (r0 + r1), "value_per_mm2": m / area, "se_per_mm2": se / area})
         })
         .collect();
     let j = serde_json::json!({
         "photons": tally.photons,
         "seed": a.seed,
         "geometry": a.geometry,
+        "photons_kind": if a.weighted { "weighted" } else { "analog" },
         "specular_reflectance": f(tally.specular),
-        "diffuse_reflectance": f(tally.diffuse_r),
-        "total_reflectance": f(tally.specular + tally.diffuse_r),
+        "diffuse_reflectance": v(tally.diffuse_reflectance()),
+        "total_reflectance": v(total_reflectance(&tally)),
         "unscattered_transmittance": f(tally.unscattered_t),
-        "diffuse_transmittance": f(tally.diffuse_t),
-        "total_transmittance": f(tally.unscattered_t + tally.diffuse_t),
-        "absorbed": f(absorbed),
-        "absorbed_per_layer": tally.absorbed.iter().map(|&k| f(k)).collect::<Vec<_>>(),
+        "diffuse_transmittance": v(tally.diffuse_transmittance()),
+        "total_transmittance": v(tally.transmittance()),
+        "absorbed": v(tally.absorbed_fraction()),
+        "absorbed_per_layer": (0..tally.absorbed.len()).map(|l| v(tally.absorbed_in(l))).collect::<Vec<_>>(),
         "capped_photons": tally.capped,
         "lost_photons": tally.lost,
         "interactions_per_photon": tally.interactions as f64 / tally.photons as f64,
@@ -426,6 +439,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             );
         }
         println!("{:<28} {}", "capped photons", tally.capped);
+        println!(
+            "{:<28} {}",
+            "photons",
+            j["photons_kind"].as_str().unwrap_or("")
+        );
         println!(
             "{:<28} {:.3e} ({} threads, {:.3} s)",
             "photons/s",

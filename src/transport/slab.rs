@@ -91,28 +91,50 @@ pub struct Tally {
     pub weighted: Option<Weighted>,
 }
 
-/// Σx and Σx² over photons of each photon's weighted contribution (implicit capture).
+/// Σx and Σx² over photons of each photon's weighted contribution (implicit capture). Each
+/// photon leaves at most once, so one slot per photon of every exit tally holds its weight.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Weighted {
     /// Weight leaving the top after scattering.
     pub diffuse_r: [f64; 2],
-    /// Weight leaving the bottom (scattered or not).
-    pub transmitted: [f64; 2],
+    /// Weight leaving the bottom after scattering (unscattered photons keep weight 1: counted).
+    pub diffuse_t: [f64; 2],
     /// Weight absorbed (all layers).
     pub absorbed: [f64; 2],
-    /// Weight absorbed per layer (Σx only).
-    pub absorbed_layer: Vec<f64>,
+    /// Weight absorbed per layer.
+    pub absorbed_layer: Vec<[f64; 2]>,
+    /// Diffusely reflected weight per radial bin.
+    pub radial: Vec<[f64; 2]>,
+    /// Diffusely reflected weight per exit-cosine bin.
+    pub angular: Vec<[f64; 2]>,
+    /// Diffusely reflected weight within the near-normal cone.
+    pub normal_cone: [f64; 2],
+}
+
+#[inline]
+fn add2(s: &mut [f64; 2], x: f64) {
+    s[0] += x;
+    s[1] += x * x;
 }
 
 impl Weighted {
     fn add(&mut self, o: &Weighted) {
-        for k in 0..2 {
-            self.diffuse_r[k] += o.diffuse_r[k];
-            self.transmitted[k] += o.transmitted[k];
-            self.absorbed[k] += o.absorbed[k];
-        }
-        for (a, b) in self.absorbed_layer.iter_mut().zip(&o.absorbed_layer) {
-            *a += b;
+        let sum = |a: &mut [f64; 2], b: &[f64; 2]| {
+            a[0] += b[0];
+            a[1] += b[1];
+        };
+        sum(&mut self.diffuse_r, &o.diffuse_r);
+        sum(&mut self.diffuse_t, &o.diffuse_t);
+        sum(&mut self.absorbed, &o.absorbed);
+        sum(&mut self.normal_cone, &o.normal_cone);
+        for (a, b) in [
+            (&mut self.absorbed_layer, &o.absorbed_layer),
+            (&mut self.radial, &o.radial),
+            (&mut self.angular, &o.angular),
+        ] {
+            for (x, y) in a.iter_mut().zip(b) {
+                sum(x, y);
+            }
         }
     }
 }
@@ -139,7 +161,7 @@ impl Tally {
     /// Reflectance factor at normal viewing, π·L/E, from the near-normal cone, with its
     /// standard error: π·(ΔR/ΔΩ)/cos θ̄ with ΔΩ = 2π(1 − cos θ_c), cos θ̄ the cone's mean.
     pub fn normal_reflectance_factor(&self) -> (f64, f64) {
-        let (f, se) = self.fraction(self.normal_cone);
+        let (f, se) = self.normal_cone_fraction();
         let omega = 2.0 * std::f64::consts::PI * (1.0 - NORMAL_CONE_COS);
         let k = std::f64::consts::PI / (omega * 0.5 * (1.0 + NORMAL_CONE_COS));
         (f * k, se * k)
@@ -150,7 +172,7 @@ impl Tally {
     /// per unit irradiance under the normal beam, averaged over the bin's solid angle.
     pub fn angular_reflectance_factor(&self, k: usize) -> (f64, f64) {
         let nb = self.angular.len() as f64;
-        let (f, se) = self.fraction(self.angular[k]);
+        let (f, se) = self.angular_fraction(k);
         let kf = std::f64::consts::PI / (2.0 * std::f64::consts::PI / nb * ((k as f64 + 0.5) / nb));
         (f * kf, se * kf)
     }
@@ -204,6 +226,14 @@ impl Tally {
         }
     }
 
+    /// Diffuse transmittance and its standard error, weighted or counted.
+    pub fn diffuse_transmittance(&self) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.diffuse_t),
+            None => self.fraction(self.diffuse_t),
+        }
+    }
+
     /// Absorbed fraction and its standard error, weighted or counted.
     pub fn absorbed_fraction(&self) -> (f64, f64) {
         match &self.weighted {
@@ -212,11 +242,46 @@ impl Tally {
         }
     }
 
-    /// Total transmittance and its standard error, weighted or counted.
+    /// Absorbed fraction in layer `l` and its standard error, weighted or counted.
+    pub fn absorbed_in(&self, l: usize) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.absorbed_layer[l]),
+            None => self.fraction(self.absorbed[l]),
+        }
+    }
+
+    /// Total transmittance and its standard error (unscattered photons carry weight 1 either
+    /// way; under implicit capture the two parts' errors add in quadrature).
     pub fn transmittance(&self) -> (f64, f64) {
         match &self.weighted {
-            Some(w) => self.mean_se(w.transmitted),
+            Some(_) => {
+                let (u, su) = self.fraction(self.unscattered_t);
+                let (d, sd) = self.diffuse_transmittance();
+                (u + d, (su * su + sd * sd).sqrt())
+            }
             None => self.fraction(self.diffuse_t + self.unscattered_t),
+        }
+    }
+
+    /// Diffusely reflected fraction in radial bin `b`, weighted or counted, with its error.
+    pub fn radial_fraction(&self, b: usize) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.radial[b]),
+            None => self.fraction(self.radial[b]),
+        }
+    }
+
+    fn normal_cone_fraction(&self) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.normal_cone),
+            None => self.fraction(self.normal_cone),
+        }
+    }
+
+    fn angular_fraction(&self, k: usize) -> (f64, f64) {
+        match &self.weighted {
+            Some(w) => self.mean_se(w.angular[k]),
+            None => self.fraction(self.angular[k]),
         }
     }
 }
@@ -331,7 +396,9 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
         radial: vec![0; nbins],
         angular: vec![0; nang],
         weighted: weighted.then(|| Weighted {
-            absorbed_layer: vec![0.0; layers],
+            absorbed_layer: vec![[0.0; 2]; layers],
+            radial: vec![[0.0; 2]; nbins],
+            angular: vec![[0.0; 2]; nang],
             ..Default::default()
         }),
         ..Default::default()
@@ -352,18 +419,31 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
                         total: 0.0,
                     };
                     let fate = skin.trace(&mut p, &mut rng, &mut d);
-                    let total = d.total;
-                    let add = |s: &mut [f64; 2], x: f64| {
-                        s[0] += x;
-                        s[1] += x * x;
-                    };
-                    add(&mut w.absorbed, total);
-                    for (a, b) in w.absorbed_layer.iter_mut().zip(&deposits) {
-                        *a += b;
+                    add2(&mut w.absorbed, d.total);
+                    for (a, &x) in w.absorbed_layer.iter_mut().zip(&deposits) {
+                        if x != 0.0 {
+                            add2(a, x);
+                        }
                     }
                     match fate {
-                        Fate::ExitTop if p.scattered => add(&mut w.diffuse_r, p.w),
-                        Fate::ExitBottom => add(&mut w.transmitted, p.w),
+                        Fate::ExitTop if p.scattered => {
+                            add2(&mut w.diffuse_r, p.w);
+                            if p.dir.z >= NORMAL_CONE_COS {
+                                add2(&mut w.normal_cone, p.w);
+                            }
+                            if nang > 0 {
+                                let b = ((p.dir.z * nang as f64) as usize).min(nang - 1);
+                                add2(&mut w.angular[b], p.w);
+                            }
+                            if nbins > 0 {
+                                let q = p.unwrapped();
+                                let b = ((q.x * q.x + q.y * q.y).sqrt() / dr) as usize;
+                                if b < nbins {
+                                    add2(&mut w.radial[b], p.w);
+                                }
+                            }
+                        }
+                        Fate::ExitBottom if p.scattered => add2(&mut w.diffuse_t, p.w),
                         _ => {}
                     }
                     fate
