@@ -415,11 +415,15 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
     output::write_atomic(&out.join("runs.csv"), csv.as_bytes())?;
 
     // Plots: error against time per experiment; PPM error against passes (log–log).
+    // Each experiment's runs in order of wall time, so its line reads left to right.
     let series = |exp: &str| -> Vec<(f64, f64)> {
-        runs.iter()
+        let mut v: Vec<(f64, f64)> = runs
+            .iter()
             .filter(|r| r.experiment == exp)
             .map(|r| (r.seconds, r.rmse_y))
-            .collect()
+            .collect();
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        v
     };
     let mut panels = Vec::new();
     for (exp, title) in [
