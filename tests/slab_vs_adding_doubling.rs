@@ -195,3 +195,45 @@ fn weighted_photons_match_adding_doubling() {
     }
     eprintln!("weighted: worst deviation {worst:.2} standard errors");
 }
+
+/// `derma slab --weighted --json` reports the weighted estimates: the classic case's absorbed
+/// fraction and total transmittance against adding–doubling, within 4 σ + 5e-4.
+#[test]
+fn slab_command_with_weighted_photons() {
+    let c = cases()
+        .into_iter()
+        .find(|c| c.layer == SlabLayer::CLASSIC)
+        .expect("the classic case is in the fixture");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args([
+            "slab", "--mua", "1", "--mus", "9", "--g", "0.75", "--n", "1",
+        ])
+        .args([
+            "--thickness",
+            "0.2",
+            "--photons",
+            "200000",
+            "--weighted",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["photons_kind"], "weighted");
+    for (key, want) in [
+        ("absorbed", 1.0 - c.r - c.t),
+        ("total_transmittance", c.t),
+        ("total_reflectance", c.r),
+    ] {
+        let (v, se) = (
+            j[key]["value"].as_f64().unwrap(),
+            j[key]["se"].as_f64().unwrap(),
+        );
+        assert!(se > 0.0 && se < 2e-3, "{key}: σ {se}");
+        assert!(
+            (v - want).abs() <= 4.0 * se + c.spread + 5e-4,
+            "{key}: {v} ± {se} vs {want}"
+        );
+    }
+}

@@ -27,7 +27,6 @@ height = {height}
 }
 
 /// Runs the `derma` binary: (success, stderr).
-#[allow(dead_code)]
 pub fn derma(args: &[&str]) -> (bool, String) {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
         .args(args)
