@@ -45,16 +45,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         let lambda: Vec<f64> = (0..N_BINS).map(lambda_nm).collect();
         let ls: Vec<serde_json::Value> = layers
             .iter()
-            .map(|(name, t, o)| {
-                serde_json::json!({
-                    "name": name,
-                    "thickness_mm": t,
-                    "n": o.n,
-                    "mu_a_per_mm": o.mu_a.as_slice(),
-                    "mu_s_per_mm": o.mu_s.as_slice(),
-                    "g": o.g.as_slice(),
-                })
-            })
+            .map(|(name, t, o)| layer_json(name, *t, o))
             .collect();
         let v = serde_json::json!({
             "site": a.site.name(),
@@ -113,4 +104,21 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         eprintln!("wrote {}", p.display());
     }
     Ok(())
+}
+
+/// One layer's optics as JSON (81-bin μa, μs [1/mm] and g; the same keys wherever derma writes
+/// layer optics: `derma optics --json`, `derma slab --stack-json`).
+pub(crate) fn layer_json(
+    name: &str,
+    thickness_mm: f64,
+    o: &crate::optics::LayerOptics,
+) -> serde_json::Value {
+    serde_json::json!({
+        "name": name,
+        "thickness_mm": thickness_mm,
+        "n": o.n,
+        "mua_per_mm": o.mu_a.as_slice(),
+        "mus_per_mm": o.mu_s.as_slice(),
+        "g": o.g.as_slice(),
+    })
 }

@@ -173,16 +173,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         let layers: Vec<serde_json::Value> = setup
             .layers
             .iter()
-            .map(|(name, t, o)| {
-                serde_json::json!({
-                    "name": name,
-                    "thickness_mm": t,
-                    "n": o.n,
-                    "mua_per_mm": o.mu_a.as_slice(),
-                    "mus_per_mm": o.mu_s.as_slice(),
-                    "g": o.g.as_slice(),
-                })
-            })
+            .map(|(name, t, o)| super::optics::layer_json(name, *t, o))
             .collect();
         let j = serde_json::json!({
             "site": site.name(),
