@@ -106,7 +106,9 @@ fn non_absorbing_slab_absorbs_nothing() {
 
 /// Hero wavelengths: one photon path carries four bins whose optics differ wildly (σt from 2 to
 /// 40 per mm, g from 0 to 0.9, taken from four fixture cases at n = 1.4, d = 0.5 mm); each bin's
-/// balance-heuristic weighted R and T must match its own adding–doubling reference.
+/// balance-heuristic weighted R and T must match its own adding–doubling reference, with analog
+/// absorption and with implicit capture (the hero's albedo in the photon weight, the others'
+/// σs ratios in the hero weights).
 #[test]
 fn hero_wavelengths_match_adding_doubling_per_bin() {
     use derma::optics::LayerOptics;
@@ -127,7 +129,11 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
         }
         s
     };
-    for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+    for (mode, weighted) in [
+        (GeometryMode::Mesh, false),
+        (GeometryMode::Voxel, false),
+        (GeometryMode::Mesh, true),
+    ] {
         let mut setup = SlabSetup::single(pick[0].layer.clone(), mode, 0.01).unwrap();
         setup.n_above = 1.0;
         setup.n_below = 1.0;
@@ -137,7 +143,8 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
             mu_s: spec(&|l| l.mus),
             g: spec(&|l| l.g),
         };
-        let (skin, _) = setup.skin().unwrap();
+        let (mut skin, _) = setup.skin().unwrap();
+        skin.implicit_capture = weighted;
         let res = slab::run_spectral(&skin, 200_000, 77, &bins).unwrap();
         for (j, c) in pick.iter().enumerate() {
             let r = res[j];
@@ -145,7 +152,7 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
             let tol_t = 4.0 * r.t_se + c.spread + 5e-4;
             assert!(
                 (r.r - c.r).abs() <= tol_r && (r.t - c.t).abs() <= tol_t,
-                "{mode:?} bin {} {:?}: R {:.5}±{:.5} vs {:.5}, T {:.5}±{:.5} vs {:.5}",
+                "{mode:?} weighted {weighted} bin {} {:?}: R {:.5}±{:.5} vs {:.5}, T {:.5}±{:.5} vs {:.5}",
                 bins[j],
                 c.layer,
                 r.r,
