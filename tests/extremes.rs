@@ -212,15 +212,14 @@ fn weighted_photons_at_the_extremes() {
             skin.implicit_capture = true;
             let t = slab::run(&skin, &setup, 5_000, 17, 0);
             assert_eq!(t.capped + t.lost, 0, "{mode:?} μa {mua} μs {mus}");
-            let (spec, s_spec) = t.fraction(t.specular);
-            let (rd, s_rd) = t.diffuse_reflectance();
+            let (r, sr) = t.reflectance();
             let (tt, st) = t.transmittance();
             let (a, sa) = t.absorbed_fraction();
-            for v in [spec, rd, tt, a, s_spec, s_rd, st, sa] {
+            for v in [r, tt, a, sr, st, sa] {
                 assert!(v.is_finite() && v >= 0.0, "{mode:?} μa {mua} μs {mus}: {v}");
             }
-            let sum = spec + rd + tt + a;
-            let se = (s_spec * s_spec + s_rd * s_rd + st * st + sa * sa).sqrt();
+            let sum = r + tt + a;
+            let se = (sr * sr + st * st + sa * sa).sqrt();
             assert!(
                 (sum - 1.0).abs() <= 4.0 * se + 1e-9,
                 "{mode:?} μa {mua} μs {mus}: R + T + A = {sum} ± {se}"

@@ -53,6 +53,14 @@ fn check(mode: GeometryMode, photons: u64) {
         );
         let (r, sr) = t.fraction(t.specular + t.diffuse_r);
         let (tt, st) = t.fraction(t.unscattered_t + t.diffuse_t);
+        // Analog photons carry weight 1: the weight sums are the counts, their errors binomial.
+        for (sum, count) in [
+            (t.reflectance(), (r, sr)),
+            (t.transmittance(), (tt, st)),
+            (t.absorbed_fraction(), t.fraction(absorbed)),
+        ] {
+            assert!((sum.0 - count.0).abs() < 1e-12 && (sum.1 - count.1).abs() < 1e-9);
+        }
         let tol_r = 4.0 * sr + c.spread + 5e-4;
         let tol_t = 4.0 * st + c.spread + 5e-4;
         worst = worst
@@ -166,8 +174,8 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
     }
 }
 
-/// Weighted photons (implicit capture with roulette) must estimate the same totals: R
-/// (specular count + weighted diffuse), T and the absorbed fraction A = 1 − R − T, each within
+/// Weighted photons (implicit capture with roulette) must estimate the same totals: R, T and
+/// the absorbed fraction A = 1 − R − T, each within
 /// 4 of its own standard errors (from the photons' Σx and Σx²) plus the same allowances.
 #[test]
 fn weighted_photons_match_adding_doubling() {
@@ -178,13 +186,11 @@ fn weighted_photons_match_adding_doubling() {
         skin.implicit_capture = true;
         let t = slab::run(&skin, &setup, 100_000, 3000 + i as u64, 0);
         assert_eq!(t.capped + t.lost, 0);
-        let (spec, s_spec) = t.fraction(t.specular);
-        let (rd, s_rd) = t.diffuse_reflectance();
-        let (r, sr) = (spec + rd, (s_spec * s_spec + s_rd * s_rd).sqrt());
+        let (r, sr) = t.reflectance();
         let (tt, st) = t.transmittance();
         let (a, sa) = t.absorbed_fraction();
-        let w = t.weighted.as_ref().unwrap();
-        let by_layer: f64 = w.absorbed_layer.iter().map(|s| s[0]).sum::<f64>() / t.photons as f64;
+        let by_layer: f64 =
+            t.sums.absorbed_layer.iter().map(|s| s[0]).sum::<f64>() / t.photons as f64;
         assert!((by_layer - a).abs() < 1e-9, "per-layer deposits add up");
         for (name, got, se, want) in [
             ("R", r, sr, c.r),

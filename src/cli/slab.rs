@@ -90,14 +90,14 @@ pub struct Args {
     pub weighted: bool,
 }
 
-/// Total reflectance (specular count + diffuse, weighted or counted) and its standard error.
-fn total_reflectance(t: &slab::Tally) -> (f64, f64) {
-    if t.weighted.is_none() {
-        return t.fraction(t.specular + t.diffuse_r);
+/// The slab's skin as the arguments ask: phase model and analog or weighted photons.
+fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Skin, Vec<String>)> {
+    let (mut skin, notes) = setup.skin()?;
+    skin.implicit_capture = a.weighted;
+    if a.phase == crate::scene::PhaseModel::DeltaEddington {
+        skin.medium.table.apply_delta_eddington();
     }
-    let (s, ss) = t.fraction(t.specular);
-    let (d, sd) = t.diffuse_reflectance();
-    (s + d, (ss * ss + sd * sd).sqrt())
+    Ok((skin, notes))
 }
 
 #[derive(Deserialize)]
@@ -184,11 +184,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         });
         crate::output::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())?;
     }
-    let (mut skin, notes) = setup.skin()?;
-    skin.implicit_capture = a.weighted;
-    if a.phase == crate::scene::PhaseModel::DeltaEddington {
-        skin.medium.table.apply_delta_eddington();
-    }
+    let (skin, notes) = skin_for(&setup, a)?;
     let t = Instant::now();
     let mut rows = Vec::new();
     let mut tallies = Vec::new();
@@ -200,7 +196,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
             a.seed.wrapping_add(b as u64 * 7919),
             b,
         );
-        let (rt, se) = total_reflectance(&tally);
+        let (rt, se) = tally.reflectance();
         let (rd, sed) = tally.diffuse_reflectance();
         let (rn, _) = tally.normal_reflectance_factor();
         rows.push((crate::spectrum::lambda_nm(b), rt, se, rd, sed, rn));
@@ -310,7 +306,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
 /// Angular bins as JSON: the weighted sum Σ w·(π L/E) over the tallies (one tally of weight 1
 /// for a single run; D65·ȳ weights over the 81 bins for luminance) with its standard error.
 fn angular_json(weighted: &[(f64, &slab::Tally)]) -> Vec<serde_json::Value> {
-    let n = weighted.first().map_or(0, |(_, t)| t.angular.len());
+    let n = weighted.first().map_or(0, |(_, t)| t.sums.angular.len());
     (0..n)
         .map(|k| {
             let (mut v, mut var) = (0.0, 0.0);
@@ -371,11 +367,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         radial: (a.radial_bins, a.dr),
         angular: a.angular_bins,
     };
-    let (mut skin, notes) = setup.skin()?;
-    skin.implicit_capture = a.weighted;
-    if a.phase == crate::scene::PhaseModel::DeltaEddington {
-        skin.medium.table.apply_delta_eddington();
-    }
+    let (skin, notes) = skin_for(&setup, a)?;
     let t = Instant::now();
     let tally = slab::run(&skin, &setup, a.photons, a.seed, 0);
     let secs = t.elapsed().as_secs_f64();
@@ -396,7 +388,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "photons_kind": if a.weighted { "weighted" } else { "analog" },
         "specular_reflectance": f(tally.specular),
         "diffuse_reflectance": v(tally.diffuse_reflectance()),
-        "total_reflectance": v(total_reflectance(&tally)),
+        "total_reflectance": v(tally.reflectance()),
         "unscattered_transmittance": f(tally.unscattered_t),
         "diffuse_transmittance": v(tally.diffuse_transmittance()),
         "total_transmittance": v(tally.transmittance()),
@@ -430,11 +422,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             );
         }
         println!("{:<28} {}", "capped photons", tally.capped);
-        println!(
-            "{:<28} {}",
-            "photons",
-            j["photons_kind"].as_str().unwrap_or("")
-        );
+        let kind = if a.weighted { "weighted" } else { "analog" };
+        println!("{:<28} {kind}", "photons");
         println!(
             "{:<28} {:.3e} ({} threads, {:.3} s)",
             "photons/s",

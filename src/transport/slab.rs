@@ -1,7 +1,7 @@
 //! The slab experiment: a laterally infinite stack of plane-parallel layers under a normally
 //! incident collimated beam, traced by the same walk as every render (Embree meshes or voxel
 //! faces, periodic lateral wrap), with every outcome tallied and its standard error.
-use super::{Fate, GeometryMode, NoVisitor, Photon, Skin};
+use super::{Fate, GeometryMode, NoVisitor, Photon, Skin, Visitor};
 use crate::error::{Error, Result};
 use crate::model::SkinModel;
 use crate::optics::LayerOptics;
@@ -58,20 +58,21 @@ pub struct SlabSetup {
     pub angular: usize,
 }
 
-/// Outcome counts of a run.
+/// Outcomes of a run: how each photon's path ended (counts), and what it carried out or left
+/// behind (sums of weights, from which every reported fraction and its error come).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Tally {
     /// Photons launched.
     pub photons: u64,
-    /// Left the top without scattering.
+    /// Paths that left the top without scattering.
     pub specular: u64,
-    /// Left the top after scattering.
+    /// Paths that left the top after scattering.
     pub diffuse_r: u64,
-    /// Left the bottom without scattering.
+    /// Paths that left the bottom without scattering.
     pub unscattered_t: u64,
-    /// Left the bottom after scattering.
+    /// Paths that left the bottom after scattering.
     pub diffuse_t: u64,
-    /// Absorbed, per layer.
+    /// Paths that ended absorbed (analog) or at the roulette (implicit capture), per layer.
     pub absorbed: Vec<u64>,
     /// Stopped at the interaction cap.
     pub capped: u64,
@@ -79,25 +80,22 @@ pub struct Tally {
     pub lost: u64,
     /// Collisions in all.
     pub interactions: u64,
-    /// Diffusely reflected photons per radial bin.
-    pub radial: Vec<u64>,
-    /// Diffusely reflected photons per exit-cosine bin (`SlabSetup::angular`).
-    pub angular: Vec<u64>,
-    /// Diffusely reflected photons leaving within the cone cos θ ≥ `NORMAL_CONE_COS` of the
-    /// normal (the radiance a camera looking straight down sees).
-    pub normal_cone: u64,
-    /// Weighted sums when the skin walks with implicit capture (the counts above then count
-    /// path ends, not power).
-    pub weighted: Option<Weighted>,
+    /// Weight sums.
+    pub sums: Sums,
 }
 
-/// Σx and Σx² over photons of each photon's weighted contribution (implicit capture). Each
-/// photon leaves at most once, so one slot per photon of every exit tally holds its weight.
+/// Σx and Σx² over photons of each photon's contribution x: the weight it leaves with (1 in an
+/// analog walk, so the sums are counts and the errors binomial) or deposits. Each photon leaves
+/// at most once, so one slot per photon of every exit tally holds its weight.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct Weighted {
+pub struct Sums {
+    /// Weight leaving the top (specular or diffuse).
+    pub reflected: [f64; 2],
     /// Weight leaving the top after scattering.
     pub diffuse_r: [f64; 2],
-    /// Weight leaving the bottom after scattering (unscattered photons keep weight 1: counted).
+    /// Weight leaving the bottom (unscattered or diffuse).
+    pub transmitted: [f64; 2],
+    /// Weight leaving the bottom after scattering.
     pub diffuse_t: [f64; 2],
     /// Weight absorbed (all layers).
     pub absorbed: [f64; 2],
@@ -105,9 +103,10 @@ pub struct Weighted {
     pub absorbed_layer: Vec<[f64; 2]>,
     /// Diffusely reflected weight per radial bin.
     pub radial: Vec<[f64; 2]>,
-    /// Diffusely reflected weight per exit-cosine bin.
+    /// Diffusely reflected weight per exit-cosine bin (`SlabSetup::angular`).
     pub angular: Vec<[f64; 2]>,
-    /// Diffusely reflected weight within the near-normal cone.
+    /// Diffusely reflected weight within the cone cos θ ≥ `NORMAL_CONE_COS` of the normal (the
+    /// radiance a camera looking straight down sees).
     pub normal_cone: [f64; 2],
 }
 
@@ -117,16 +116,31 @@ fn add2(s: &mut [f64; 2], x: f64) {
     s[1] += x * x;
 }
 
-impl Weighted {
-    fn add(&mut self, o: &Weighted) {
+impl Sums {
+    fn new(layers: usize, radial: usize, angular: usize) -> Sums {
+        Sums {
+            absorbed_layer: vec![[0.0; 2]; layers],
+            radial: vec![[0.0; 2]; radial],
+            angular: vec![[0.0; 2]; angular],
+            ..Default::default()
+        }
+    }
+
+    fn add(&mut self, o: &Sums) {
         let sum = |a: &mut [f64; 2], b: &[f64; 2]| {
             a[0] += b[0];
             a[1] += b[1];
         };
-        sum(&mut self.diffuse_r, &o.diffuse_r);
-        sum(&mut self.diffuse_t, &o.diffuse_t);
-        sum(&mut self.absorbed, &o.absorbed);
-        sum(&mut self.normal_cone, &o.normal_cone);
+        for (a, b) in [
+            (&mut self.reflected, &o.reflected),
+            (&mut self.diffuse_r, &o.diffuse_r),
+            (&mut self.transmitted, &o.transmitted),
+            (&mut self.diffuse_t, &o.diffuse_t),
+            (&mut self.absorbed, &o.absorbed),
+            (&mut self.normal_cone, &o.normal_cone),
+        ] {
+            sum(a, b);
+        }
         for (a, b) in [
             (&mut self.absorbed_layer, &o.absorbed_layer),
             (&mut self.radial, &o.radial),
@@ -145,7 +159,7 @@ struct Deposits<'a> {
     total: f64,
 }
 
-impl super::Visitor for Deposits<'_> {
+impl Visitor for Deposits<'_> {
     #[inline]
     fn deposit(&mut self, layer: usize, w: f64) {
         let n = self.layer.len();
@@ -161,7 +175,7 @@ impl Tally {
     /// Reflectance factor at normal viewing, π·L/E, from the near-normal cone, with its
     /// standard error: π·(ΔR/ΔΩ)/cos θ̄ with ΔΩ = 2π(1 − cos θ_c), cos θ̄ the cone's mean.
     pub fn normal_reflectance_factor(&self) -> (f64, f64) {
-        let (f, se) = self.normal_cone_fraction();
+        let (f, se) = self.mean_se(self.sums.normal_cone);
         let omega = 2.0 * std::f64::consts::PI * (1.0 - NORMAL_CONE_COS);
         let k = std::f64::consts::PI / (omega * 0.5 * (1.0 + NORMAL_CONE_COS));
         (f * k, se * k)
@@ -171,8 +185,8 @@ impl Tally {
     /// standard error: π·(ΔR/ΔΩ)/cos θ̄, ΔΩ = 2π/N, cos θ̄ = (k + ½)/N. The exitant radiance
     /// per unit irradiance under the normal beam, averaged over the bin's solid angle.
     pub fn angular_reflectance_factor(&self, k: usize) -> (f64, f64) {
-        let nb = self.angular.len() as f64;
-        let (f, se) = self.angular_fraction(k);
+        let nb = self.sums.angular.len() as f64;
+        let (f, se) = self.mean_se(self.sums.angular[k]);
         let kf = std::f64::consts::PI / (2.0 * std::f64::consts::PI / nb * ((k as f64 + 0.5) / nb));
         (f * kf, se * kf)
     }
@@ -188,19 +202,10 @@ impl Tally {
         self.capped += o.capped;
         self.lost += o.lost;
         self.interactions += o.interactions;
-        self.normal_cone += o.normal_cone;
         for (a, b) in self.absorbed.iter_mut().zip(&o.absorbed) {
             *a += b;
         }
-        for (a, b) in self.radial.iter_mut().zip(&o.radial) {
-            *a += b;
-        }
-        for (a, b) in self.angular.iter_mut().zip(&o.angular) {
-            *a += b;
-        }
-        if let (Some(a), Some(b)) = (&mut self.weighted, &o.weighted) {
-            a.add(b);
-        }
+        self.sums.add(&o.sums);
         self
     }
 
@@ -211,78 +216,46 @@ impl Tally {
         (p, (p * (1.0 - p) / n).sqrt())
     }
 
-    /// Mean and standard error of a weighted sum pair [Σx, Σx²] over the photons.
+    /// Mean and standard error of a sum pair [Σx, Σx²] over the photons.
     pub fn mean_se(&self, s: [f64; 2]) -> (f64, f64) {
         let n = self.photons.max(1) as f64;
         let mean = s[0] / n;
         (mean, ((s[1] / n - mean * mean).max(0.0) / n).sqrt())
     }
 
-    /// Diffuse reflectance and its standard error, weighted or counted.
+    /// Total reflectance (specular + diffuse) and its standard error.
+    pub fn reflectance(&self) -> (f64, f64) {
+        self.mean_se(self.sums.reflected)
+    }
+
+    /// Diffuse reflectance and its standard error.
     pub fn diffuse_reflectance(&self) -> (f64, f64) {
-        match &self.weighted {
-            Some(w) => self.mean_se(w.diffuse_r),
-            None => self.fraction(self.diffuse_r),
-        }
+        self.mean_se(self.sums.diffuse_r)
     }
 
-    /// Diffuse transmittance and its standard error, weighted or counted.
-    pub fn diffuse_transmittance(&self) -> (f64, f64) {
-        match &self.weighted {
-            Some(w) => self.mean_se(w.diffuse_t),
-            None => self.fraction(self.diffuse_t),
-        }
-    }
-
-    /// Absorbed fraction and its standard error, weighted or counted.
-    pub fn absorbed_fraction(&self) -> (f64, f64) {
-        match &self.weighted {
-            Some(w) => self.mean_se(w.absorbed),
-            None => self.fraction(self.absorbed.iter().sum()),
-        }
-    }
-
-    /// Absorbed fraction in layer `l` and its standard error, weighted or counted.
-    pub fn absorbed_in(&self, l: usize) -> (f64, f64) {
-        match &self.weighted {
-            Some(w) => self.mean_se(w.absorbed_layer[l]),
-            None => self.fraction(self.absorbed[l]),
-        }
-    }
-
-    /// Total transmittance and its standard error (unscattered photons carry weight 1 either
-    /// way; under implicit capture the two parts' errors add in quadrature).
+    /// Total transmittance and its standard error.
     pub fn transmittance(&self) -> (f64, f64) {
-        match &self.weighted {
-            Some(_) => {
-                let (u, su) = self.fraction(self.unscattered_t);
-                let (d, sd) = self.diffuse_transmittance();
-                (u + d, (su * su + sd * sd).sqrt())
-            }
-            None => self.fraction(self.diffuse_t + self.unscattered_t),
-        }
+        self.mean_se(self.sums.transmitted)
     }
 
-    /// Diffusely reflected fraction in radial bin `b`, weighted or counted, with its error.
+    /// Diffuse transmittance and its standard error.
+    pub fn diffuse_transmittance(&self) -> (f64, f64) {
+        self.mean_se(self.sums.diffuse_t)
+    }
+
+    /// Absorbed fraction and its standard error.
+    pub fn absorbed_fraction(&self) -> (f64, f64) {
+        self.mean_se(self.sums.absorbed)
+    }
+
+    /// Absorbed fraction in layer `l` and its standard error.
+    pub fn absorbed_in(&self, l: usize) -> (f64, f64) {
+        self.mean_se(self.sums.absorbed_layer[l])
+    }
+
+    /// Diffusely reflected fraction in radial bin `b` and its standard error.
     pub fn radial_fraction(&self, b: usize) -> (f64, f64) {
-        match &self.weighted {
-            Some(w) => self.mean_se(w.radial[b]),
-            None => self.fraction(self.radial[b]),
-        }
-    }
-
-    fn normal_cone_fraction(&self) -> (f64, f64) {
-        match &self.weighted {
-            Some(w) => self.mean_se(w.normal_cone),
-            None => self.fraction(self.normal_cone),
-        }
-    }
-
-    fn angular_fraction(&self, k: usize) -> (f64, f64) {
-        match &self.weighted {
-            Some(w) => self.mean_se(w.angular[k]),
-            None => self.fraction(self.angular[k]),
-        }
+        self.mean_se(self.sums.radial[b])
     }
 }
 
@@ -390,89 +363,71 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
     let layers = skin.layers();
     let (nbins, dr) = setup.radial;
     let nang = setup.angular;
-    let weighted = skin.implicit_capture;
-    let empty = |weighted: bool| Tally {
+    let empty = || Tally {
         absorbed: vec![0; layers],
-        radial: vec![0; nbins],
-        angular: vec![0; nang],
-        weighted: weighted.then(|| Weighted {
-            absorbed_layer: vec![[0.0; 2]; layers],
-            radial: vec![[0.0; 2]; nbins],
-            angular: vec![[0.0; 2]; nang],
-            ..Default::default()
-        }),
+        sums: Sums::new(layers, nbins, nang),
         ..Default::default()
     };
     (0..chunks)
         .into_par_iter()
         .map(|c| {
-            let mut t = empty(weighted);
+            let mut t = empty();
             let mut deposits = vec![0.0; layers];
             let end = ((c + 1) * CHUNK).min(photons);
             for i in c * CHUNK..end {
                 let mut rng = stream(seed, domain::SLAB, i);
                 let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, bin);
-                let fate = if let Some(w) = &mut t.weighted {
-                    deposits.fill(0.0);
-                    let mut d = Deposits {
-                        layer: &mut deposits,
-                        total: 0.0,
-                    };
-                    let fate = skin.trace(&mut p, &mut rng, &mut d);
-                    add2(&mut w.absorbed, d.total);
-                    for (a, &x) in w.absorbed_layer.iter_mut().zip(&deposits) {
-                        if x != 0.0 {
-                            add2(a, x);
-                        }
-                    }
-                    match fate {
-                        Fate::ExitTop if p.scattered => {
-                            add2(&mut w.diffuse_r, p.w);
-                            if p.dir.z >= NORMAL_CONE_COS {
-                                add2(&mut w.normal_cone, p.w);
-                            }
-                            if nang > 0 {
-                                let b = ((p.dir.z * nang as f64) as usize).min(nang - 1);
-                                add2(&mut w.angular[b], p.w);
-                            }
-                            if nbins > 0 {
-                                let q = p.unwrapped();
-                                let b = ((q.x * q.x + q.y * q.y).sqrt() / dr) as usize;
-                                if b < nbins {
-                                    add2(&mut w.radial[b], p.w);
-                                }
-                            }
-                        }
-                        Fate::ExitBottom if p.scattered => add2(&mut w.diffuse_t, p.w),
-                        _ => {}
-                    }
-                    fate
-                } else {
-                    skin.trace(&mut p, &mut rng, &mut NoVisitor)
+                deposits.fill(0.0);
+                let mut d = Deposits {
+                    layer: &mut deposits,
+                    total: 0.0,
                 };
+                let fate = skin.trace(&mut p, &mut rng, &mut d);
+                if let Fate::Absorbed(l) = fate {
+                    if !skin.implicit_capture {
+                        // Analog: the whole photon is absorbed where its path ends.
+                        d.deposit(l, 1.0);
+                    }
+                }
+                let total = d.total;
                 t.photons += 1;
                 t.interactions += p.interactions as u64;
+                let s = &mut t.sums;
+                add2(&mut s.absorbed, total);
+                for (a, &x) in s.absorbed_layer.iter_mut().zip(&deposits) {
+                    if x != 0.0 {
+                        add2(a, x);
+                    }
+                }
+                match fate {
+                    Fate::ExitTop => add2(&mut s.reflected, p.w),
+                    Fate::ExitBottom => add2(&mut s.transmitted, p.w),
+                    _ => {}
+                }
                 match fate {
                     Fate::ExitTop if p.scattered => {
                         t.diffuse_r += 1;
+                        add2(&mut s.diffuse_r, p.w);
                         if p.dir.z >= NORMAL_CONE_COS {
-                            t.normal_cone += 1;
+                            add2(&mut s.normal_cone, p.w);
                         }
                         if nang > 0 {
                             let b = ((p.dir.z * nang as f64) as usize).min(nang - 1);
-                            t.angular[b] += 1;
+                            add2(&mut s.angular[b], p.w);
                         }
                         if nbins > 0 {
                             let q = p.unwrapped();
-                            let r = (q.x * q.x + q.y * q.y).sqrt();
-                            let b = (r / dr) as usize;
+                            let b = ((q.x * q.x + q.y * q.y).sqrt() / dr) as usize;
                             if b < nbins {
-                                t.radial[b] += 1;
+                                add2(&mut s.radial[b], p.w);
                             }
                         }
                     }
                     Fate::ExitTop => t.specular += 1,
-                    Fate::ExitBottom if p.scattered => t.diffuse_t += 1,
+                    Fate::ExitBottom if p.scattered => {
+                        t.diffuse_t += 1;
+                        add2(&mut s.diffuse_t, p.w);
+                    }
                     Fate::ExitBottom => t.unscattered_t += 1,
                     Fate::Absorbed(l) => t.absorbed[l.min(layers - 1)] += 1,
                     Fate::Capped => t.capped += 1,
@@ -483,7 +438,7 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
         })
         .collect::<Vec<_>>()
         .into_iter()
-        .fold(empty(weighted), Tally::merge)
+        .fold(empty(), Tally::merge)
 }
 
 /// Per-bin result of [`run_spectral`]: total reflectance and transmittance with standard errors.
