@@ -195,11 +195,7 @@ fn march(
         let mut id = (layer + 1) as u8;
         // A layer with a basal band: the straight piece in pieces of constant medium, so the
         // transmittance through the 10 µm band is exact whatever Δx.
-        let mut band = skin
-            .bands
-            .get(layer)
-            .and_then(|b| b.as_ref())
-            .map(|b| b.walk(pos, dir));
+        let mut band = skin.band(layer).map(|b| b.walk(pos, dir));
         while t < seg {
             let step = to_next.min(seg - t);
             let end = t + step;

@@ -99,6 +99,14 @@ impl MediaTable {
     }
 }
 
+/// Voxel layers of thickness `vz` from the model's bottom to one voxel above its highest
+/// surface point.
+fn layers_of_voxels(model: &SkinModel, vz: f64) -> usize {
+    let (_, smax) = model.interfaces[0].field.range();
+    let top = smax as f64 + vz;
+    (((top - model.bottom_z) / vz - 1e-9).ceil() as usize).max(1)
+}
+
 /// The voxelised model.
 #[derive(Clone, Debug)]
 pub struct SkinMedium {
@@ -132,9 +140,7 @@ impl SkinMedium {
     /// Saves the voxelisation (~5 s and 100 MB on the 10 mm forearm at 20 µm).
     pub fn bounds_only(model: &SkinModel, voxel_mm: f64, periodic: bool) -> SkinMedium {
         let [x0, x1, y0, y1] = model.extent;
-        let (_, smax) = model.interfaces[0].field.range();
-        let top = smax as f64 + voxel_mm;
-        let nz = (((top - model.bottom_z) / voxel_mm - 1e-9).ceil() as usize).max(1);
+        let nz = layers_of_voxels(model, voxel_mm);
         let size = DVec3::new(x1 - x0, y1 - y0, nz as f64 * voxel_mm);
         let origin = DVec3::new(x0, y0, model.bottom_z);
         SkinMedium {
@@ -156,10 +162,8 @@ impl SkinMedium {
         periodic: bool,
     ) -> SkinMedium {
         let [x0, _, y0, _] = model.extent;
-        let (_, smax) = model.interfaces[0].field.range();
-        let top = smax as f64 + size.z;
         let [nx, ny] = lateral;
-        let nz = (((top - model.bottom_z) / size.z - 1e-9).ceil() as usize).max(1);
+        let nz = layers_of_voxels(model, size.z);
         let origin = DVec3::new(x0, y0, model.bottom_z);
         let mut grid = VoxelGrid::new(origin, size, [nx, ny, nz], AIR);
         let (vx, vy, vz) = (size.x, size.y, size.z);

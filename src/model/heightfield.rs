@@ -143,6 +143,24 @@ impl HeightField {
         }
     }
 
+    /// 1/√(1 + L²) for the steepest slope L of the triangles [`height`](Self::height)
+    /// interpolates on: a vertical gap g to the surface means no point of it is nearer than
+    /// g/√(1 + L²), which the walks use for steps that cannot cross it.
+    pub fn slope_cone(&self) -> f64 {
+        let at = |i: usize, j: usize| self.at(i, j) as f64;
+        let mut l2max: f64 = 0.0;
+        for j in 0..self.ny.saturating_sub(1) {
+            for i in 0..self.nx.saturating_sub(1) {
+                let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
+                // Triangles (a, b, d) and (a, d, c) of `to_mesh`.
+                let g1 = ((b - a) / self.dx).powi(2) + ((d - b) / self.dx).powi(2);
+                let g2 = ((d - c) / self.dx).powi(2) + ((c - a) / self.dx).powi(2);
+                l2max = l2max.max(g1).max(g2);
+            }
+        }
+        1.0 / (1.0 + l2max).sqrt()
+    }
+
     /// Upward unit normal of the smooth surface at (x, y), from central differences of the
     /// grid interpolated bilinearly.
     pub fn normal(&self, x: f64, y: f64) -> Vec3 {

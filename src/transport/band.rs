@@ -30,7 +30,7 @@ pub struct BasalBand {
 impl BasalBand {
     /// The band of a layer with lower interface `field`.
     pub fn new(id: u8, bulk: u8, thickness_mm: f64, field: HeightField) -> BasalBand {
-        let cone = slope_cone(&field);
+        let cone = field.slope_cone();
         BasalBand {
             id,
             bulk,
@@ -68,21 +68,6 @@ impl BasalBand {
             inside,
         }
     }
-}
-
-/// 1/√(1 + L²) for the steepest slope L of the field's triangles (those of `HeightField::to_mesh`).
-fn slope_cone(f: &HeightField) -> f64 {
-    let at = |i: usize, j: usize| f.z[j * f.nx + i] as f64;
-    let mut l2max: f64 = 0.0;
-    for j in 0..f.ny.saturating_sub(1) {
-        for i in 0..f.nx.saturating_sub(1) {
-            let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
-            let g1 = ((b - a) / f.dx).powi(2) + ((d - b) / f.dx).powi(2);
-            let g2 = ((d - c) / f.dx).powi(2) + ((c - a) / f.dx).powi(2);
-            l2max = l2max.max(g1).max(g2);
-        }
-    }
-    1.0 / (1.0 + l2max).sqrt()
 }
 
 /// Pieces of constant medium along a ray inside a layer with a basal band.

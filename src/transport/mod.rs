@@ -251,18 +251,7 @@ fn cone_factor(
     if mesh.positions.iter().zip(&f.z).any(|(p, z)| p.z != *z) {
         return None;
     }
-    let at = |i: usize, j: usize| f.z[j * nx + i] as f64;
-    let mut l2max: f64 = 0.0;
-    for j in 0..ny - 1 {
-        for i in 0..nx - 1 {
-            let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
-            // Triangles (a, b, d) and (a, d, c) of `HeightField::to_mesh`.
-            let g1 = ((b - a) / f.dx).powi(2) + ((d - b) / f.dx).powi(2);
-            let g2 = ((d - c) / f.dx).powi(2) + ((c - a) / f.dx).powi(2);
-            l2max = l2max.max(g1).max(g2);
-        }
-    }
-    Some(1.0 / (1.0 + l2max).sqrt())
+    Some(f.slope_cone())
 }
 
 impl Skin {
@@ -390,6 +379,12 @@ impl Skin {
         };
         let below = gap(layer + 1, false);
         (top.min(below) - 1e-5).max(0.0)
+    }
+
+    /// The basal band of `layer`, if it has one (mesh mode).
+    #[inline]
+    pub fn band(&self, layer: usize) -> Option<&band::BasalBand> {
+        self.bands.get(layer).and_then(|b| b.as_ref())
     }
 
     /// Number of modelled layers.

@@ -24,7 +24,7 @@ fn free_flight(
     t_lim: f64,
 ) -> Option<(f64, u8)> {
     let table = &skin.medium.table;
-    let Some(band) = skin.bands.get(layer).and_then(|b| b.as_ref()) else {
+    let Some(band) = skin.band(layer) else {
         let bulk = (layer + 1) as u8;
         let row = &table.sigma_t[bulk as usize];
         let s = tau / row[p.bin] as f64;
@@ -69,7 +69,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         // without asking Embree (the same arithmetic and random numbers as the general path).
         let side = layer.map(|_| skin.lateral_exit(p.pos, p.dir));
         if let (Some(l), Some((t_side, _, _))) = (layer, side) {
-            if skin.skip_embree && !matches!(skin.bands.get(l), Some(Some(_))) {
+            if skin.skip_embree && skin.band(l).is_none() {
                 let row = &skin.medium.table.sigma_t[l + 1];
                 let s = tau / row[p.bin] as f64;
                 if s < t_side && s < skin.safe_distance(p.pos, l) {
