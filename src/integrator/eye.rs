@@ -84,6 +84,64 @@ pub struct SamplePoint<'a> {
 /// Most media a model has (air, seven layers, sub-media).
 pub const MAX_MEDIA: usize = 16;
 
+/// What an eye ray has gathered since entering the skin, shared by the mesh and the voxel
+/// march: the spectral transmittance and the path length in each medium.
+struct EyePath {
+    trans: [f64; N_BINS],
+    lengths: [f32; MAX_MEDIA],
+    /// Scratch for the points' weights.
+    weight: [f64; N_BINS],
+}
+
+impl EyePath {
+    fn new() -> Self {
+        EyePath {
+            trans: [1.0; N_BINS],
+            lengths: [0.0; MAX_MEDIA],
+            weight: [0.0; N_BINS],
+        }
+    }
+
+    /// Through `dt` mm of medium `id` (σt constant over it).
+    #[inline]
+    fn attenuate(&mut self, table: &crate::medium::MediaTable, id: u8, dt: f64) {
+        let st = &table.sigma_t[id as usize];
+        for b in 0..N_BINS {
+            self.trans[b] *= (-(st[b] as f64) * dt).exp();
+        }
+        self.lengths[(id as usize).min(MAX_MEDIA - 1)] += dt as f32;
+    }
+
+    /// Whether some bin still carries more than the cut-off, after boundary factor `w`.
+    #[inline]
+    fn alive(&self, w: f64, cutoff: f64) -> bool {
+        self.trans.iter().any(|&t| t * w > cutoff)
+    }
+
+    /// A sample point at `pos` in medium `id` with factor `k` (Fresnel × n²-law × spacing).
+    #[inline]
+    fn emit(
+        &mut self,
+        visit: &mut impl FnMut(&SamplePoint),
+        pos: DVec3,
+        dir: DVec3,
+        id: u8,
+        k: f64,
+    ) {
+        for b in 0..N_BINS {
+            self.weight[b] = self.trans[b] * k;
+        }
+        visit(&SamplePoint {
+            pos,
+            dir,
+            medium: id,
+            weight: &self.weight,
+            lengths: &self.lengths,
+            factor: k,
+        });
+    }
+}
+
 /// Result of the surface interaction of an eye ray.
 pub struct SurfaceHit {
     /// Specular radiance per bin reaching the eye [W/(mm² sr) per bin].
@@ -171,9 +229,7 @@ fn march(
 ) {
     let acc = &skin.geometry.accel;
     let table = &skin.medium.table;
-    let mut trans = [1.0f64; N_BINS];
-    let mut lengths = [0f32; MAX_MEDIA];
-    let mut weight = [0.0f64; N_BINS];
+    let mut path = EyePath::new();
     let mut to_next = s.offset.clamp(1e-6, 1.0) * s.step_mm;
     let (bottom, top) = (skin.bottom_z, skin.medium.grid.upper().z);
     loop {
@@ -203,40 +259,23 @@ fn march(
             if mid.z < bottom || mid.z > top {
                 return;
             }
-            let mut through = |id: u8, dt: f64| {
-                let st = &table.sigma_t[id as usize];
-                for b in 0..N_BINS {
-                    trans[b] *= (-(st[b] as f64) * dt).exp();
-                }
-                lengths[(id as usize).min(MAX_MEDIA - 1)] += dt as f32;
-            };
             match &mut band {
-                None => through(id, step),
+                None => path.attenuate(table, id, step),
                 Some(w) => {
                     while w.t < end {
                         let t0 = w.t;
                         let (t1, piece) = w.next_piece(end);
-                        through(piece, t1 - t0);
+                        path.attenuate(table, piece, t1 - t0);
                         id = piece;
                     }
                 }
             }
-            let alive = trans.iter().any(|&tb| tb * boundary_w > s.cutoff);
+            let alive = path.alive(boundary_w, s.cutoff);
             t = end;
             to_next -= step;
             if to_next <= 1e-12 {
                 let k = boundary_w * (skin.n_above / table.n[id as usize] as f64).powi(2) * h;
-                for b in 0..N_BINS {
-                    weight[b] = trans[b] * k;
-                }
-                visit(&SamplePoint {
-                    pos: pos + dir * t,
-                    dir,
-                    medium: id,
-                    weight: &weight,
-                    lengths: &lengths,
-                    factor: k,
-                });
+                path.emit(visit, pos + dir * t, dir, id, k);
                 to_next = h;
             }
             if !alive {
@@ -294,9 +333,7 @@ fn march_voxel(
 ) {
     let grid = &skin.medium.grid;
     let table = &skin.medium.table;
-    let mut trans = [1.0f64; N_BINS];
-    let mut lengths = [0f32; MAX_MEDIA];
-    let mut weight = [0.0f64; N_BINS];
+    let mut path = EyePath::new();
     let offset = s.offset.clamp(1e-6, 1.0);
     let mut rng = crate::rng::Sampler::seeded(s.branch_seed);
     let mut w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(cell));
@@ -321,41 +358,21 @@ fn march_voxel(
             }
         };
         let n1 = table.n[id as usize] as f64;
-        let st = &table.sigma_t[id as usize];
-        let li = (id as usize).min(MAX_MEDIA - 1);
         let pieces = (len / s.step_mm).ceil().max(1.0);
         let h = len / pieces;
         let k = boundary_w * (skin.n_above / n1).powi(2) * h;
         let mut t = 0.0;
-        let advance = |dt: f64, trans: &mut [f64; N_BINS], lengths: &mut [f32; MAX_MEDIA]| {
-            let mut alive = false;
-            for b in 0..N_BINS {
-                trans[b] *= (-(st[b] as f64) * dt).exp();
-                alive |= trans[b] * boundary_w > s.cutoff;
-            }
-            lengths[li] += dt as f32;
-            alive
-        };
         for i in 0..pieces as usize {
             let tp = (i as f64 + offset) * h;
-            let alive = advance(tp - t, &mut trans, &mut lengths);
+            path.attenuate(table, id, tp - t);
             t = tp;
-            for b in 0..N_BINS {
-                weight[b] = trans[b] * k;
-            }
-            visit(&SamplePoint {
-                pos: pos + dir * tp,
-                dir,
-                medium: id,
-                weight: &weight,
-                lengths: &lengths,
-                factor: k,
-            });
-            if !alive {
+            path.emit(visit, pos + dir * tp, dir, id, k);
+            if !path.alive(boundary_w, s.cutoff) {
                 return;
             }
         }
-        if !advance(len - t, &mut trans, &mut lengths) {
+        path.attenuate(table, id, len - t);
+        if !path.alive(boundary_w, s.cutoff) {
             return;
         }
         let Some(next) = next else { return };
