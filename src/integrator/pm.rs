@@ -238,7 +238,10 @@ impl PhotonMap {
     pub fn new(pass: PhotonPass, layers: usize) -> PhotonMap {
         let mut photons = pass.photons;
         photons.retain(|p| (p.layer as usize) < layers);
-        photons.sort_unstable_by_key(|p| p.layer);
+        // By layer, and within a layer in Morton order: a gather's photons then lie close
+        // together in memory (the tree's leaves index runs of neighbours).
+        let key = morton_key(&photons);
+        photons.par_sort_by_cached_key(|p| (p.layer, key(p)));
         let mut ranges = Vec::with_capacity(layers);
         let mut start = 0;
         for l in 0..layers {
@@ -246,16 +249,6 @@ impl PhotonMap {
             ranges.push(start..end);
             start = end;
         }
-        // Each layer's photons in Morton order: a gather's photons then lie close together in
-        // memory (the tree's leaves index runs of neighbours) instead of anywhere in the pass.
-        let mut rest = &mut photons[..];
-        let mut slices = Vec::with_capacity(layers);
-        for r in &ranges {
-            let (head, tail) = rest.split_at_mut(r.len());
-            slices.push(head);
-            rest = tail;
-        }
-        slices.into_par_iter().for_each(sort_morton);
         let trees: Vec<_> = ranges
             .par_iter()
             .map(|r| {
@@ -288,11 +281,11 @@ impl PhotonMap {
     }
 }
 
-/// Sorts photons along the Morton (Z-order) curve of their positions in their bounding box,
-/// 21 bits per axis; ties keep their order (a stable sort), so the result is deterministic.
-fn sort_morton(photons: &mut [StoredPhoton]) {
+/// The Morton (Z-order) code of a photon's position in the photons' bounding box, 21 bits per
+/// axis.
+fn morton_key(photons: &[StoredPhoton]) -> impl Fn(&StoredPhoton) -> u64 + Sync {
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in photons.iter() {
+    for p in photons {
         for a in 0..3 {
             lo[a] = lo[a].min(p.pos[a]);
             hi[a] = hi[a].max(p.pos[a]);
@@ -300,12 +293,12 @@ fn sort_morton(photons: &mut [StoredPhoton]) {
     }
     let scale: [f64; 3] =
         std::array::from_fn(|a| ((1u64 << 21) - 1) as f64 / (hi[a] - lo[a]).max(1e-12) as f64);
-    photons.sort_by_cached_key(|p| {
+    move |p| {
         (0..3).fold(0u64, |key, a| {
             let q = ((p.pos[a] - lo[a]) as f64 * scale[a]) as u64;
             key | (spread3(q) << a)
         })
-    });
+    }
 }
 
 /// The low 21 bits of `x` spread to every third bit.
