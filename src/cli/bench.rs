@@ -1,8 +1,9 @@
 //! `derma bench`: whole-process figures, as JSON and a Markdown table.
 //! - `transport`: photons/s and interactions/s on the classic slab and the forearm model in both
 //!   geometry modes (and a PM render of `--scene`);
-//! - `slabs`: the three slab cases of the peer comparison (MCML's), one thread, mesh mode with
-//!   Embree: diffuse reflectance, its standard error and the figure of merit 1/(σ²·t);
+//! - `slabs`: the three slab cases of the peer comparison, mesh mode with Embree, analog and
+//!   weighted photons: diffuse reflectance and absorbed fraction with their standard errors and
+//!   figures of merit 1/(σ²·t) on one thread and on all;
 //! - `original`: the original paper's PPM workload — forearm scene, 320×240, 100 passes of
 //!   10 000 stored photons per wavelength (81 × 10⁴ bin-stores per pass; a stored photon here
 //!   carries the scene's hero wavelengths, so 810 000 / heroes stored photons per pass) — as a
