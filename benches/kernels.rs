@@ -3,8 +3,9 @@
 //! sampling, and film accumulation.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use derma::film::Film;
-use derma::integrator::pm::PhotonMap;
-use derma::integrator::ppm::{gather_pass, Progressive};
+use derma::integrator::ppm::{
+    gather_pass, pass_map, PointWeights, Progressive, WEIGHT_CACHE_BYTES,
+};
 use derma::optics::phase::hg_sample;
 use derma::photon::{trace_pass, BinSampler};
 use derma::scene::{Scene, SceneConfig};
@@ -30,24 +31,47 @@ fn gather(c: &mut Criterion) {
         u64::MAX / 4,
         s.store_probability,
     );
-    let map = PhotonMap::new(pass, scene.skin.layers());
-    // Points after a first pass (radii set), so the measured pass is a typical later one.
+    let layers = scene.skin.layers();
+    // Points after a first pass (radii set), so the measured pass is a typical later one, with
+    // the map the renderer builds for it.
     let mut warm = prog.points.clone();
+    let weights = PointWeights::new(&scene.skin, &warm, WEIGHT_CACHE_BYTES);
+    let first = pass_map(pass.clone(), &warm, layers, 1.0);
     gather_pass(
         &scene.skin,
         &mut warm,
         None,
-        &map,
+        &weights,
+        &first,
         s.alpha,
         s.initial_nearest,
     );
+    let map = pass_map(pass.clone(), &warm, layers, 1.0);
     let mut g = c.benchmark_group("gather");
     g.sample_size(10);
+    g.throughput(Throughput::Elements(pass.photons.len() as u64));
+    g.bench_function("photon_map_50k", |b| {
+        b.iter_batched(
+            || pass.clone(),
+            |p| pass_map(p, &warm, layers, 1.0),
+            BatchSize::LargeInput,
+        )
+    });
     g.throughput(Throughput::Elements(warm.len() as u64));
     g.bench_function("forearm_160x120_pass", |b| {
         b.iter_batched_ref(
             || warm.clone(),
-            |pts| gather_pass(&scene.skin, pts, None, &map, s.alpha, s.initial_nearest),
+            |pts| {
+                gather_pass(
+                    &scene.skin,
+                    pts,
+                    None,
+                    &weights,
+                    &map,
+                    s.alpha,
+                    s.initial_nearest,
+                )
+            },
             BatchSize::LargeInput,
         )
     });

@@ -233,7 +233,7 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
         .clone()
         .unwrap_or_else(|| a.img.out.with_extension("passes.csv"));
     let mut csv = String::from(
-        "pass,photons_emitted,photons_stored,seconds,mean_radius_mm,mean_y,rmse_vs_reference\n",
+        "pass,photons_emitted,photons_stored,seconds,trace_seconds,map_seconds,gather_seconds,mean_radius_mm,mean_y,rmse_vs_reference\n",
     );
     let mut curve: Vec<(f64, f64, f64)> = Vec::new();
     let t = Instant::now();
@@ -241,8 +241,10 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
     let mut interrupted = false;
     while first + p.passes_done < end {
         let row = p.run_pass();
-        let img = p.image();
-        let rmse = reference.as_ref().map(|r| {
+        // The image only when something needs it: making it every pass costs ~2 % of a pass.
+        let img = reference.is_some().then(|| p.image());
+        let mean_y = img.as_ref().map_or_else(|| p.mean_y(), |i| i.mean_y());
+        let rmse = reference.as_ref().zip(img.as_ref()).map(|(r, img)| {
             let rgb = img.linear_srgb();
             let mut s2 = 0.0;
             for (i, px) in rgb.iter().enumerate() {
@@ -253,16 +255,19 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
             (s2 / (3 * rgb.len()) as f64).sqrt()
         });
         csv += &format!(
-            "{},{},{},{:.4},{:.6},{:.6},{}\n",
+            "{},{},{},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{}\n",
             row.pass,
             row.emitted,
             row.stored,
             row.seconds,
+            row.trace_seconds,
+            row.map_seconds,
+            row.gather_seconds,
             row.mean_radius_mm,
-            img.mean_y(),
+            mean_y,
             rmse.map_or(String::new(), |e| format!("{e:.6e}"))
         );
-        curve.push((row.pass as f64, img.mean_y(), rmse.unwrap_or(f64::NAN)));
+        curve.push((row.pass as f64, mean_y, rmse.unwrap_or(f64::NAN)));
         output::write_atomic(&log_path, csv.as_bytes())?;
         bar.set_position(p.passes_done as u64);
         bar.set_message(format!(
@@ -272,6 +277,7 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
         ));
         let unfinished = row.pass < end;
         if a.write_every > 0 && row.pass % a.write_every == 0 && unfinished && a.partial.is_none() {
+            let img = img.unwrap_or_else(|| p.image());
             output::write_png(&a.img.out, &img, cfg.render.exposure)?;
         }
         if a.checkpoint_every > 0 && row.pass % a.checkpoint_every == 0 && unfinished {

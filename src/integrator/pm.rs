@@ -9,13 +9,11 @@ use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::{Light, LightConfig};
 use crate::optics::phase::hg_eval;
-use crate::photon::{trace_pass, BinSampler, PhotonPass, StoredPhoton, WavelengthSampling};
+use crate::photon::{trace_pass, BinSampler, PhotonMap, WavelengthSampling};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::num::NonZero;
 use std::time::Instant;
 
 /// Settings shared by the photon-mapping methods.
@@ -208,110 +206,6 @@ pub fn layer_volume(r: f64, up: f64, down: f64) -> f64 {
     (sphere - cap(up) - cap(down)).max(1e-6 * sphere)
 }
 
-/// One layer's photons (a slice of the map's) and a kd-tree over their positions.
-pub struct LayerView<'a> {
-    /// The layer's photons.
-    pub photons: &'a [StoredPhoton],
-    /// The kd-tree (items index `photons`).
-    pub tree: &'a ImmutableKdTree<f32, 3>,
-}
-
-/// The photon map of one pass: the photons sorted by layer in place, and one kd-tree per layer,
-/// because every estimate takes photons of its own layer only — so the K nearest are K of that
-/// layer even in the thin corneum, and no query wades through its neighbours' photons.
-pub struct PhotonMap {
-    /// All photons, grouped by layer.
-    photons: Vec<StoredPhoton>,
-    /// Per layer: where its photons start in `photons`, and its tree.
-    layers: Vec<(std::ops::Range<usize>, ImmutableKdTree<f32, 3>)>,
-    /// Photons emitted to make them.
-    pub emitted: u64,
-    /// Photons stored (all layers).
-    pub stored: u64,
-    /// Photons stopped at the interaction cap.
-    pub capped: u64,
-}
-
-impl PhotonMap {
-    /// Groups a pass's photons by layer (in place: no second copy of the photons) and builds the
-    /// trees. The order within a layer is deterministic for a given pass.
-    pub fn new(pass: PhotonPass, layers: usize) -> PhotonMap {
-        let mut photons = pass.photons;
-        photons.retain(|p| (p.layer as usize) < layers);
-        // By layer, and within a layer in Morton order: a gather's photons then lie close
-        // together in memory (the tree's leaves index runs of neighbours).
-        let key = morton_key(&photons);
-        photons.par_sort_by_cached_key(|p| (p.layer, key(p)));
-        let mut ranges = Vec::with_capacity(layers);
-        let mut start = 0;
-        for l in 0..layers {
-            let end = start + photons[start..].partition_point(|p| p.layer as usize == l);
-            ranges.push(start..end);
-            start = end;
-        }
-        let trees: Vec<_> = ranges
-            .par_iter()
-            .map(|r| {
-                let pts: Vec<[f32; 3]> = photons[r.clone()].iter().map(|p| p.pos).collect();
-                ImmutableKdTree::new_from_slice(&pts)
-            })
-            .collect();
-        PhotonMap {
-            stored: photons.len() as u64,
-            photons,
-            layers: ranges.into_iter().zip(trees).collect(),
-            emitted: pass.emitted,
-            capped: pass.capped,
-        }
-    }
-
-    /// The photons and tree of `layer`, if it holds any photon.
-    #[inline]
-    pub fn layer(&self, layer: usize) -> Option<LayerView<'_>> {
-        let (r, tree) = self.layers.get(layer)?;
-        (!r.is_empty()).then(|| LayerView {
-            photons: &self.photons[r.clone()],
-            tree,
-        })
-    }
-
-    /// Bytes held (photons and trees).
-    pub fn bytes(&self) -> u64 {
-        self.stored * (std::mem::size_of::<StoredPhoton>() + 16) as u64
-    }
-}
-
-/// The Morton (Z-order) code of a photon's position in the photons' bounding box, 21 bits per
-/// axis.
-fn morton_key(photons: &[StoredPhoton]) -> impl Fn(&StoredPhoton) -> u64 + Sync {
-    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in photons {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p.pos[a]);
-            hi[a] = hi[a].max(p.pos[a]);
-        }
-    }
-    let scale: [f64; 3] =
-        std::array::from_fn(|a| ((1u64 << 21) - 1) as f64 / (hi[a] - lo[a]).max(1e-12) as f64);
-    move |p| {
-        (0..3).fold(0u64, |key, a| {
-            let q = ((p.pos[a] - lo[a]) as f64 * scale[a]) as u64;
-            key | (spread3(q) << a)
-        })
-    }
-}
-
-/// The low 21 bits of `x` spread to every third bit.
-#[inline]
-fn spread3(x: u64) -> u64 {
-    let mut x = x & 0x1f_ffff;
-    x = (x | x << 32) & 0x001f_0000_0000_ffff;
-    x = (x | x << 16) & 0x001f_0000_ff00_00ff;
-    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
-    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
-    (x | x << 2) & 0x1249_2492_4924_9249
-}
-
 /// Renders with photon mapping.
 pub fn render(
     skin: &Skin,
@@ -387,9 +281,7 @@ pub fn render_with(
                         };
                         points += 1;
                         let q = sp.pos.as_vec3().to_array();
-                        let k = NonZero::new(s.nearest.min(lm.photons.len()))
-                            .unwrap_or(NonZero::<usize>::MIN);
-                        let nn = lm.tree.nearest_n::<SquaredEuclidean>(&q, k);
+                        let nn = lm.nearest_n(&q, s.nearest);
                         let r2 = nn.iter().fold(0.0f32, |m, n| m.max(n.distance)) as f64;
                         if r2 <= 0.0 {
                             return;
@@ -428,18 +320,4 @@ pub fn render_with(
     stats.eye_seconds = t.elapsed().as_secs_f64();
     stats.rejected = film.rejected;
     (film, stats)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn spread3_puts_bit_k_at_3k() {
-        for k in 0..21 {
-            assert_eq!(spread3(1 << k), 1 << (3 * k), "bit {k}");
-        }
-        assert_eq!(spread3(0x1f_ffff), 0x1249_2492_4924_9249);
-        assert_eq!(spread3(1 << 21), 0, "bits above 21 are dropped");
-    }
 }

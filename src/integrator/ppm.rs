@@ -20,17 +20,17 @@
 //! (`partial::PassSums`, fixed point) added up: a split render equals the one-machine render.
 use super::eye::{pixel_ray, trace_eye, MAX_MEDIA};
 use super::partial::PassSums;
-use super::pm::{in_scatter, layer_volume, photon_cos, white_reference, PhotonMap};
+use super::pm::{layer_volume, photon_cos, white_reference};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
-use crate::photon::{trace_pass, BinSampler, WavelengthSampling};
+use crate::optics::phase::hg_eval4;
+use crate::photon::{trace_pass, BinSampler, LayerView, PhotonMap, PhotonPass, WavelengthSampling};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
-use kiddo::SquaredEuclidean;
+use crate::transport::MAX_HEROES;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::num::NonZero;
 use std::time::Instant;
 
 /// How the gather radius shrinks from pass to pass.
@@ -169,6 +169,12 @@ pub struct PassLog {
     pub stored: u64,
     /// Wall time of the pass [s].
     pub seconds: f64,
+    /// Tracing photons [s].
+    pub trace_seconds: f64,
+    /// Building the photon map [s].
+    pub map_seconds: f64,
+    /// Gathering at the sample points [s].
+    pub gather_seconds: f64,
     /// Mean radius of the points [mm].
     pub mean_radius_mm: f64,
 }
@@ -278,34 +284,18 @@ pub fn radius_scale(i: u32, alpha: f64) -> f64 {
 }
 
 /// The first radius of a point: the distance to its `k`-th nearest photon of its layer.
-fn first_radius(pt: &Point, lm: &super::pm::LayerView<'_>, k: usize) -> f32 {
-    let k = NonZero::new(k.min(lm.photons.len())).unwrap_or(NonZero::<usize>::MIN);
-    let nn = lm.tree.nearest_n::<SquaredEuclidean>(&pt.pos, k);
-    nn.iter()
+fn first_radius(pt: &Point, lm: &LayerView<'_>, k: usize) -> f32 {
+    lm.nearest_n(&pt.pos, k)
+        .iter()
         .fold(0.0f32, |m, n| m.max(n.distance))
         .sqrt()
         .max(1e-5)
 }
 
-/// The flux a point receives from the photons of its layer within `r` (per bin, weighted by
-/// the point's transmittance and boundary factor, not yet divided by the volume). Returns the
-/// number of photons found.
-fn point_flux(
-    skin: &Skin,
-    pt: &Point,
-    lm: &super::pm::LayerView<'_>,
-    r: f32,
-    phi: &mut [f64; N_BINS],
-) -> usize {
+/// A point's weight per bin: its factor (Fresnel transmissions, n²-law, Δx) × its spectral
+/// transmittance back to the surface, exp(−Σ_m σt[m][b]·lengths[m]).
+pub fn point_weights(skin: &Skin, pt: &Point) -> [f32; N_BINS] {
     let table = &skin.medium.table;
-    let found = lm.tree.within_unsorted::<SquaredEuclidean>(&pt.pos, r * r);
-    if found.is_empty() {
-        return 0;
-    }
-    let wo = glam::DVec3::new(pt.wo[0] as f64, pt.wo[1] as f64, pt.wo[2] as f64);
-    // Optical depth back to the surface in every bin at once (one vectorised pass per medium
-    // crossed), and the weight (factor × transmittance) of a bin the first time a photon of it
-    // turns up: at most 81 exponentials per point and pass instead of one per photon and bin.
     let mut od = [0.0f64; N_BINS];
     for (mi, &len) in pt.lengths.iter().enumerate() {
         if len > 0.0 {
@@ -314,18 +304,107 @@ fn point_flux(
             }
         }
     }
-    let mut weight = [f64::NAN; N_BINS];
-    for n in &found {
-        let ph = &lm.photons[n.item as usize];
-        let cos = photon_cos(ph, wo);
-        for (b, power) in ph.spectral() {
-            if weight[b].is_nan() {
-                weight[b] = pt.factor as f64 * (-od[b]).exp();
+    od.map(|o| (pt.factor as f64 * (-o).exp()) as f32)
+}
+
+/// Every point's [`point_weights`], kept for all passes when they fit in a memory budget (81
+/// exponentials per point computed once instead of every pass), else computed in each gather.
+pub struct PointWeights(Option<Vec<[f32; N_BINS]>>);
+
+/// Largest weight cache kept [bytes] (1.3 million points; 320 × 240 forearm renders have 0.83
+/// million).
+pub const WEIGHT_CACHE_BYTES: u64 = 1 << 29;
+
+impl PointWeights {
+    /// Caches the weights of `points` if they take at most `max_bytes`.
+    pub fn new(skin: &Skin, points: &[Point], max_bytes: u64) -> PointWeights {
+        let bytes = (points.len() * std::mem::size_of::<[f32; N_BINS]>()) as u64;
+        PointWeights((bytes <= max_bytes).then(|| {
+            points
+                .par_iter()
+                .map(|pt| point_weights(skin, pt))
+                .collect()
+        }))
+    }
+
+    /// Bytes per point the cache holds.
+    pub fn bytes_per_point(&self) -> u64 {
+        self.0.as_ref().map_or(0, |_| (N_BINS * 4) as u64)
+    }
+
+    /// The weights of point `i`, from the cache or computed into `buf`.
+    #[inline]
+    fn of<'s>(
+        &'s self,
+        skin: &Skin,
+        i: usize,
+        pt: &Point,
+        buf: &'s mut [f32; N_BINS],
+    ) -> &'s [f32; N_BINS] {
+        match &self.0 {
+            Some(w) => &w[i],
+            None => {
+                *buf = point_weights(skin, pt);
+                buf
             }
-            phi[b] += weight[b] * in_scatter(skin, pt.medium, cos, b, power);
         }
     }
-    found.len()
+}
+
+/// The flux a point receives from the photons of its layer within `r` (per bin, times the
+/// point's weights `w`, not yet divided by the volume). Returns the number of photons found.
+fn point_flux(
+    skin: &Skin,
+    pt: &Point,
+    w: &[f32; N_BINS],
+    lm: &LayerView<'_>,
+    r: f32,
+    phi: &mut [f64; N_BINS],
+) -> usize {
+    let wo = glam::DVec3::new(pt.wo[0] as f64, pt.wo[1] as f64, pt.wo[2] as f64);
+    let g = &skin.medium.table.g[pt.medium as usize];
+    // Σ p(ω_p·wo)·ΔΦ_p per bin over the photons found, then weighted once per bin.
+    let mut acc = [0.0f64; N_BINS];
+    let found = lm.for_each_within(&pt.pos, r, |ph| {
+        let cos = photon_cos(ph, wo) as f32;
+        let p = hg_eval4(ph.bins.map(|b| g[b as usize]), cos);
+        for k in 0..MAX_HEROES {
+            acc[ph.bins[k] as usize] += (p[k] * ph.power[k]) as f64;
+        }
+    });
+    for ((f, &a), &w) in phi.iter_mut().zip(&acc).zip(w) {
+        *f += a * w as f64;
+    }
+    found
+}
+
+/// Grid cells per gather radius: cells of about half the typical radius make a query scan
+/// (2R/h + 1)² ≈ 25 short rows holding ~3.7× the photons it finds (measured fastest on the
+/// forearm among 1/4, 1/2 and 1).
+const CELL_PER_RADIUS: f64 = 0.5;
+
+/// The grid cell size per layer for radius queries of `scale` × the points' radii:
+/// `CELL_PER_RADIUS` × the layer's mean radius, 0 for a layer none of whose points has a radius
+/// yet (the map then sizes its cells from the photon density).
+fn cell_sizes(points: &[Point], layers: usize, scale: f64) -> Vec<f32> {
+    let mut sum = vec![(0.0f64, 0u64); layers];
+    for pt in points.iter().filter(|p| p.r > 0.0) {
+        if let Some(s) = sum.get_mut(pt.layer as usize) {
+            s.0 += pt.r as f64;
+            s.1 += 1;
+        }
+    }
+    sum.iter()
+        .map(|&(r, n)| match n {
+            0 => 0.0,
+            _ => (CELL_PER_RADIUS * scale * r / n as f64) as f32,
+        })
+        .collect()
+}
+
+/// A pass's photon map with grids sized for radius queries of `scale` × the points' radii.
+pub fn pass_map(pass: PhotonPass, points: &[Point], layers: usize, scale: f64) -> PhotonMap {
+    PhotonMap::with_grids(pass, layers, &cell_sizes(points, layers, scale))
 }
 
 /// The volumetric progressive rule for a point with count `n` and radius `r` that found `m`
@@ -346,12 +425,13 @@ pub fn gather_pass(
     skin: &Skin,
     points: &mut [Point],
     spectral: Option<&mut [[f32; N_BINS]]>,
+    weights: &PointWeights,
     map: &PhotonMap,
     alpha: f64,
     initial_nearest: usize,
 ) {
     let cmf: Vec<[f64; 3]> = (0..N_BINS).map(cie::cmf_weight).collect();
-    let update = |pt: &mut Point, tau_s: Option<&mut [f32; N_BINS]>| {
+    let update = |i: usize, pt: &mut Point, tau_s: Option<&mut [f32; N_BINS]>| {
         let Some(lm) = map.layer(pt.layer as usize) else {
             return;
         };
@@ -360,7 +440,9 @@ pub fn gather_pass(
             pt.r = first_radius(pt, &lm, initial_nearest);
         }
         let mut phi_s = [0.0f64; N_BINS];
-        let m = point_flux(skin, pt, &lm, pt.r, &mut phi_s) as f64;
+        let mut buf = [0.0f32; N_BINS];
+        let w = weights.of(skin, i, pt, &mut buf);
+        let m = point_flux(skin, pt, w, &lm, pt.r, &mut phi_s) as f64;
         if m == 0.0 {
             return;
         }
@@ -389,17 +471,23 @@ pub fn gather_pass(
         Some(ts) => points
             .par_iter_mut()
             .zip(ts.par_iter_mut())
-            .for_each(|(pt, t)| update(pt, Some(t))),
-        None => points.par_iter_mut().for_each(|pt| update(pt, None)),
+            .enumerate()
+            .for_each(|(i, (pt, t))| update(i, pt, Some(t))),
+        None => points
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(i, pt)| update(i, pt, None)),
     }
 }
 
 /// One pass of the pass schedule: every point gathers within R_0·`scale` and the pixel sums of
 /// Φ/V(R) are added, exactly, to `sums` (`k` converts to the sums' fixed-point scale).
 /// `pixel_start[p]..pixel_start[p + 1]` are pixel p's points.
+#[allow(clippy::too_many_arguments)]
 pub fn gather_pass_sums(
     skin: &Skin,
     points: &[Point],
+    weights: &PointWeights,
     pixel_start: &[usize],
     map: &PhotonMap,
     scale: f64,
@@ -416,7 +504,9 @@ pub fn gather_pass_sums(
             for (x, acc) in row.iter_mut().enumerate() {
                 let p = y * w + x;
                 let mut v = [0.0f64; N_BINS];
-                for pt in &points[pixel_start[p]..pixel_start[p + 1]] {
+                let mut buf = [0.0f32; N_BINS];
+                for i in pixel_start[p]..pixel_start[p + 1] {
+                    let pt = &points[i];
                     if pt.r <= 0.0 {
                         continue;
                     }
@@ -425,7 +515,8 @@ pub fn gather_pass_sums(
                     };
                     let r = pt.r as f64 * scale;
                     let mut phi = [0.0f64; N_BINS];
-                    if point_flux(skin, pt, &lm, r as f32, &mut phi) == 0 {
+                    let wt = weights.of(skin, i, pt, &mut buf);
+                    if point_flux(skin, pt, wt, &lm, r as f32, &mut phi) == 0 {
                         continue;
                     }
                     let inv_v = k / layer_volume(r, pt.bounds[0] as f64, pt.bounds[1] as f64);
@@ -493,6 +584,7 @@ pub struct Progressive<'a> {
     pub points: Vec<Point>,
     /// Per-sample-point spectra (per-point schedule with a spectral output).
     pub tau_spectral: Option<Vec<[f32; N_BINS]>>,
+    weights: PointWeights,
     /// Exact per-pixel sums of the passes so far (pass schedule).
     pub sums: Option<PassSums>,
     pixel_start: Vec<usize>,
@@ -545,7 +637,8 @@ impl<'a> Progressive<'a> {
             }
         }
         let per_point_spectral = o.spectral && !pass_mode;
-        let mut bytes = std::mem::size_of::<Point>() as u64;
+        let weights = PointWeights::new(skin, &points, WEIGHT_CACHE_BYTES);
+        let mut bytes = std::mem::size_of::<Point>() as u64 + weights.bytes_per_point();
         if per_point_spectral {
             bytes += (N_BINS * 4) as u64;
         }
@@ -566,6 +659,7 @@ impl<'a> Progressive<'a> {
                 settings.hero_wavelengths,
             ),
             tau_spectral: per_point_spectral.then(|| vec![[0.0f32; N_BINS]; points.len()]),
+            weights,
             sums: pass_mode.then(|| PassSums::new(camera.width, camera.height)),
             points,
             pixel_start,
@@ -622,25 +716,31 @@ impl<'a> Progressive<'a> {
         let i = self.first_pass + self.passes_done;
         let s = self.settings;
         let pass = self.trace(i);
+        let trace_seconds = t.elapsed().as_secs_f64();
         let emitted = pass.emitted;
         self.stats.emitted += emitted;
         self.stats.stored += pass.photons.len() as u64;
-        let map = PhotonMap::new(pass, self.skin.layers());
-        let mean_r = if self.sums.is_some() {
-            if !self.radii_ready {
-                if i == 0 {
-                    self.set_first_radii(&map);
-                } else {
-                    let pilot = PhotonMap::new(self.trace(0), self.skin.layers());
-                    self.set_first_radii(&pilot);
-                }
-            }
+        let layers = self.skin.layers();
+        let t_map;
+        let (map, mean_r) = if self.sums.is_some() {
             let scale = radius_scale(i, s.alpha);
+            if !self.radii_ready && i != 0 {
+                // A part that does not start at pass 0 traces pass 0 again for the same radii.
+                let pilot = PhotonMap::new(self.trace(0), layers);
+                self.set_first_radii(&pilot);
+            }
+            let t0 = Instant::now();
+            let map = pass_map(pass, &self.points, layers, scale);
+            t_map = t0.elapsed().as_secs_f64();
+            if !self.radii_ready {
+                self.set_first_radii(&map);
+            }
             let k = self.sum_unit();
             let sums = self.sums.as_mut().expect("pass schedule");
             gather_pass_sums(
                 self.skin,
                 &self.points,
+                &self.weights,
                 &self.pixel_start,
                 &map,
                 scale,
@@ -648,25 +748,34 @@ impl<'a> Progressive<'a> {
                 sums,
             );
             sums.record_pass(i, emitted, map.stored);
-            scale * self.points.iter().map(|p| p.r as f64).sum::<f64>()
-                / self.points.len().max(1) as f64
+            let mean = self.points.iter().map(|p| p.r as f64).sum::<f64>();
+            (map, scale * mean / self.points.len().max(1) as f64)
         } else {
+            let t0 = Instant::now();
+            let map = pass_map(pass, &self.points, layers, 1.0);
+            t_map = t0.elapsed().as_secs_f64();
             gather_pass(
                 self.skin,
                 &mut self.points,
                 self.tau_spectral.as_deref_mut(),
+                &self.weights,
                 &map,
                 s.alpha,
                 s.initial_nearest,
             );
-            self.points.iter().map(|p| p.r as f64).sum::<f64>() / self.points.len().max(1) as f64
+            let mean = self.points.iter().map(|p| p.r as f64).sum::<f64>();
+            (map, mean / self.points.len().max(1) as f64)
         };
         self.passes_done += 1;
+        let seconds = t.elapsed().as_secs_f64();
         let row = PassLog {
             pass: i + 1,
             emitted: self.stats.emitted,
             stored: map.stored,
-            seconds: t.elapsed().as_secs_f64(),
+            seconds,
+            trace_seconds,
+            map_seconds: t_map,
+            gather_seconds: seconds - trace_seconds - t_map,
             mean_radius_mm: mean_r,
         };
         self.stats.passes.push(row.clone());
@@ -708,6 +817,32 @@ impl<'a> Progressive<'a> {
                 self.norm(),
             ),
         }
+    }
+
+    /// The mean Y of [`Progressive::image`] without making the image (per-point schedule:
+    /// the points' Y summed in parallel, skipping non-finite terms as the film does).
+    pub fn mean_y(&self) -> f64 {
+        if self.sums.is_some() {
+            return self.image().mean_y();
+        }
+        let norm = self.norm();
+        let specular: f64 = self.specular.xyz.iter().map(|p| p[1] * norm).sum();
+        let k = norm / self.stats.emitted.max(1) as f64;
+        let points: f64 = self
+            .points
+            .par_iter()
+            .filter(|pt| pt.r > 0.0)
+            .map(|pt| {
+                let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
+                let xyz = pt.tau.map(|t| t * k / v);
+                if xyz.iter().all(|c| c.is_finite()) {
+                    xyz[1]
+                } else {
+                    0.0
+                }
+            })
+            .sum();
+        (specular + points) / self.specular.xyz.len().max(1) as f64
     }
 }
 

@@ -8,6 +8,25 @@ pub fn hg_eval(g: f64, cos_theta: f64) -> f64 {
     (1.0 - g * g) / (4.0 * std::f64::consts::PI * d * d.sqrt().max(1e-300))
 }
 
+/// [`hg_eval`] for four anisotropies at one angle in f32 (the gather's hero-wavelength slots,
+/// in SIMD lanes). Writes 1 + g² − 2g cos θ as (1 − g)² + 2g(1 − cos θ) for g ≥ 0 and as
+/// (1 + g)² − 2g(1 + cos θ) for g < 0: sums of non-negative terms, precise at the peak when
+/// |g| → 1, where the plain form cancels in f32.
+#[inline]
+pub fn hg_eval4(g: [f32; 4], cos_theta: f32) -> [f32; 4] {
+    let (minus, plus) = (1.0 - cos_theta, 1.0 + cos_theta);
+    std::array::from_fn(|k| {
+        let g = g[k];
+        let d = if g >= 0.0 {
+            (1.0 - g) * (1.0 - g) + 2.0 * g * minus
+        } else {
+            (1.0 + g) * (1.0 + g) - 2.0 * g * plus
+        };
+        let d = d.max(1e-12);
+        (1.0 - g) * (1.0 + g) * std::f32::consts::FRAC_1_PI * 0.25 / (d * d.sqrt())
+    })
+}
+
 /// Samples cos θ by inverting the CDF (Wang et al. 1995, MCML); exact `2u − 1` for |g| < 1e-3,
 /// where the general formula loses precision. Stable for g in [−0.9999, 0.9999].
 #[inline]
@@ -51,6 +70,25 @@ pub fn hg_sample(d: DVec3, g: f64, u1: f64, u2: f64) -> DVec3 {
 mod tests {
     use super::*;
     use crate::rng::Sampler;
+
+    #[test]
+    fn four_lane_f32_evaluation_matches_f64() {
+        let gs = [
+            -0.99f32, -0.5, 0.0, 0.3, 0.8, 0.9, 0.95, 0.99, -0.9999, 0.9999, -0.2, 0.5,
+        ];
+        for k in 0..=400 {
+            let cos = (k as f32 / 200.0 - 1.0).clamp(-1.0, 1.0);
+            for pair in gs.chunks(4) {
+                let g: [f32; 4] = pair.try_into().unwrap();
+                let v = hg_eval4(g, cos);
+                for (l, &gl) in g.iter().enumerate() {
+                    let want = hg_eval(gl as f64, cos as f64);
+                    let rel = (v[l] as f64 - want).abs() / want;
+                    assert!(rel < 2e-5, "g {gl} cos {cos}: {} vs {want}", v[l]);
+                }
+            }
+        }
+    }
 
     #[test]
     fn normalised_and_mean_cosine_is_g() {

@@ -11,6 +11,9 @@ use glam::DVec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+mod map;
+pub use map::{LayerView, PhotonMap};
+
 /// A photon stored at a scattering event. 48 bytes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StoredPhoton {

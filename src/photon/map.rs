@@ -1,0 +1,412 @@
+//! The photon map of one pass. Every estimate takes photons of its own layer only (so the K
+//! nearest are K of that layer even in the thin corneum, and no query wades through its
+//! neighbours' photons), so the photons are grouped by layer and each layer is indexed on its
+//! own:
+//! - a kd-tree (kiddo), built on first use, for K-nearest queries (PM's estimates, PPM's first
+//!   radii);
+//! - optionally a uniform grid for fixed-radius queries (PPM's gathers). Its cells are a
+//!   fraction of the typical gather radius wide and its photons are stored cell by cell, x
+//!   fastest, so the photons of one (y, z) row of cells across a query's box are one contiguous
+//!   slice: a query scans a few short slices with a distance test and allocates nothing, where a
+//!   kd-tree radius query walks the tree and returns a fresh `Vec`.
+use super::{PhotonPass, StoredPhoton};
+use kiddo::{ImmutableKdTree, NearestNeighbour, SquaredEuclidean};
+use rayon::prelude::*;
+use std::num::NonZero;
+use std::ops::Range;
+use std::sync::OnceLock;
+
+/// Upper bound on a layer grid's cells per photon (a radius much smaller than the photon spacing
+/// would otherwise ask for mostly empty cells); the cell size grows to respect it.
+const MAX_CELLS_PER_PHOTON: f64 = 8.0;
+
+/// The photons of one pass, grouped by layer, with per-layer indices.
+pub struct PhotonMap {
+    /// All photons, grouped by layer (within a layer in grid order, or Morton order without one).
+    photons: Vec<StoredPhoton>,
+    layers: Vec<LayerIndex>,
+    /// Photons emitted to make them.
+    pub emitted: u64,
+    /// Photons stored (all layers).
+    pub stored: u64,
+    /// Photons stopped at the interaction cap.
+    pub capped: u64,
+}
+
+struct LayerIndex {
+    range: Range<usize>,
+    tree: OnceLock<ImmutableKdTree<f32, 3>>,
+    grid: Option<Grid>,
+}
+
+/// A uniform grid over one layer's photons (which are stored in its cell order).
+struct Grid {
+    lo: [f32; 3],
+    inv_h: f32,
+    h: f32,
+    dims: [usize; 3],
+    /// Where each cell's photons start in the layer's slice (x fastest, then y, then z), plus the
+    /// end.
+    start: Vec<u32>,
+    /// The photons' positions in the same order: distance tests read 12 bytes per photon, not 48.
+    pos: Vec<[f32; 3]>,
+}
+
+impl PhotonMap {
+    /// Groups a pass's photons by layer, in place, in Morton order within a layer (a tree's
+    /// leaves then index runs of neighbours in memory), with kd-trees only.
+    pub fn new(pass: PhotonPass, layers: usize) -> PhotonMap {
+        Self::build(pass, layers, None)
+    }
+
+    /// As [`PhotonMap::new`], and with a radius-query grid for each layer whose `cell_mm` entry
+    /// is positive (a cell size in mm, about half the radius the queries will use); a layer
+    /// whose entry is 0 gets cells from its photon density.
+    pub fn with_grids(pass: PhotonPass, layers: usize, cell_mm: &[f32]) -> PhotonMap {
+        Self::build(pass, layers, Some(cell_mm))
+    }
+
+    fn build(pass: PhotonPass, layers: usize, cell_mm: Option<&[f32]>) -> PhotonMap {
+        let mut photons = pass.photons;
+        photons.retain(|p| (p.layer as usize) < layers);
+        let mut count = vec![0usize; layers];
+        let mut lo = vec![[f32::INFINITY; 3]; layers];
+        let mut hi = vec![[f32::NEG_INFINITY; 3]; layers];
+        for p in &photons {
+            let l = p.layer as usize;
+            count[l] += 1;
+            for a in 0..3 {
+                lo[l][a] = lo[l][a].min(p.pos[a]);
+                hi[l][a] = hi[l][a].max(p.pos[a]);
+            }
+        }
+        let shapes: Vec<Option<Shape>> = (0..layers)
+            .map(|l| {
+                let h = *cell_mm?.get(l).unwrap_or(&0.0);
+                (count[l] > 0).then(|| Shape::new(lo[l], hi[l], count[l], h))
+            })
+            .collect();
+        let morton = morton_key(&photons);
+        photons.par_sort_by_cached_key(|p| {
+            let l = p.layer as usize;
+            let key = match &shapes[l] {
+                Some(s) => s.cell(p.pos) as u64,
+                None => morton(p),
+            };
+            (p.layer, key)
+        });
+        let mut ranges = Vec::with_capacity(layers);
+        let mut start = 0;
+        for l in 0..layers {
+            let end = start + photons[start..].partition_point(|p| p.layer as usize == l);
+            ranges.push(start..end);
+            start = end;
+        }
+        let layers: Vec<LayerIndex> = ranges
+            .into_par_iter()
+            .zip(shapes)
+            .map(|(range, shape)| LayerIndex {
+                grid: shape.map(|s| s.fill(&photons[range.clone()])),
+                range,
+                tree: OnceLock::new(),
+            })
+            .collect();
+        PhotonMap {
+            stored: photons.len() as u64,
+            photons,
+            layers,
+            emitted: pass.emitted,
+            capped: pass.capped,
+        }
+    }
+
+    /// The photons and indices of `layer`, if it holds any photon.
+    #[inline]
+    pub fn layer(&self, layer: usize) -> Option<LayerView<'_>> {
+        let index = self.layers.get(layer)?;
+        (!index.range.is_empty()).then(|| LayerView {
+            photons: &self.photons[index.range.clone()],
+            index,
+        })
+    }
+
+    /// Bytes held by the photons and grids (kd-trees add about 16 bytes per photon of a layer
+    /// that was queried for neighbours).
+    pub fn bytes(&self) -> u64 {
+        let grids: usize = self
+            .layers
+            .iter()
+            .filter_map(|l| l.grid.as_ref())
+            .map(|g| g.start.len() * 4 + g.pos.len() * 12)
+            .sum();
+        self.stored * (std::mem::size_of::<StoredPhoton>() + 16) as u64 + grids as u64
+    }
+}
+
+/// One layer's photons and their indices.
+pub struct LayerView<'a> {
+    /// The layer's photons.
+    pub photons: &'a [StoredPhoton],
+    index: &'a LayerIndex,
+}
+
+impl LayerView<'_> {
+    /// The layer's kd-tree (items index `photons`), built on the first call.
+    pub fn tree(&self) -> &ImmutableKdTree<f32, 3> {
+        self.index.tree.get_or_init(|| {
+            let pts: Vec<[f32; 3]> = self.photons.iter().map(|p| p.pos).collect();
+            ImmutableKdTree::new_from_slice(&pts)
+        })
+    }
+
+    /// The `k` nearest photons to `q` (all of them if the layer has fewer); `distance` is squared.
+    pub fn nearest_n(&self, q: &[f32; 3], k: usize) -> Vec<NearestNeighbour<f32, u64>> {
+        let k = NonZero::new(k.min(self.photons.len())).unwrap_or(NonZero::<usize>::MIN);
+        self.tree().nearest_n::<SquaredEuclidean>(q, k)
+    }
+
+    /// Calls `f` for every photon within `r` of `q` (|p − q|² ≤ r²), in an order fixed by the
+    /// map, and returns how many there were. Uses the grid when the map has one.
+    #[inline]
+    pub fn for_each_within(&self, q: &[f32; 3], r: f32, mut f: impl FnMut(&StoredPhoton)) -> usize {
+        let r2 = r * r;
+        let Some(g) = &self.index.grid else {
+            let found = self.tree().within_unsorted::<SquaredEuclidean>(q, r2);
+            for n in &found {
+                f(&self.photons[n.item as usize]);
+            }
+            return found.len();
+        };
+        // Cell ranges of the query's box, widened by a hair so that rounding never drops a
+        // photon at distance r.
+        let reach = r * (1.0 + 1e-5) + 1e-6;
+        let mut cells = [(0usize, 0usize); 3];
+        for a in 0..3 {
+            let c0 = ((q[a] - reach - g.lo[a]) * g.inv_h).floor();
+            let c1 = ((q[a] + reach - g.lo[a]) * g.inv_h).floor();
+            let last = (g.dims[a] - 1) as f32;
+            if !(c1 >= 0.0 && c0 <= last) {
+                return 0;
+            }
+            cells[a] = (c0.max(0.0) as usize, c1.min(last) as usize);
+        }
+        let mut found = 0;
+        for iz in cells[2].0..=cells[2].1 {
+            let dz = axis_gap(q[2], g.lo[2] + iz as f32 * g.h, g.h);
+            for iy in cells[1].0..=cells[1].1 {
+                let dy = axis_gap(q[1], g.lo[1] + iy as f32 * g.h, g.h);
+                if dy * dy + dz * dz > r2 * (1.0 + 1e-5) {
+                    continue;
+                }
+                let row = (iz * g.dims[1] + iy) * g.dims[0];
+                let s = g.start[row + cells[0].0] as usize;
+                let e = g.start[row + cells[0].1 + 1] as usize;
+                for (i, p) in g.pos[s..e].iter().enumerate() {
+                    let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                    if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= r2 {
+                        found += 1;
+                        f(&self.photons[s + i]);
+                    }
+                }
+            }
+        }
+        found
+    }
+}
+
+/// The distance from `x` to the interval [c, c + h] (0 inside).
+#[inline]
+fn axis_gap(x: f32, c: f32, h: f32) -> f32 {
+    (c - x).max(x - (c + h)).max(0.0)
+}
+
+/// A layer grid's placement: origin, cell size, dimensions.
+struct Shape {
+    lo: [f32; 3],
+    h: f32,
+    dims: [usize; 3],
+}
+
+impl Shape {
+    /// Covers the box [lo, hi] of `n` photons with cells of `h` mm (0: the mean photon
+    /// spacing), grown until there are at most `MAX_CELLS_PER_PHOTON` cells per photon.
+    fn new(lo: [f32; 3], hi: [f32; 3], n: usize, h: f32) -> Shape {
+        let ext: [f64; 3] = std::array::from_fn(|a| ((hi[a] - lo[a]) as f64).max(1e-6));
+        let mut h = if h.is_finite() && h > 0.0 {
+            h as f64
+        } else {
+            (ext[0] * ext[1] * ext[2] / n as f64).cbrt()
+        };
+        let max_cells = (MAX_CELLS_PER_PHOTON * n as f64).max(64.0);
+        loop {
+            let dims: [f64; 3] = std::array::from_fn(|a| (ext[a] / h).floor() + 1.0);
+            let cells = dims[0] * dims[1] * dims[2];
+            if cells <= max_cells {
+                return Shape {
+                    lo,
+                    h: h as f32,
+                    dims: dims.map(|d| d as usize),
+                };
+            }
+            h *= (cells / max_cells).cbrt() * 1.01;
+        }
+    }
+
+    /// The cell of a position inside the box.
+    #[inline]
+    fn cell(&self, p: [f32; 3]) -> usize {
+        let inv_h = 1.0 / self.h;
+        let c: [usize; 3] = std::array::from_fn(|a| {
+            (((p[a] - self.lo[a]) * inv_h).floor().max(0.0) as usize).min(self.dims[a] - 1)
+        });
+        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
+    }
+
+    /// The grid of a layer's photons, which are sorted by `cell`.
+    fn fill(self, photons: &[StoredPhoton]) -> Grid {
+        let n_cells = self.dims[0] * self.dims[1] * self.dims[2];
+        let mut start = vec![0u32; n_cells + 1];
+        for p in photons {
+            start[self.cell(p.pos) + 1] += 1;
+        }
+        for i in 1..start.len() {
+            start[i] += start[i - 1];
+        }
+        Grid {
+            lo: self.lo,
+            inv_h: 1.0 / self.h,
+            h: self.h,
+            dims: self.dims,
+            start,
+            pos: photons.iter().map(|p| p.pos).collect(),
+        }
+    }
+}
+
+/// The Morton (Z-order) code of a photon's position in the photons' bounding box, 21 bits per
+/// axis.
+fn morton_key(photons: &[StoredPhoton]) -> impl Fn(&StoredPhoton) -> u64 + Sync {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in photons {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p.pos[a]);
+            hi[a] = hi[a].max(p.pos[a]);
+        }
+    }
+    let scale: [f64; 3] =
+        std::array::from_fn(|a| ((1u64 << 21) - 1) as f64 / (hi[a] - lo[a]).max(1e-12) as f64);
+    move |p| {
+        (0..3).fold(0u64, |key, a| {
+            let q = ((p.pos[a] - lo[a]) as f64 * scale[a]) as u64;
+            key | (spread3(q) << a)
+        })
+    }
+}
+
+/// The low 21 bits of `x` spread to every third bit.
+#[inline]
+fn spread3(x: u64) -> u64 {
+    let mut x = x & 0x1f_ffff;
+    x = (x | x << 32) & 0x001f_0000_0000_ffff;
+    x = (x | x << 16) & 0x001f_0000_ff00_00ff;
+    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+    (x | x << 2) & 0x1249_2492_4924_9249
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::stream;
+
+    #[test]
+    fn spread3_puts_bit_k_at_3k() {
+        for k in 0..21 {
+            assert_eq!(spread3(1 << k), 1 << (3 * k), "bit {k}");
+        }
+        assert_eq!(spread3(0x1f_ffff), 0x1249_2492_4924_9249);
+        assert_eq!(spread3(1 << 21), 0, "bits above 21 are dropped");
+    }
+
+    fn photon(pos: [f32; 3], layer: u16, id: f32) -> StoredPhoton {
+        StoredPhoton {
+            pos,
+            dir: [0.0, 0.0, -1.0],
+            power: [id, 0.0, 0.0, 0.0],
+            bins: [0; 4],
+            layer,
+        }
+    }
+
+    /// Clustered photons in two layers (a dense blob inside a sparse box, as under a point
+    /// light), including points on cell faces.
+    fn pass(n: usize) -> PhotonPass {
+        let mut rng = stream(7, 0, 0);
+        let photons = (0..n)
+            .map(|i| {
+                let layer = (i % 3 == 0) as u16;
+                let pos = if i % 4 == 0 {
+                    std::array::from_fn(|_| (rng.uniform() as f32) * 0.3)
+                } else if i % 97 == 0 {
+                    [0.25, 0.5, -0.125]
+                } else {
+                    std::array::from_fn(|a| ((rng.uniform() as f32) - 0.5) * [4.0, 3.0, 1.0][a])
+                };
+                photon(pos, layer, i as f32 + 1.0)
+            })
+            .collect();
+        PhotonPass {
+            photons,
+            emitted: n as u64,
+            capped: 0,
+        }
+    }
+
+    fn ids(lm: &LayerView<'_>, q: &[f32; 3], r: f32) -> (usize, Vec<u32>) {
+        let mut v = Vec::new();
+        let n = lm.for_each_within(q, r, |p| v.push(p.power[0] as u32));
+        v.sort_unstable();
+        (n, v)
+    }
+
+    #[test]
+    fn grid_finds_exactly_what_the_kd_tree_finds() {
+        let plain = PhotonMap::new(pass(20_000), 2);
+        let mut rng = stream(7, 1, 0);
+        for cell in [0.0f32, 0.01, 0.05, 0.2, 1.0, 10.0] {
+            let grid = PhotonMap::with_grids(pass(20_000), 2, &[cell, cell]);
+            assert_eq!(grid.stored, 20_000);
+            for i in 0..400 {
+                let layer = i % 2;
+                let q: [f32; 3] = if i % 50 == 0 {
+                    [0.25, 0.5, -0.125]
+                } else {
+                    std::array::from_fn(|a| ((rng.uniform() as f32) - 0.5) * [5.0, 4.0, 2.0][a])
+                };
+                let r = [0.0, 1e-3, 0.02, 0.1, 0.4, 3.0][i % 6];
+                let a = ids(&plain.layer(layer).unwrap(), &q, r);
+                let b = ids(&grid.layer(layer).unwrap(), &q, r);
+                assert_eq!(a, b, "cell {cell}, layer {layer}, q {q:?}, r {r}");
+                assert_eq!(a.0, a.1.len());
+            }
+        }
+    }
+
+    #[test]
+    fn queries_outside_the_grid_find_nothing() {
+        let grid = PhotonMap::with_grids(pass(2000), 2, &[0.1, 0.1]);
+        let lm = grid.layer(0).unwrap();
+        assert_eq!(lm.for_each_within(&[50.0, 0.0, 0.0], 1.0, |_| ()), 0);
+        assert_eq!(lm.for_each_within(&[0.0, 0.0, -9.0], 1.0, |_| ()), 0);
+        assert!(grid.layer(2).is_none());
+    }
+
+    #[test]
+    fn tiny_cells_are_capped_per_photon() {
+        let s = Shape::new([0.0; 3], [10.0; 3], 1000, 1e-4);
+        let cells = s.dims.iter().product::<usize>() as f64;
+        assert!(cells <= MAX_CELLS_PER_PHOTON * 1000.0, "{cells}");
+        let one = Shape::new([1.0; 3], [1.0; 3], 1, 0.5);
+        assert_eq!(one.dims, [1, 1, 1]);
+    }
+}
