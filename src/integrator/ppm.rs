@@ -378,9 +378,10 @@ fn point_flux(
     found
 }
 
-/// Grid cells per gather radius: cells of about half the typical radius make a query scan
-/// (2R/h + 1)² ≈ 25 short rows holding ~3.7× the photons it finds (measured fastest on the
-/// forearm among 1/4, 1/2 and 1).
+/// Grid cells per gather radius. Cells of about half the typical radius make a query scan
+/// ~17 short rows holding ~2.8× the photons it finds (forearm, 320 × 240). Gather bench on one
+/// thread: 382, 310, 263–296, 264, 248–284, 290 ms for 0.25, 0.35, 0.5, 0.6, 0.7, 1 — flat
+/// between 0.5 and 0.7.
 const CELL_PER_RADIUS: f64 = 0.5;
 
 /// The grid cell size per layer for radius queries of `scale` × the points' radii:
