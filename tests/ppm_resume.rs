@@ -141,10 +141,17 @@ fn error_against_a_long_reference_falls_with_passes() {
     ]);
     assert!(ok, "{e}");
     let csv = std::fs::read_to_string(p("c.csv")).unwrap();
+    let col = csv
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|h| h == "rmse_vs_reference")
+        .unwrap();
     let rmse: Vec<f64> = csv
         .lines()
         .skip(1)
-        .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
         .collect();
     assert_eq!(rmse.len(), 16);
     let early: f64 = rmse[1..5].iter().sum::<f64>() / 4.0;

@@ -189,7 +189,7 @@ fn run_original(a: &Args) -> anyhow::Result<()> {
     let wall = median(walls.clone());
     let rss = last["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN);
     let points = last["sample_points"].as_f64().unwrap_or(f64::NAN);
-    let point_bytes = std::mem::size_of::<crate::integrator::ppm::Point>();
+    let point_bytes = last["ppm"]["bytes_per_point"].as_u64().unwrap_or(0);
     println!("| workload | wall [s] | peak RSS | sample points | bytes/point | mean Y |\n|---|---|---|---|---|---|");
     println!(
         "| original: {} passes × {per_pass} stored ({heroes} wavelengths each = 81 × 10⁴ per pass), 320×240, store probability {} | {wall:.1} | {:.0} MB | {points:.0} | {point_bytes} | {:.4} |",

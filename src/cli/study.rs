@@ -374,13 +374,20 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&log)?;
     let mut curve: Vec<(f64, f64, f64)> = Vec::new(); // (pass, cumulative seconds, rmse)
     let mut t = 0.0;
+    let head: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+    let col = |name: &str| {
+        head.iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| anyhow::anyhow!("{}: no column {name}", log.display()))
+    };
+    let (c_sec, c_rmse) = (col("seconds")?, col("rmse_vs_reference")?);
     for l in text.lines().skip(1) {
         let f: Vec<&str> = l.split(',').collect();
-        if f.len() < 7 {
+        if f.len() < head.len() {
             continue;
         }
-        t += f[3].parse::<f64>().unwrap_or(0.0);
-        if let (Ok(p), Ok(e)) = (f[0].parse::<f64>(), f[6].parse::<f64>()) {
+        t += f[c_sec].parse::<f64>().unwrap_or(0.0);
+        if let (Ok(p), Ok(e)) = (f[0].parse::<f64>(), f[c_rmse].parse::<f64>()) {
             curve.push((p, t, e));
         }
     }

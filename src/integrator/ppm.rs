@@ -20,7 +20,7 @@
 //! (`partial::PassSums`, fixed point) added up: a split render equals the one-machine render.
 use super::eye::{pixel_ray, trace_eye, MAX_MEDIA};
 use super::partial::PassSums;
-use super::pm::{layer_volume, photon_cos, white_reference};
+use super::pm::{layer_volume, white_reference};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
@@ -361,12 +361,11 @@ fn point_flux(
     r: f32,
     phi: &mut [f64; N_BINS],
 ) -> usize {
-    let wo = glam::DVec3::new(pt.wo[0] as f64, pt.wo[1] as f64, pt.wo[2] as f64);
     let g = &skin.medium.table.g[pt.medium as usize];
     // Σ p(ω_p·wo)·ΔΦ_p per bin over the photons found, then weighted once per bin.
     let mut acc = [0.0f64; N_BINS];
     let found = lm.for_each_within(&pt.pos, r, |ph| {
-        let cos = photon_cos(ph, wo) as f32;
+        let cos = ph.dir[0] * pt.wo[0] + ph.dir[1] * pt.wo[1] + ph.dir[2] * pt.wo[2];
         let p = hg_eval4(ph.bins.map(|b| g[b as usize]), cos);
         for k in 0..MAX_HEROES {
             acc[ph.bins[k] as usize] += (p[k] * ph.power[k]) as f64;
@@ -378,11 +377,11 @@ fn point_flux(
     found
 }
 
-/// Grid cells per gather radius. Cells of about half the typical radius make a query scan
-/// ~17 short rows holding ~2.8× the photons it finds (forearm, 320 × 240). Gather bench on one
-/// thread: 382, 310, 263–296, 264, 248–284, 290 ms for 0.25, 0.35, 0.5, 0.6, 0.7, 1 — flat
-/// between 0.5 and 0.7.
-const CELL_PER_RADIUS: f64 = 0.5;
+/// Grid cells per gather radius. With cells of 0.8 R a query scans ~10 short rows holding a few
+/// times the photons it finds; smaller cells mean more rows, larger ones more candidates. One
+/// gather pass (160 × 120 forearm, 50 000 photons, one thread, best of 25): 204, 190, 183, 185,
+/// 181, 187, 199 ms for 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.4.
+const CELL_PER_RADIUS: f64 = 0.8;
 
 /// The grid cell size per layer for radius queries of `scale` × the points' radii:
 /// `CELL_PER_RADIUS` × the layer's mean radius, 0 for a layer none of whose points has a radius

@@ -201,11 +201,20 @@ impl LayerView<'_> {
                 let row = (iz * g.dims[1] + iy) * g.dims[0];
                 let s = g.start[row + cells[0].0] as usize;
                 let e = g.start[row + cells[0].1 + 1] as usize;
-                for (i, p) in g.pos[s..e].iter().enumerate() {
-                    let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                    if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= r2 {
-                        found += 1;
-                        f(&self.photons[s + i]);
+                // Branch-free selection first (about a third of the candidates are inside: a
+                // branch per candidate would be mispredicted often), then the calls.
+                let mut hits = [0u32; 32];
+                for c0 in (s..e).step_by(hits.len()) {
+                    let c1 = (c0 + hits.len()).min(e);
+                    let mut n = 0;
+                    for (i, p) in (c0..c1).zip(&g.pos[c0..c1]) {
+                        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                        hits[n] = i as u32;
+                        n += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= r2) as usize;
+                    }
+                    found += n;
+                    for &i in &hits[..n] {
+                        f(&self.photons[i as usize]);
                     }
                 }
             }
