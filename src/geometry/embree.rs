@@ -9,6 +9,7 @@
 use super::{interpolate_normal, Hit, Ray, RayQuery, TriMesh};
 use crate::error::{Error, Result};
 use embree4_sys as sys;
+use glam::Vec3;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -202,10 +203,24 @@ impl SceneBuilder {
             sys::rtcSetSceneFlags(raw, sys::RTCSceneFlags::ROBUST);
             sys::rtcCommitScene(raw);
         }
+        let meshes = std::mem::take(&mut self.meshes);
+        let corner_normals = meshes
+            .iter()
+            .map(|m| {
+                let n = m.normals.as_ref()?;
+                Some(
+                    m.indices
+                        .iter()
+                        .map(|t| t.map(|i| n[i as usize]))
+                        .collect(),
+                )
+            })
+            .collect();
         let accel = Accel {
             _device: self.device.clone(),
             raw,
-            meshes: std::mem::take(&mut self.meshes),
+            meshes,
+            corner_normals,
         };
         self.device.check("committing the scene")?;
         Ok(accel)
@@ -229,6 +244,9 @@ pub struct Accel {
     _device: Device,
     raw: sys::RTCScene,
     meshes: Vec<TriMesh>,
+    /// Per geometry with vertex normals, each triangle's three corner normals side by side: a
+    /// hit reads one cache line instead of the index buffer and three scattered normals.
+    corner_normals: Vec<Option<Vec<[Vec3; 3]>>>,
 }
 
 // SAFETY: a committed Embree scene may be traced concurrently from any number of threads and is
@@ -287,16 +305,13 @@ impl RayQuery for Accel {
         if rh.hit.geomID == sys::RTC_INVALID_GEOMETRY_ID {
             return None;
         }
-        let mesh = &self.meshes[rh.hit.geomID as usize];
-        let prim = rh.hit.primID as usize;
-        let [p0, p1, p2] = mesh.triangle(prim);
-        let ng = (p1 - p0).cross(p2 - p0).normalize();
+        // Embree's geometric normal is (p1 − p0) × (p2 − p0) unnormalised (counter-clockwise
+        // corners face it), computed from the triangle its traversal just read, so derma's
+        // copy of the vertices stays untouched.
+        let ng = Vec3::new(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z).normalize();
         let (u, v) = (rh.hit.u, rh.hit.v);
-        let ns = match &mesh.normals {
-            Some(n) => {
-                let [a, b, c] = mesh.indices[prim];
-                interpolate_normal([n[a as usize], n[b as usize], n[c as usize]], u, v, ng)
-            }
+        let ns = match &self.corner_normals[rh.hit.geomID as usize] {
+            Some(n) => interpolate_normal(n[rh.hit.primID as usize], u, v, ng),
             None => ng,
         };
         Some(Hit {
@@ -321,7 +336,7 @@ impl RayQuery for Accel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::Vec3;
+
 
     fn triangle() -> TriMesh {
         TriMesh {
