@@ -6,8 +6,9 @@
 //!   figures of merit 1/(σ²·t) on one thread and on all;
 //! - `original`: the original paper's PPM workload — forearm scene, 320×240, 100 passes of
 //!   10 000 stored photons per wavelength (81 × 10⁴ bin-stores per pass; a stored photon here
-//!   carries the scene's hero wavelengths, so 810 000 / heroes stored photons per pass) — as a
-//!   child render, with wall time, peak RSS and bytes per sample point.
+//!   carries the scene's hero wavelengths, so 810 000 / heroes stored photons per pass), a photon
+//!   stored at every scattering event as in the original method — as a child render, with wall
+//!   time, peak RSS and bytes per sample point.
 use crate::light::{Light, LightConfig};
 use crate::model::{ModelConfig, Site, SkinModel};
 use crate::photon::{trace_pass, BinSampler, WavelengthSampling};
@@ -40,8 +41,9 @@ pub struct Args {
     /// Write the JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// `original`: scene overrides passed to the render (`KEY=VALUE`, repeatable), e.g.
-    /// `ppm.store_probability=1` to store at every scattering event as the original method did.
+    /// `original`: scene overrides passed to the render (`KEY=VALUE`, repeatable), applied after
+    /// the workload's own `ppm.store_probability=1` (storing at every scattering event as the
+    /// original method did), e.g. `ppm.store_probability=0.1` for the scene file's thinning.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
 }
@@ -157,7 +159,10 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
 }
 
 fn run_original(a: &Args) -> anyhow::Result<()> {
-    let sc = crate::scene::SceneConfig::load_with(&a.original_scene, &a.sets)?;
+    let sets: Vec<String> = std::iter::once("ppm.store_probability=1".to_string())
+        .chain(a.sets.iter().cloned())
+        .collect();
+    let sc = crate::scene::SceneConfig::load_with(&a.original_scene, &sets)?;
     let heroes = sc.ppm.hero_wavelengths.max(1) as u64;
     let per_pass = (crate::spectrum::N_BINS as u64 * 10_000).div_ceil(heroes);
     let dir = std::env::temp_dir().join(format!("derma-bench-{}", std::process::id()));
@@ -175,7 +180,7 @@ fn run_original(a: &Args) -> anyhow::Result<()> {
             .args(["--set", &format!("ppm.passes={}", a.passes)])
             .args(["--set", &format!("ppm.photons_per_pass={per_pass}")])
             .args(["--set", "camera.width=320", "--set", "camera.height=240"])
-            .args(a.sets.iter().flat_map(|kv| ["--set", kv.as_str()]))
+            .args(sets.iter().flat_map(|kv| ["--set", kv.as_str()]))
             .arg("--out")
             .arg(&out)
             .stderr(std::process::Stdio::null())
@@ -214,7 +219,7 @@ fn run_original(a: &Args) -> anyhow::Result<()> {
         &serde_json::json!({
             "workload": "original", "version": env!("CARGO_PKG_VERSION"),
             "threads": rayon::current_num_threads(), "repeat": a.repeat, "machine": machine(),
-            "scene": a.original_scene.display().to_string(), "overrides": a.sets, "passes": a.passes,
+            "scene": a.original_scene.display().to_string(), "overrides": sets, "passes": a.passes,
             "store_probability": sc.ppm.store_probability,
             "stored_per_pass": per_pass, "hero_wavelengths": heroes,
             "wall_seconds": wall, "wall_seconds_all": walls, "peak_rss_bytes": rss,

@@ -208,12 +208,7 @@ impl SceneBuilder {
             .iter()
             .map(|m| {
                 let n = m.normals.as_ref()?;
-                Some(
-                    m.indices
-                        .iter()
-                        .map(|t| t.map(|i| n[i as usize]))
-                        .collect(),
-                )
+                Some(m.indices.iter().map(|t| t.map(|i| n[i as usize])).collect())
             })
             .collect();
         let accel = Accel {
@@ -336,7 +331,6 @@ impl RayQuery for Accel {
 #[cfg(test)]
 mod tests {
     use super::*;
-
 
     fn triangle() -> TriMesh {
         TriMesh {
