@@ -107,3 +107,53 @@ fn several_eye_rays_per_pixel_keep_the_image() {
     let (y1, y3) = (one.mean_y(), a.mean_y());
     assert!((y1 - y3).abs() < 0.1 * y1, "spp 1: {y1}, spp 3: {y3}");
 }
+
+/// Gathering with each point's spectral weights cached equals gathering with them computed every
+/// pass (the fallback for renders whose cache would exceed its budget), bit for bit, and the
+/// gather finds photons at all (so the comparison is not of empty passes).
+#[test]
+fn cached_point_weights_equal_weights_computed_per_pass() {
+    let (scene, cfg) = scene();
+    let s = &cfg.ppm;
+    let prog = ppm::Progressive::new(&scene.skin, &scene.light, &scene.camera, s, 1);
+    let bins = derma::photon::BinSampler::with_heroes(
+        &scene.light,
+        s.wavelength_sampling,
+        s.hero_wavelengths,
+    );
+    let layers = scene.skin.layers();
+    let run = |budget: u64| {
+        let weights = ppm::PointWeights::new(&scene.skin, &prog.points, budget);
+        let mut points = prog.points.clone();
+        for pass in 0..3u64 {
+            let photons = derma::photon::trace_pass(
+                &scene.skin,
+                &scene.light,
+                &bins,
+                1,
+                pass << 40,
+                s.photons_per_pass,
+                u64::MAX / 4,
+                s.store_probability,
+            );
+            let map = ppm::pass_map(photons, &points, layers, 1.0);
+            ppm::gather_pass(
+                &scene.skin,
+                &mut points,
+                None,
+                &weights,
+                &map,
+                s.alpha,
+                s.initial_nearest,
+            );
+        }
+        (weights.bytes_per_point(), points)
+    };
+    let (cached, a) = run(ppm::WEIGHT_CACHE_BYTES);
+    let (none, b) = run(0);
+    assert_eq!((cached, none), (324, 0));
+    assert!(a.iter().filter(|p| p.n > 0.0).count() > a.len() / 2);
+    for (p, q) in a.iter().zip(&b) {
+        assert_eq!((p.tau, p.n, p.r), (q.tau, q.n, q.r));
+    }
+}
