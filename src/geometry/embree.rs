@@ -112,7 +112,7 @@ impl Device {
 pub struct SceneBuilder {
     device: Device,
     raw: sys::RTCScene,
-    meshes: Vec<TriMesh>,
+    corner_normals: Vec<Option<Vec<[Vec3; 3]>>>,
 }
 
 impl Drop for SceneBuilder {
@@ -136,14 +136,14 @@ impl SceneBuilder {
         Ok(SceneBuilder {
             device: device.clone(),
             raw,
-            meshes: Vec::new(),
+            corner_normals: Vec::new(),
         })
     }
 
     /// Adds a mesh (validated first) and returns its geometry id: 0, 1, 2… in order of addition.
     pub fn add_mesh(&mut self, mesh: &TriMesh) -> Result<u32> {
         mesh.validate(Path::new("<scene mesh>"))?;
-        let id = self.meshes.len() as u32;
+        let id = self.corner_normals.len() as u32;
         let dev = self.device.0.raw;
         // SAFETY: all handles are valid; the buffers returned by rtcSetNewGeometryBuffer are owned
         // by the geometry, sized for `count` items of `stride` bytes (plus Embree's padding), and
@@ -189,7 +189,12 @@ impl SceneBuilder {
             sys::rtcReleaseGeometry(geom);
         }
         self.device.check("adding a triangle mesh")?;
-        self.meshes.push(mesh.clone());
+        self.corner_normals.push(mesh.normals.as_ref().map(|n| {
+            mesh.indices
+                .iter()
+                .map(|t| t.map(|i| n[i as usize]))
+                .collect()
+        }));
         Ok(id)
     }
 
@@ -203,19 +208,10 @@ impl SceneBuilder {
             sys::rtcSetSceneFlags(raw, sys::RTCSceneFlags::ROBUST);
             sys::rtcCommitScene(raw);
         }
-        let meshes = std::mem::take(&mut self.meshes);
-        let corner_normals = meshes
-            .iter()
-            .map(|m| {
-                let n = m.normals.as_ref()?;
-                Some(m.indices.iter().map(|t| t.map(|i| n[i as usize])).collect())
-            })
-            .collect();
         let accel = Accel {
             _device: self.device.clone(),
             raw,
-            meshes,
-            corner_normals,
+            corner_normals: std::mem::take(&mut self.corner_normals),
         };
         self.device.check("committing the scene")?;
         Ok(accel)
@@ -238,14 +234,14 @@ struct RayHit {
 pub struct Accel {
     _device: Device,
     raw: sys::RTCScene,
-    meshes: Vec<TriMesh>,
     /// Per geometry with vertex normals, each triangle's three corner normals side by side: a
-    /// hit reads one cache line instead of the index buffer and three scattered normals.
+    /// hit reads one cache line instead of an index and three scattered normals (Embree keeps
+    /// the vertices; derma keeps no other copy of the meshes).
     corner_normals: Vec<Option<Vec<[Vec3; 3]>>>,
 }
 
 // SAFETY: a committed Embree scene may be traced concurrently from any number of threads and is
-// never modified after commit; the mesh copies are immutable.
+// never modified after commit; the corner normals are immutable.
 unsafe impl Send for Accel {}
 unsafe impl Sync for Accel {}
 
@@ -257,11 +253,6 @@ impl Drop for Accel {
 }
 
 impl Accel {
-    /// The meshes in the scene, indexed by geometry id.
-    pub fn meshes(&self) -> &[TriMesh] {
-        &self.meshes
-    }
-
     fn raw_ray(ray: &Ray, t_min: f32, t_max: f32) -> sys::RTCRay {
         sys::RTCRay {
             org_x: ray.o.x,
