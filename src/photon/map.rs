@@ -41,10 +41,7 @@ struct LayerIndex {
 
 /// A uniform grid over one layer's photons (which are stored in its cell order).
 struct Grid {
-    lo: [f32; 3],
-    inv_h: f32,
-    h: f32,
-    dims: [usize; 3],
+    shape: Shape,
     /// Where each cell's photons start in the layer's slice (x fastest, then y, then z), plus the
     /// end.
     start: Vec<u32>,
@@ -53,15 +50,15 @@ struct Grid {
 }
 
 impl PhotonMap {
-    /// Groups a pass's photons by layer, in place, in Morton order within a layer (a tree's
-    /// leaves then index runs of neighbours in memory), with kd-trees only.
+    /// Groups a pass's photons by layer, in place, in Morton order within a layer's box (a
+    /// tree's leaves then index runs of neighbours in memory), with kd-trees only.
     pub fn new(pass: PhotonPass, layers: usize) -> PhotonMap {
         Self::build(pass, layers, None)
     }
 
-    /// As [`PhotonMap::new`], and with a radius-query grid for each layer whose `cell_mm` entry
-    /// is positive (a cell size in mm, about half the radius the queries will use); a layer
-    /// whose entry is 0 gets cells from its photon density.
+    /// As [`PhotonMap::new`], but each layer gets a radius-query grid (its photons then in
+    /// cell order) with cells of `cell_mm[layer]` mm, a fraction of the radius the queries will
+    /// use; a layer whose entry is 0 gets cells from its photon density.
     pub fn with_grids(pass: PhotonPass, layers: usize, cell_mm: &[f32]) -> PhotonMap {
         Self::build(pass, layers, Some(cell_mm))
     }
@@ -86,12 +83,11 @@ impl PhotonMap {
                 (count[l] > 0).then(|| Shape::new(lo[l], hi[l], count[l], h))
             })
             .collect();
-        let morton = morton_key(&photons);
         photons.par_sort_by_cached_key(|p| {
             let l = p.layer as usize;
             let key = match &shapes[l] {
                 Some(s) => s.cell(p.pos) as u64,
-                None => morton(p),
+                None => morton_key(p.pos, lo[l], hi[l]),
             };
             (p.layer, key)
         });
@@ -180,11 +176,12 @@ impl LayerView<'_> {
         // Cell ranges of the query's box, widened by a hair so that rounding never drops a
         // photon at distance r.
         let reach = r * (1.0 + 1e-5) + 1e-6;
+        let shape = &g.shape;
         let mut cells = [(0usize, 0usize); 3];
         for a in 0..3 {
-            let c0 = ((q[a] - reach - g.lo[a]) * g.inv_h).floor();
-            let c1 = ((q[a] + reach - g.lo[a]) * g.inv_h).floor();
-            let last = (g.dims[a] - 1) as f32;
+            let c0 = ((q[a] - reach - shape.lo[a]) * shape.inv_h).floor();
+            let c1 = ((q[a] + reach - shape.lo[a]) * shape.inv_h).floor();
+            let last = (shape.dims[a] - 1) as f32;
             if !(c1 >= 0.0 && c0 <= last) {
                 return 0;
             }
@@ -192,13 +189,13 @@ impl LayerView<'_> {
         }
         let mut found = 0;
         for iz in cells[2].0..=cells[2].1 {
-            let dz = axis_gap(q[2], g.lo[2] + iz as f32 * g.h, g.h);
+            let dz = axis_gap(q[2], shape.lo[2] + iz as f32 * shape.h, shape.h);
             for iy in cells[1].0..=cells[1].1 {
-                let dy = axis_gap(q[1], g.lo[1] + iy as f32 * g.h, g.h);
+                let dy = axis_gap(q[1], shape.lo[1] + iy as f32 * shape.h, shape.h);
                 if dy * dy + dz * dz > r2 * (1.0 + 1e-5) {
                     continue;
                 }
-                let row = (iz * g.dims[1] + iy) * g.dims[0];
+                let row = (iz * shape.dims[1] + iy) * shape.dims[0];
                 let s = g.start[row + cells[0].0] as usize;
                 let e = g.start[row + cells[0].1 + 1] as usize;
                 // Branch-free selection first (about a third of the candidates are inside: a
@@ -229,10 +226,11 @@ fn axis_gap(x: f32, c: f32, h: f32) -> f32 {
     (c - x).max(x - (c + h)).max(0.0)
 }
 
-/// A layer grid's placement: origin, cell size, dimensions.
+/// A layer grid's placement: origin, cell size (and its inverse), dimensions.
 struct Shape {
     lo: [f32; 3],
     h: f32,
+    inv_h: f32,
     dims: [usize; 3],
 }
 
@@ -254,6 +252,7 @@ impl Shape {
                 return Shape {
                     lo,
                     h: h as f32,
+                    inv_h: 1.0 / h as f32,
                     dims: dims.map(|d| d as usize),
                 };
             }
@@ -264,9 +263,8 @@ impl Shape {
     /// The cell of a position inside the box.
     #[inline]
     fn cell(&self, p: [f32; 3]) -> usize {
-        let inv_h = 1.0 / self.h;
         let c: [usize; 3] = std::array::from_fn(|a| {
-            (((p[a] - self.lo[a]) * inv_h).floor().max(0.0) as usize).min(self.dims[a] - 1)
+            (((p[a] - self.lo[a]) * self.inv_h).floor().max(0.0) as usize).min(self.dims[a] - 1)
         });
         (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
     }
@@ -282,34 +280,21 @@ impl Shape {
             start[i] += start[i - 1];
         }
         Grid {
-            lo: self.lo,
-            inv_h: 1.0 / self.h,
-            h: self.h,
-            dims: self.dims,
+            shape: self,
             start,
             pos: photons.iter().map(|p| p.pos).collect(),
         }
     }
 }
 
-/// The Morton (Z-order) code of a photon's position in the photons' bounding box, 21 bits per
-/// axis.
-fn morton_key(photons: &[StoredPhoton]) -> impl Fn(&StoredPhoton) -> u64 + Sync {
-    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in photons {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p.pos[a]);
-            hi[a] = hi[a].max(p.pos[a]);
-        }
-    }
-    let scale: [f64; 3] =
-        std::array::from_fn(|a| ((1u64 << 21) - 1) as f64 / (hi[a] - lo[a]).max(1e-12) as f64);
-    move |p| {
-        (0..3).fold(0u64, |key, a| {
-            let q = ((p.pos[a] - lo[a]) as f64 * scale[a]) as u64;
-            key | (spread3(q) << a)
-        })
-    }
+/// The Morton (Z-order) code of a position in the box [lo, hi], 21 bits per axis.
+#[inline]
+fn morton_key(p: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> u64 {
+    (0..3).fold(0u64, |key, a| {
+        let scale = ((1u64 << 21) - 1) as f64 / (hi[a] - lo[a]).max(1e-12) as f64;
+        let q = ((p[a] - lo[a]) as f64 * scale) as u64;
+        key | (spread3(q) << a)
+    })
 }
 
 /// The low 21 bits of `x` spread to every third bit.
