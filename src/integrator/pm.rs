@@ -8,10 +8,10 @@ use super::eye::{pixel_ray, trace_eye};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::{Light, LightConfig};
-use crate::optics::phase::hg_eval;
-use crate::photon::{trace_pass, BinSampler, PhotonMap, WavelengthSampling};
+use crate::optics::phase::hg_eval4;
+use crate::photon::{trace_pass, BinSampler, PhotonMap, StoredPhoton, WavelengthSampling};
 use crate::spectrum::{cie, N_BINS};
-use crate::transport::Skin;
+use crate::transport::{Skin, MAX_HEROES};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -178,20 +178,16 @@ pub fn white_reference(light: &Light, extent: [f64; 4]) -> f64 {
     cie::spectrum_to_xyz(&l_white)[1].max(1e-300)
 }
 
-/// What one carried bin `bin` of a stored photon of the sample point's own layer adds to
-/// σs·∫p L dω there, per unit of gather volume: p(ω_p·wo)·ΔΦ_p with the phase function of the
-/// sample point's medium (`cos` = ω_p·wo). Gathers take photons of the same layer only (the basal
-/// band shares its layer's μs and n), so no rescaling between media is needed.
+/// What each carried slot of a stored photon of the sample point's own layer adds to
+/// σs·∫p L dω there, per unit of gather volume: p(ω_p·wo)·ΔΦ_p with the anisotropies `g` of the
+/// sample point's medium, the four hero slots at once in f32 (unused slots have power 0).
+/// Gathers take photons of the same layer only (the basal band shares its layer's μs and n), so
+/// no rescaling between media is needed. Both gathers, PM's and PPM's, use it.
 #[inline]
-pub fn in_scatter(skin: &Skin, medium: u8, cos: f64, bin: usize, power: f64) -> f64 {
-    let g = skin.medium.table.g[medium as usize][bin] as f64;
-    hg_eval(g, cos) * power
-}
-
-/// ω_p·wo for a stored photon.
-#[inline]
-pub fn photon_cos(ph: &crate::photon::StoredPhoton, wo: glam::DVec3) -> f64 {
-    ph.dir[0] as f64 * wo.x + ph.dir[1] as f64 * wo.y + ph.dir[2] as f64 * wo.z
+pub fn in_scatter(ph: &StoredPhoton, wo: [f32; 3], g: &[f32; N_BINS]) -> [f32; MAX_HEROES] {
+    let cos = ph.dir[0] * wo[0] + ph.dir[1] * wo[1] + ph.dir[2] * wo[2];
+    let p = hg_eval4(ph.bins.map(|b| g[b as usize]), cos);
+    std::array::from_fn(|k| p[k] * ph.power[k])
 }
 
 /// Volume of the part of a gather sphere of radius `r` inside a locally flat layer whose top and
@@ -288,15 +284,14 @@ pub fn render_with(
                         }
                         let (up, down) = skin.layer_bounds(sp.pos, layer);
                         let vol = layer_volume(r2.sqrt(), up, down);
-                        let wo = -sp.dir;
+                        let wo = (-sp.dir).as_vec3().to_array();
+                        let g = &skin.medium.table.g[sp.medium as usize];
                         let scale = inv_emitted / vol;
                         for n in &nn {
                             let ph = &lm.photons[n.item as usize];
-                            let cos = photon_cos(ph, wo);
-                            for (b, power) in ph.spectral() {
-                                acc[b] += sp.weight[b]
-                                    * in_scatter(skin, sp.medium, cos, b, power)
-                                    * scale;
+                            let v = in_scatter(ph, wo, g);
+                            for (&b, &v) in ph.bins.iter().zip(&v) {
+                                acc[b as usize] += sp.weight[b as usize] * v as f64 * scale;
                             }
                         }
                     });

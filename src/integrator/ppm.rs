@@ -20,15 +20,13 @@
 //! (`partial::PassSums`, fixed point) added up: a split render equals the one-machine render.
 use super::eye::{pixel_ray, trace_eye, MAX_MEDIA};
 use super::partial::PassSums;
-use super::pm::{layer_volume, white_reference};
+use super::pm::{in_scatter, layer_volume, white_reference};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
-use crate::optics::phase::hg_eval4;
 use crate::photon::{trace_pass, BinSampler, LayerView, PhotonMap, PhotonPass, WavelengthSampling};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
-use crate::transport::MAX_HEROES;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -365,10 +363,8 @@ fn point_flux(
     // Σ p(ω_p·wo)·ΔΦ_p per bin over the photons found, then weighted once per bin.
     let mut acc = [0.0f64; N_BINS];
     let found = lm.for_each_within(&pt.pos, r, |ph| {
-        let cos = ph.dir[0] * pt.wo[0] + ph.dir[1] * pt.wo[1] + ph.dir[2] * pt.wo[2];
-        let p = hg_eval4(ph.bins.map(|b| g[b as usize]), cos);
-        for k in 0..MAX_HEROES {
-            acc[ph.bins[k] as usize] += (p[k] * ph.power[k]) as f64;
+        for (&b, &v) in ph.bins.iter().zip(&in_scatter(ph, pt.wo, g)) {
+            acc[b as usize] += v as f64;
         }
     });
     for ((f, &a), &w) in phi.iter_mut().zip(&acc).zip(w) {

@@ -30,18 +30,6 @@ pub struct StoredPhoton {
     pub layer: u16,
 }
 
-impl StoredPhoton {
-    /// The (bin, power) pairs it carries.
-    #[inline]
-    pub fn spectral(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
-        self.bins
-            .iter()
-            .zip(self.power.iter())
-            .filter(|(_, &w)| w != 0.0)
-            .map(|(&b, &w)| (b as usize, w as f64))
-    }
-}
-
 /// How each photon's wavelength is drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
