@@ -157,3 +157,32 @@ fn cached_point_weights_equal_weights_computed_per_pass() {
         assert_eq!((p.tau, p.n, p.r), (q.tau, q.n, q.r));
     }
 }
+
+/// The pass log's mean Y (summed from the points without making the image) is the image's mean
+/// Y, and the same on one thread and on two.
+#[test]
+fn logged_mean_y_is_the_images() {
+    let (scene, cfg) = scene();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut p =
+                ppm::Progressive::new(&scene.skin, &scene.light, &scene.camera, &cfg.ppm, 1);
+            let mut ys = Vec::new();
+            for _ in 0..3 {
+                p.run_pass();
+                let (log, img) = (p.mean_y(), p.image().mean_y());
+                assert!(
+                    img > 0.0 && (log - img).abs() <= 1e-12 * img,
+                    "{log} vs {img}"
+                );
+                ys.push(log);
+            }
+            ys
+        })
+    };
+    assert_eq!(run(1), run(2));
+}

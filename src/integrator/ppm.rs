@@ -330,21 +330,12 @@ impl PointWeights {
         self.0.as_ref().map_or(0, |_| (N_BINS * 4) as u64)
     }
 
-    /// The weights of point `i`, from the cache or computed into `buf`.
+    /// Calls `f` with the weights of point `i`, from the cache or computed on the spot.
     #[inline]
-    fn of<'s>(
-        &'s self,
-        skin: &Skin,
-        i: usize,
-        pt: &Point,
-        buf: &'s mut [f32; N_BINS],
-    ) -> &'s [f32; N_BINS] {
+    fn with<R>(&self, skin: &Skin, i: usize, pt: &Point, f: impl FnOnce(&[f32; N_BINS]) -> R) -> R {
         match &self.0 {
-            Some(w) => &w[i],
-            None => {
-                *buf = point_weights(skin, pt);
-                buf
-            }
+            Some(w) => f(&w[i]),
+            None => f(&point_weights(skin, pt)),
         }
     }
 }
@@ -436,9 +427,9 @@ pub fn gather_pass(
             pt.r = first_radius(pt, &lm, initial_nearest);
         }
         let mut phi_s = [0.0f64; N_BINS];
-        let mut buf = [0.0f32; N_BINS];
-        let w = weights.of(skin, i, pt, &mut buf);
-        let m = point_flux(skin, pt, w, &lm, pt.r, &mut phi_s) as f64;
+        let m = weights.with(skin, i, pt, |w| {
+            point_flux(skin, pt, w, &lm, pt.r, &mut phi_s)
+        }) as f64;
         if m == 0.0 {
             return;
         }
@@ -500,7 +491,6 @@ pub fn gather_pass_sums(
             for (x, acc) in row.iter_mut().enumerate() {
                 let p = y * w + x;
                 let mut v = [0.0f64; N_BINS];
-                let mut buf = [0.0f32; N_BINS];
                 for i in pixel_start[p]..pixel_start[p + 1] {
                     let pt = &points[i];
                     if pt.r <= 0.0 {
@@ -511,8 +501,10 @@ pub fn gather_pass_sums(
                     };
                     let r = pt.r as f64 * scale;
                     let mut phi = [0.0f64; N_BINS];
-                    let wt = weights.of(skin, i, pt, &mut buf);
-                    if point_flux(skin, pt, wt, &lm, r as f32, &mut phi) == 0 {
+                    let found = weights.with(skin, i, pt, |w| {
+                        point_flux(skin, pt, w, &lm, r as f32, &mut phi)
+                    });
+                    if found == 0 {
                         continue;
                     }
                     let inv_v = k / layer_volume(r, pt.bounds[0] as f64, pt.bounds[1] as f64);
@@ -541,13 +533,10 @@ pub fn resolve(
 ) -> Film {
     let mut film = specular.clone();
     film.scale(norm);
-    let inv = 1.0 / emitted.max(1) as f64;
     for (i, pt) in points.iter().enumerate() {
-        if pt.r <= 0.0 {
+        let Some(k) = radiance_scale(pt, emitted, norm) else {
             continue;
-        }
-        let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
-        let k = inv / v * norm;
+        };
         if !film.add(pt.pixel as usize, pt.tau.map(|t| t * k)) {
             continue;
         }
@@ -558,6 +547,16 @@ pub fn resolve(
         }
     }
     film
+}
+
+/// What turns a point's accumulated flux τ into its pixel's radiance after `emitted` photons:
+/// norm / (emitted · V(R)); `None` for a point that has no radius yet.
+#[inline]
+fn radiance_scale(pt: &Point, emitted: u64, norm: f64) -> Option<f64> {
+    (pt.r > 0.0).then(|| {
+        let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
+        1.0 / emitted.max(1) as f64 / v * norm
+    })
 }
 
 /// What a progressive render is asked to produce besides the image.
@@ -711,23 +710,26 @@ impl<'a> Progressive<'a> {
         let t = Instant::now();
         let i = self.first_pass + self.passes_done;
         let s = self.settings;
+        let layers = self.skin.layers();
+        // The pass schedule's radii are R_0 (set once) × a factor of the pass index.
+        let scale = match self.sums {
+            Some(_) => radius_scale(i, s.alpha),
+            None => 1.0,
+        };
+        if self.sums.is_some() && !self.radii_ready && i != 0 {
+            // A part that does not start at pass 0 traces pass 0 again for the same radii.
+            let pilot = PhotonMap::new(self.trace(0), layers);
+            self.set_first_radii(&pilot);
+        }
         let pass = self.trace(i);
         let trace_seconds = t.elapsed().as_secs_f64();
         let emitted = pass.emitted;
         self.stats.emitted += emitted;
         self.stats.stored += pass.photons.len() as u64;
-        let layers = self.skin.layers();
-        let t_map;
-        let (map, mean_r) = if self.sums.is_some() {
-            let scale = radius_scale(i, s.alpha);
-            if !self.radii_ready && i != 0 {
-                // A part that does not start at pass 0 traces pass 0 again for the same radii.
-                let pilot = PhotonMap::new(self.trace(0), layers);
-                self.set_first_radii(&pilot);
-            }
-            let t0 = Instant::now();
-            let map = pass_map(pass, &self.points, layers, scale);
-            t_map = t0.elapsed().as_secs_f64();
+        let t_map = Instant::now();
+        let map = pass_map(pass, &self.points, layers, scale);
+        let map_seconds = t_map.elapsed().as_secs_f64();
+        if self.sums.is_some() {
             if !self.radii_ready {
                 self.set_first_radii(&map);
             }
@@ -744,12 +746,7 @@ impl<'a> Progressive<'a> {
                 sums,
             );
             sums.record_pass(i, emitted, map.stored);
-            let mean = self.points.iter().map(|p| p.r as f64).sum::<f64>();
-            (map, scale * mean / self.points.len().max(1) as f64)
         } else {
-            let t0 = Instant::now();
-            let map = pass_map(pass, &self.points, layers, 1.0);
-            t_map = t0.elapsed().as_secs_f64();
             gather_pass(
                 self.skin,
                 &mut self.points,
@@ -759,20 +756,19 @@ impl<'a> Progressive<'a> {
                 s.alpha,
                 s.initial_nearest,
             );
-            let mean = self.points.iter().map(|p| p.r as f64).sum::<f64>();
-            (map, mean / self.points.len().max(1) as f64)
-        };
+        }
         self.passes_done += 1;
         let seconds = t.elapsed().as_secs_f64();
+        let mean_r = self.points.iter().map(|p| p.r as f64).sum::<f64>();
         let row = PassLog {
             pass: i + 1,
             emitted: self.stats.emitted,
             stored: map.stored,
             seconds,
             trace_seconds,
-            map_seconds: t_map,
-            gather_seconds: seconds - trace_seconds - t_map,
-            mean_radius_mm: mean_r,
+            map_seconds,
+            gather_seconds: seconds - trace_seconds - map_seconds,
+            mean_radius_mm: scale * mean_r / self.points.len().max(1) as f64,
         };
         self.stats.passes.push(row.clone());
         row
@@ -815,30 +811,30 @@ impl<'a> Progressive<'a> {
         }
     }
 
-    /// The mean Y of [`Progressive::image`] without making the image (per-point schedule:
-    /// the points' Y summed in parallel, skipping non-finite terms as the film does).
+    /// The mean Y of [`Progressive::image`] without making the image (per-point schedule: the
+    /// points' Y as `resolve` adds them, skipping non-finite terms as the film does, summed in
+    /// fixed chunks so the figure does not depend on the thread count).
     pub fn mean_y(&self) -> f64 {
         if self.sums.is_some() {
             return self.image().mean_y();
         }
         let norm = self.norm();
+        let emitted = self.stats.emitted;
         let specular: f64 = self.specular.xyz.iter().map(|p| p[1] * norm).sum();
-        let k = norm / self.stats.emitted.max(1) as f64;
-        let points: f64 = self
+        let chunks: Vec<f64> = self
             .points
-            .par_iter()
-            .filter(|pt| pt.r > 0.0)
-            .map(|pt| {
-                let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
-                let xyz = pt.tau.map(|t| t * k / v);
-                if xyz.iter().all(|c| c.is_finite()) {
-                    xyz[1]
-                } else {
-                    0.0
-                }
+            .par_chunks(1 << 14)
+            .map(|c| {
+                c.iter()
+                    .filter_map(|pt| {
+                        let k = radiance_scale(pt, emitted, norm)?;
+                        let xyz = pt.tau.map(|t| t * k);
+                        xyz.iter().all(|v| v.is_finite()).then_some(xyz[1])
+                    })
+                    .sum()
             })
-            .sum();
-        (specular + points) / self.specular.xyz.len().max(1) as f64
+            .collect();
+        (specular + chunks.iter().sum::<f64>()) / self.specular.xyz.len().max(1) as f64
     }
 }
 
