@@ -85,9 +85,9 @@ fn phase_and_film(c: &mut Criterion) {
     g.bench_function("hg_sample_g0.9", |b| {
         b.iter(|| {
             let mut d = DVec3::Z;
-            for k in 0..n {
-                let u = (k as f64 + 0.5) / n as f64;
-                d = hg_sample(d, 0.9, u, 1.0 - u);
+            let mut rng = derma::rng::Sampler::seeded(1);
+            for _ in 0..n {
+                d = hg_sample(d, 0.9, &mut rng);
             }
             black_box(d)
         })

@@ -159,7 +159,7 @@ fn embree_skip_is_exact() {
     use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
     let cfg = SceneConfig::parse("test", &scene_text()).unwrap();
     let mut scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
-    assert!(scene.skin.interface_cone.iter().all(|c| c.is_some()));
+    assert!(scene.skin.interface_slope.iter().all(|c| c.is_some()));
     let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
     let run = |skin: &derma::transport::Skin| {
         trace_pass(skin, &scene.light, &bins, 5, 0, 40_000, u64::MAX, 0.5).photons
@@ -171,11 +171,12 @@ fn embree_skip_is_exact() {
     assert_eq!(fast, slow);
 }
 
-/// The distance the Embree skip trusts is a true lower bound on the distance to every interface
-/// (checked by casting rays in 50 directions from random points in every layer), and it is not
-/// trivially zero: most points deep enough in a layer get a useful bound.
+/// The clearances the Embree skip trusts are true lower bounds on the distance to every
+/// interface, along the ray and in every direction (checked by casting rays in 60 directions,
+/// ten of them grazing, from random points in every layer), and not trivially zero: most rays
+/// get a useful bound.
 #[test]
-fn safe_distance_is_a_lower_bound_and_useful() {
+fn clearance_is_a_lower_bound_and_useful() {
     use derma::geometry::{Ray, RayQuery};
     use glam::{DVec3, Vec3};
     let cfg = SceneConfig::parse("test", &scene_text()).unwrap();
@@ -183,9 +184,14 @@ fn safe_distance_is_a_lower_bound_and_useful() {
     let skin = &scene.skin;
     let [x0, x1, y0, y1] = skin.extent;
     let mut rng = derma::rng::stream(9, 0, 0);
-    let dirs: Vec<Vec3> = (0..50)
-        .map(|_| {
-            let z = 2.0 * rng.uniform() - 1.0;
+    let dirs: Vec<Vec3> = (0..60)
+        .map(|k| {
+            let z = if k < 10 {
+                // Grazing: the directional bound is longest here.
+                (rng.uniform() - 0.5) * 2e-3
+            } else {
+                2.0 * rng.uniform() - 1.0
+            };
             let a = 2.0 * std::f64::consts::PI * rng.uniform();
             let r = (1.0 - z * z).sqrt();
             Vec3::new((r * a.cos()) as f32, (r * a.sin()) as f32, z as f32)
@@ -201,12 +207,14 @@ fn safe_distance_is_a_lower_bound_and_useful() {
         let Some(l) = skin.geometry.layer_at(p.as_vec3()) else {
             continue;
         };
-        inside += 1;
-        let d = skin.safe_distance(p, l);
-        if d > 1e-3 {
-            useful += 1;
-        }
         for &dir in &dirs {
+            inside += 1;
+            let c = skin.clearance(p, dir.as_dvec3(), l);
+            assert!(c.along >= c.around, "{c:?}");
+            let d = c.along;
+            if d > 1e-3 {
+                useful += 1;
+            }
             if let Some(h) = skin.geometry.accel.intersect(
                 &Ray {
                     o: p.as_vec3(),
@@ -223,9 +231,9 @@ fn safe_distance_is_a_lower_bound_and_useful() {
             }
         }
     }
-    assert!(inside > 200, "{inside}");
+    assert!(inside > 200 * 60, "{inside}");
     assert!(
         useful * 2 > inside,
-        "{useful} of {inside} points have a bound > 1 µm"
+        "{useful} of {inside} rays have a bound > 1 µm"
     );
 }

@@ -143,10 +143,9 @@ impl HeightField {
         }
     }
 
-    /// 1/√(1 + L²) for the steepest slope L of the triangles [`height`](Self::height)
-    /// interpolates on: a vertical gap g to the surface means no point of it is nearer than
-    /// g/√(1 + L²), which the walks use for steps that cannot cross it.
-    pub fn slope_cone(&self) -> f64 {
+    /// The steepest slope L (|∇h|, dimensionless) of the triangles [`height`](Self::height)
+    /// interpolates on: the surface is L-Lipschitz, also beyond the grid, where `height` clamps.
+    pub fn slope_max(&self) -> f64 {
         let at = |i: usize, j: usize| self.at(i, j) as f64;
         let mut l2max: f64 = 0.0;
         for j in 0..self.ny.saturating_sub(1) {
@@ -158,7 +157,7 @@ impl HeightField {
                 l2max = l2max.max(g1).max(g2);
             }
         }
-        1.0 / (1.0 + l2max).sqrt()
+        l2max.sqrt()
     }
 
     /// Upward unit normal of the smooth surface at (x, y), from central differences of the
@@ -492,6 +491,27 @@ fn finish(name: &str, w: usize, h: usize, pitch: f64, z: Vec<f32>) -> Result<Hei
     };
     hf.validate(name)?;
     Ok(hf)
+}
+
+/// How far a ray with unit direction `d` can go before it may close a vertical gap `gap` [mm]
+/// (≥ 0) to a surface of steepest slope `slope` lying below the ray (`below`) or above it: the
+/// gap shrinks at most by (the vertical speed towards the surface + slope × horizontal speed)
+/// per unit length, so nothing is met before gap / that rate (∞ when the ray moves away from
+/// the surface faster than any slope can follow). Never shorter than the isotropic bound
+/// gap/√(1 + L²) (Cauchy–Schwarz), and exact for a flat surface.
+#[inline]
+pub fn closing_distance(gap: f64, slope: f64, d: glam::DVec3, below: bool) -> f64 {
+    let towards = if below { -d.z } else { d.z };
+    let rate = if slope == 0.0 {
+        towards
+    } else {
+        towards + slope * (d.x * d.x + d.y * d.y).sqrt()
+    };
+    if rate > 0.0 {
+        gap / rate
+    } else {
+        f64::INFINITY
+    }
 }
 
 #[cfg(test)]

@@ -1,4 +1,5 @@
 //! Henyey–Greenstein phase function (Henyey & Greenstein 1941): evaluation and sampling.
+use crate::rng::Sampler;
 use glam::DVec3;
 
 /// p(cos θ) = (1 − g²) / (4π (1 + g² − 2g cos θ)^{3/2}) [1/sr]; integrates to 1 over the sphere.
@@ -34,8 +35,11 @@ pub fn hg_sample_cos(g: f64, u: f64) -> f64 {
     if g.abs() < 1e-3 {
         return (2.0 * u - 1.0).clamp(-1.0, 1.0);
     }
-    let s = (1.0 - g * g) / (1.0 - g + 2.0 * g * u);
-    ((1.0 + g * g - s * s) / (2.0 * g)).clamp(-1.0, 1.0)
+    // cos θ = (1 + g² − s²)/(2g) with s = (1 − g²)/t, t = 1 − g + 2gu, over one common
+    // denominator: one division instead of two on the walk's critical path.
+    let t = 1.0 - g + 2.0 * g * u;
+    let a = 1.0 - g * g;
+    (((1.0 + g * g) * t * t - a * a) / (2.0 * g * t * t)).clamp(-1.0, 1.0)
 }
 
 /// An orthonormal basis (t, b) around unit `n` (Duff et al. 2017, "Building an orthonormal basis,
@@ -54,22 +58,48 @@ pub fn basis(n: DVec3) -> (DVec3, DVec3) {
 /// The direction at angle θ (cos θ = `cos_theta`) from unit `d`, azimuth 2π·`u`.
 #[inline]
 pub fn rotate(d: DVec3, cos_theta: f64, u: f64) -> DVec3 {
+    let (sin_phi, cos_phi) = (2.0 * std::f64::consts::PI * u).sin_cos();
+    rotate_by(d, cos_theta, cos_phi, sin_phi)
+}
+
+/// The direction at angle θ from unit `d` with azimuth φ given by its cosine and sine. The
+/// result is renormalised by one Newton step (|w|² = 1 + ε → (3 − |w|²)/2 · w, error O(ε²)),
+/// which keeps a direction rotated millions of times unit without a square root and a division.
+#[inline]
+pub fn rotate_by(d: DVec3, cos_theta: f64, cos_phi: f64, sin_phi: f64) -> DVec3 {
     let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
-    let phi = 2.0 * std::f64::consts::PI * u;
     let (t, b) = basis(d);
-    (t * (sin_theta * phi.cos()) + b * (sin_theta * phi.sin()) + d * cos_theta).normalize()
+    let w = t * (sin_theta * cos_phi) + b * (sin_theta * sin_phi) + d * cos_theta;
+    w * (1.5 - 0.5 * w.length_squared())
+}
+
+/// (cos φ, sin φ) of an azimuth φ uniform on [0, 2π), without trigonometry: a point uniform in
+/// the unit disc by rejection from its square (accepted with probability π/4), whose angle is
+/// doubled, (x² − y², 2xy)/r² (von Neumann 1951).
+#[inline]
+pub fn azimuth(rng: &mut Sampler) -> (f64, f64) {
+    loop {
+        let x = 2.0 * rng.uniform() - 1.0;
+        let y = 2.0 * rng.uniform() - 1.0;
+        let r2 = x * x + y * y;
+        if r2 <= 1.0 && r2 > 1e-12 {
+            let inv = 1.0 / r2;
+            return ((x * x - y * y) * inv, 2.0 * x * y * inv);
+        }
+    }
 }
 
 /// A new direction after Henyey–Greenstein scattering of unit `d`.
 #[inline]
-pub fn hg_sample(d: DVec3, g: f64, u1: f64, u2: f64) -> DVec3 {
-    rotate(d, hg_sample_cos(g, u1), u2)
+pub fn hg_sample(d: DVec3, g: f64, rng: &mut Sampler) -> DVec3 {
+    let cos_theta = hg_sample_cos(g, rng.uniform());
+    let (cos_phi, sin_phi) = azimuth(rng);
+    rotate_by(d, cos_theta, cos_phi, sin_phi)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Sampler;
 
     #[test]
     fn four_lane_f32_evaluation_matches_f64() {
@@ -123,6 +153,21 @@ mod tests {
     }
 
     #[test]
+    fn sampled_cosine_inverts_the_cdf() {
+        // P(cos ≤ μ) = (1 − g²)/(2g) · (1/√(1 + g² − 2gμ) − 1/(1 + g)); at |g| = 0.9999 the
+        // density reaches ~1e8, so a cosine correct to 1e-15 maps to ~1e-7 in u.
+        for &g in &[-0.9999, -0.99, -0.5, -2e-3, 2e-3, 0.3, 0.9, 0.99, 0.9999] {
+            for k in 0..=1000 {
+                let u = k as f64 / 1000.0;
+                let c = hg_sample_cos(g, u);
+                let d = (1.0 + g * g - 2.0 * g * c).sqrt();
+                let p = (1.0 - g * g) / (2.0 * g) * (1.0 / d - 1.0 / (1.0 + g));
+                assert!((p - u).abs() < 1e-6, "g {g} u {u}: cos {c}, CDF {p}");
+            }
+        }
+    }
+
+    #[test]
     fn chi_square_against_pdf() {
         // 40 bins in cos θ; expected counts from the analytic CDF of HG.
         let cdf = |g: f64, mu: f64| {
@@ -151,6 +196,43 @@ mod tests {
             // 39 degrees of freedom: the 99.9th percentile is 72.1.
             assert!(chi2 < 72.1, "g={g}: chi2 = {chi2}");
         }
+    }
+
+    #[test]
+    fn azimuth_is_uniform_and_on_the_circle() {
+        let bins = 36;
+        let n = 360_000;
+        let mut counts = vec![0f64; bins];
+        let mut s = Sampler::seeded(11);
+        for _ in 0..n {
+            let (c, sn) = azimuth(&mut s);
+            assert!((c * c + sn * sn - 1.0).abs() < 1e-14);
+            let phi = sn.atan2(c).rem_euclid(2.0 * std::f64::consts::PI);
+            counts[((phi / (2.0 * std::f64::consts::PI) * bins as f64) as usize).min(bins - 1)] +=
+                1.0;
+        }
+        let e = n as f64 / bins as f64;
+        let chi2: f64 = counts.iter().map(|c| (c - e).powi(2) / e).sum();
+        // 35 degrees of freedom: the 99.9th percentile is 66.6.
+        assert!(chi2 < 66.6, "chi2 = {chi2}");
+    }
+
+    #[test]
+    fn repeated_scattering_stays_unit_and_keeps_the_mean_cosine() {
+        let mut s = Sampler::seeded(4);
+        let mut d = DVec3::new(0.3, -0.2, 0.9).normalize();
+        let (mut sum, mut sum2, n) = (0.0, 0.0, 1_000_000);
+        for _ in 0..n {
+            let w = hg_sample(d, 0.9, &mut s);
+            let c = w.dot(d);
+            sum += c;
+            sum2 += c * c;
+            d = w;
+        }
+        assert!((d.length() - 1.0).abs() < 1e-14, "{}", d.length() - 1.0);
+        let mean = sum / n as f64;
+        let se = ((sum2 / n as f64 - mean * mean) / n as f64).sqrt();
+        assert!((mean - 0.9).abs() < 4.0 * se, "mean cosine {mean} ± {se}");
     }
 
     #[test]

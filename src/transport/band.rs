@@ -1,11 +1,13 @@
 //! The basal melanin band in mesh mode, without voxels: the band is the bottom `thickness_mm` of
 //! its layer, measured vertically above the layer's lower interface (the wavy junction), so its
 //! top is the junction's height field raised by the thickness. A ray inside the layer is cut into
-//! pieces of constant medium by conservative steps: a vertical gap g to the band's top means no
-//! point of it is nearer than g·c (c = 1/√(1 + L²), L the junction's steepest slope), so a step of
-//! that length cannot cross it; crossings are located to within [`MIN_STEP_MM`]. The result does
+//! pieces of constant medium by conservative steps: a vertical gap g to the band's top cannot be
+//! closed before g / (vertical speed towards it + L × horizontal speed), L the junction's
+//! steepest slope ([`closing_distance`]), so a step of that length cannot cross it; crossings are
+//! located to within [`MIN_STEP_MM`]. The result does
 //! not depend on the voxel grid (the voxelised band did, by up to ±10 % in mean luminance under
 //! sub-voxel grid shifts: a 10 µm band on 20 µm voxels).
+use crate::model::heightfield::closing_distance;
 use crate::model::HeightField;
 use glam::DVec3;
 
@@ -23,20 +25,20 @@ pub struct BasalBand {
     pub thickness_mm: f64,
     /// The layer's lower interface (the band's top is this raised by the thickness).
     pub field: HeightField,
-    /// 1/√(1 + L²) for the field's steepest triangle slope L.
-    pub cone: f64,
+    /// The field's steepest triangle slope L.
+    pub slope: f64,
 }
 
 impl BasalBand {
     /// The band of a layer with lower interface `field`.
     pub fn new(id: u8, bulk: u8, thickness_mm: f64, field: HeightField) -> BasalBand {
-        let cone = field.slope_cone();
+        let slope = field.slope_max();
         BasalBand {
             id,
             bulk,
             thickness_mm,
             field,
-            cone,
+            slope,
         }
     }
 
@@ -95,8 +97,10 @@ impl BandWalk<'_> {
             if (g < 0.0) != self.inside {
                 break;
             }
-            // f32 heights: keep a margin below the conservative distance.
-            let safe = g.abs() * self.band.cone * 0.999 - 1e-7;
+            // f32 heights: keep a margin below the conservative distance. Outside (g > 0) the
+            // band's top is below the ray, inside above it.
+            let gap = g.abs() * 0.999 - 1e-7;
+            let safe = closing_distance(gap.max(0.0), self.band.slope, self.d, g > 0.0);
             t = (t + safe.max(MIN_STEP_MM)).min(limit);
         }
         if t >= limit {

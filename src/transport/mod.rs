@@ -215,10 +215,10 @@ pub struct Skin {
     pub max_interactions: u32,
     /// Every interface as a height field, top to bottom (for the distance to a layer's bounds).
     pub interface_fields: Vec<crate::model::HeightField>,
-    /// Per interface, 1/√(1 + L²) with L its steepest slope, when its mesh is exactly its
-    /// height field's triangulation (None otherwise, e.g. an OBJ surface): a vertical gap g to it
-    /// then means no point of it is nearer than g/√(1 + L²).
-    pub interface_cone: Vec<Option<f64>>,
+    /// Per interface, its steepest slope L when its mesh is exactly its height field's
+    /// triangulation (None otherwise, e.g. an OBJ surface): a ray cannot meet it before it has
+    /// closed the vertical gap, at most by (vertical speed + L × horizontal speed) per mm.
+    pub interface_slope: Vec<Option<InterfaceBound>>,
     /// Skip the Embree query for a free flight that provably ends before any interface (mesh
     /// mode; the walk is bit-identical either way).
     pub skip_embree: bool,
@@ -229,17 +229,54 @@ pub struct Skin {
     pub implicit_capture: bool,
 }
 
+/// Room free of interfaces around a point of a layer ([`Skin::clearance`]) [mm].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Clearance {
+    /// Along the ray's direction.
+    pub along: f64,
+    /// In every direction (a ball).
+    pub around: f64,
+}
+
+impl Clearance {
+    /// Nothing known.
+    pub const NONE: Clearance = Clearance {
+        along: 0.0,
+        around: 0.0,
+    };
+}
+
 /// Weight below which an implicit-capture photon plays Russian roulette (MCML's 1e-4).
 pub const ROULETTE_W: f64 = 1e-4;
 /// Survival chance at the roulette (its weight is divided by it: MCML's 1 in 10).
 pub const ROULETTE_SURVIVAL: f64 = 0.1;
 
-/// 1/√(1 + L²) for the steepest triangle slope L of `f`, if `mesh` is exactly `f`'s
-/// triangulation.
-fn cone_factor(
+/// What the walk knows of an interface without asking Embree.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InterfaceBound {
+    /// L = max |∇h| over the interface's triangles.
+    pub max: f64,
+    /// 1/√(1 + L²): a vertical gap g means no point of the interface is nearer than g times this.
+    pub cone: f64,
+    /// The height [mm] of a flat interface (then no height lookup is needed).
+    pub flat: Option<f64>,
+}
+
+impl InterfaceBound {
+    fn new(max: f64, flat: Option<f64>) -> InterfaceBound {
+        InterfaceBound {
+            max,
+            cone: 1.0 / (1.0 + max * max).sqrt(),
+            flat,
+        }
+    }
+}
+
+/// The steepest triangle slope L of `f`, if `mesh` is exactly `f`'s triangulation.
+fn interface_slope(
     f: &crate::model::HeightField,
     mesh: &crate::geometry::mesh::TriMesh,
-) -> Option<f64> {
+) -> Option<InterfaceBound> {
     let (nx, ny) = (f.nx, f.ny);
     if nx < 2
         || ny < 2
@@ -251,7 +288,8 @@ fn cone_factor(
     if mesh.positions.iter().zip(&f.z).any(|(p, z)| p.z != *z) {
         return None;
     }
-    Some(f.slope_cone())
+    let flat = f.z.iter().all(|&z| z == f.z[0]).then_some(f.z[0] as f64);
+    Some(InterfaceBound::new(f.slope_max(), flat))
 }
 
 impl Skin {
@@ -321,10 +359,10 @@ impl Skin {
             periodic,
             max_interactions: 1_000_000,
             interface_fields: model.interfaces.iter().map(|i| i.field.clone()).collect(),
-            interface_cone: model
+            interface_slope: model
                 .interfaces
                 .iter()
-                .map(|i| cone_factor(&i.field, &i.mesh))
+                .map(|i| interface_slope(&i.field, &i.mesh))
                 .collect(),
             skip_embree: true,
             implicit_capture: false,
@@ -355,30 +393,40 @@ impl Skin {
         (up, down)
     }
 
-    /// A distance [mm] within which no interface lies from `p` in `layer` (0 when unknown): the
-    /// vertical gaps to the layer's top and bottom, each shrunk by its cone factor, less a margin
-    /// for f32 geometry. Only the two interfaces bounding the layer can be met first.
+    /// Distances [mm] from `p` in `layer` within which no interface lies: `along` the unit
+    /// direction `d`, and `around` in every direction (0 when unknown). Only the two interfaces
+    /// bounding the layer can be met first; each gives its vertical gap, less a margin for f32
+    /// geometry, over the rate at which the ray can close it
+    /// ([`closing_distance`](crate::model::heightfield::closing_distance)), and times its cone
+    /// factor for the ball around `p`.
     #[inline]
-    pub fn safe_distance(&self, p: DVec3, layer: usize) -> f64 {
+    pub fn clearance(&self, p: DVec3, d: DVec3, layer: usize) -> Clearance {
+        use crate::model::heightfield::closing_distance;
+        const MARGIN_MM: f64 = 1e-5;
         let f = &self.interface_fields;
-        let gap = |k: usize, above: bool| -> f64 {
-            match (f.get(k), self.interface_cone.get(k).copied().flatten()) {
-                (Some(hf), Some(c)) => {
-                    let h = hf.height(p.x, p.y) as f64;
-                    let g = if above { h - p.z } else { p.z - h };
-                    g * c
+        let bound = |k: usize, below: bool| -> Clearance {
+            let (gap, slope) = match (f.get(k), self.interface_slope.get(k).copied().flatten()) {
+                (Some(hf), Some(l)) => {
+                    let h = l.flat.unwrap_or_else(|| hf.height(p.x, p.y) as f64);
+                    (if below { p.z - h } else { h - p.z }, l)
                 }
-                (Some(_), None) => 0.0,
-                (None, _) => p.z - self.bottom_z,
+                (Some(_), None) => return Clearance::NONE,
+                (None, _) => (p.z - self.bottom_z, InterfaceBound::new(0.0, None)),
+            };
+            let gap = (gap - MARGIN_MM).max(0.0);
+            Clearance {
+                along: closing_distance(gap, slope.max, d, below),
+                around: gap * slope.cone,
             }
         };
-        let top = if layer < f.len() {
-            gap(layer, true)
-        } else {
-            0.0
-        };
-        let below = gap(layer + 1, false);
-        (top.min(below) - 1e-5).max(0.0)
+        if layer >= f.len() {
+            return Clearance::NONE;
+        }
+        let (a, b) = (bound(layer, false), bound(layer + 1, true));
+        Clearance {
+            along: a.along.min(b.along),
+            around: a.around.min(b.around),
+        }
     }
 
     /// The basal band of `layer`, if it has one (mesh mode).
@@ -421,6 +469,13 @@ impl Skin {
             }
         }
         best
+    }
+
+    /// Distance from `pos` to the nearest lateral side [mm] (a ball that cannot reach them).
+    #[inline]
+    pub(crate) fn lateral_room(&self, pos: DVec3) -> f64 {
+        let [x0, x1, y0, y1] = self.extent;
+        (pos.x - x0).min(x1 - pos.x).min(pos.y - y0).min(y1 - pos.y)
     }
 
     /// Moves a photon that reached a lateral side to the opposite side (periodic patches).
@@ -558,7 +613,7 @@ pub(crate) fn collide(
     v.scatter(p, layer);
     let g0 = t.g[i][p.bin] as f64;
     let old = p.dir;
-    p.dir = crate::optics::phase::hg_sample(p.dir, g0, rng.uniform(), rng.uniform());
+    p.dir = crate::optics::phase::hg_sample(p.dir, g0, rng);
     if p.heroes > 1 {
         // The direction's density under each bin's own anisotropy, relative to the hero's.
         let cos = old.dot(p.dir);

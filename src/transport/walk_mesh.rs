@@ -60,21 +60,29 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
     let mut layer: Option<usize> = None;
     let mut tau = sample_tau(rng);
     let mut touched = false;
+    // Radius [mm] of a ball around the photon holding no interface and no lateral side (0:
+    // unknown): flights shorter than it need neither Embree nor the height fields.
+    let mut room = 0.0f64;
     loop {
         if p.interactions >= skin.max_interactions {
             return Fate::Capped;
         }
-        // In a layer: where the photon would leave the patch sideways, and whether the flight
-        // through a homogeneous layer ends before any interface can be — then it collides
-        // without asking Embree (the same arithmetic and random numbers as the general path).
-        let side = layer.map(|_| skin.lateral_exit(p.pos, p.dir));
-        if let (Some(l), Some((t_side, _, _))) = (layer, side) {
+        // In a homogeneous layer, a flight that provably ends before any interface and side
+        // collides without asking Embree (the same arithmetic and random numbers as the
+        // general path).
+        if let Some(l) = layer {
             if skin.skip_embree && skin.band(l).is_none() {
                 let row = &skin.medium.table.sigma_t[l + 1];
                 let s = tau / row[p.bin] as f64;
-                if s < t_side && s < skin.safe_distance(p.pos, l) {
+                let clear = s < room || {
+                    let c = skin.clearance(p.pos, p.dir, l);
+                    room = c.around.min(skin.lateral_room(p.pos));
+                    s < c.along && s < skin.lateral_exit(p.pos, p.dir).0
+                };
+                if clear {
                     p.travel(row, s);
                     p.pos += p.dir * s;
+                    room -= s;
                     if !collide(skin, p, (l + 1) as u8, l, rng, v) {
                         return Fate::Absorbed(l);
                     }
@@ -83,6 +91,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
                 }
             }
         }
+        room = 0.0;
         let hit = g.accel.intersect(&ray(p), 0.0, f32::INFINITY);
         let t_hit = hit.map_or(f64::INFINITY, |h| h.t as f64);
         let Some(l) = layer else {
@@ -113,7 +122,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             }
             continue;
         };
-        let (t_side, axis, sign) = side.unwrap_or_else(|| skin.lateral_exit(p.pos, p.dir));
+        let (t_side, axis, sign) = skin.lateral_exit(p.pos, p.dir);
         let t_lim = t_hit.min(t_side);
         if let Some((s, id)) = free_flight(skin, p, l, tau, t_lim) {
             p.pos += p.dir * s;
