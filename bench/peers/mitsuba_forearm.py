@@ -3,6 +3,7 @@
 
 usage: mitsuba_forearm.py --model DIR --stack STACK.json --scene scenes/forearm.toml
                           [--boundary smooth|rough] [--alpha 0.1] [--spp N] [--out F.exr] [--json F]
+                          [--phase hg|delta-eddington] [--no-walls] [--white]
 
 Inputs, all written by derma from the same scene: `derma model --site forearm --out DIR` (the
 interface meshes as OBJ, normals up, out of the skin) and `derma slab --site forearm --spectrum
@@ -13,9 +14,16 @@ basal melanin band is its own medium under the junction raised by its thickness 
 definition), behind a `null` boundary; a flat `null` bottom lets light leave as derma's does.
 The surface is `dielectric` (smooth, the original set-up) or `roughdielectric` GGX with --alpha.
 
+`--phase delta-eddington` gives Mitsuba the optics derma renders with `render.phase =
+"delta_eddington"`: μs* = μs(1 − g²), g* = g/(1 + g) for g > 0 (Joseph et al. 1976), so both
+render the same media. Black side walls (`diffuse`, reflectance 0) around the patch absorb light
+that reaches its sides, as derma loses it there (`--no-walls` lets the media extend past them).
+`--white` renders a white Lambertian plane at z = 0 under the same light and camera instead of
+the skin: derma scales its images so such a plane has Y = 1 at the patch centre, and the
+comparison divides Mitsuba's image by that plane's centre value.
+
 What it cannot carry over (said in the output): Mitsuba's HG g is one number per medium, so g at
-550 nm is used (derma's g varies by < 0.03 over 380–780 nm in these layers); media extend past the
-patch's sides (derma loses light there; the patch is 10 mm, transport lengths ~1 mm).
+550 nm is used (derma's g varies by < 0.03 over 380–780 nm in these layers).
 
 Prints and writes (--json) the wall time, mean of the image, and the fraction of pixels that are
 exactly zero.
@@ -89,6 +97,9 @@ def main():
     ap.add_argument("--json")
     ap.add_argument("--no-band", action="store_true", help="merge the basal band into its layer")
     ap.add_argument("--no-bottom", action="store_true", help="leave out the flat bottom")
+    ap.add_argument("--phase", choices=["hg", "delta-eddington"], default="hg")
+    ap.add_argument("--no-walls", action="store_true", help="no absorbing side walls")
+    ap.add_argument("--white", action="store_true", help="a white Lambertian plane instead")
     a = ap.parse_args()
     mi.set_variant("scalar_spectral")
 
@@ -101,13 +112,18 @@ def main():
     media = {}
     for k, l in enumerate(layers):
         mua, mus = np.array(l["mua_per_mm"]), np.array(l["mus_per_mm"])
+        g = np.array(l["g"], dtype=float)
+        if a.phase == "delta-eddington":
+            pos = g > 0
+            mus = np.where(pos, mus * (1 - g * g), mus)
+            g = np.where(pos, g / (1 + g), g)
         st = mua + mus
         media[f"m{k}"] = {
             "type": "homogeneous",
             "sigma_t": spectrum(lams, st),
             "albedo": spectrum(lams, np.where(st > 0, mus / np.maximum(st, 1e-30), 0.0)),
             "scale": 1.0,
-            "phase": {"type": "hg", "g": float(l["g"][i550])},
+            "phase": {"type": "hg", "g": float(g[i550])},
         }
     names = [l["name"] for l in layers]
     band = next((i for i, n in enumerate(names) if n.endswith(":basal")), None)
@@ -167,6 +183,24 @@ def main():
     fbot = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
     if not a.no_bottom:
         add_mesh("bottom", vbot, fbot, {"type": "null"}, None, f"m{bulk[-1]}")
+    if not a.no_walls:
+        # Four vertical walls from above the highest surface point down to the bottom.
+        zt = float(vs[:, 2].max()) + 1e-3
+        c = [(x0, x0), (x1, x0), (x1, x1), (x0, x1)]
+        vw, fw = [], []
+        for i in range(4):
+            (xa, ya), (xb, yb) = c[i], c[(i + 1) % 4]
+            k = len(vw)
+            vw += [[xa, ya, zb], [xb, yb, zb], [xb, yb, zt], [xa, ya, zt]]
+            fw += [[k, k + 1, k + 2], [k, k + 2, k + 3]]
+        black = {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.0}}
+        add_mesh("walls", np.array(vw, dtype=np.float32), np.array(fw, dtype=np.uint32), black,
+                 None, None)
+    if a.white:
+        scene = {"type": "scene"}
+        s_ = 2.0 * max(abs(x0), abs(x1))
+        scene["plane"] = {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([s_, s_, 1]),
+                          "bsdf": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 1.0}}}
 
     cam = scene_cfg["camera"]
     light = scene_cfg["light"]
@@ -186,6 +220,8 @@ def main():
     scene["light"] = {"type": "point", "position": light["position_mm"],
                       "intensity": spectrum(lams, [d65.get(float(l), 0.0) / 100.0 for l in lams], 0.0)}
     scene["integrator"] = {"type": "volpath", "max_depth": -1}
+    if a.white:
+        scene["integrator"] = {"type": "path", "max_depth": 2}
 
     t = time.time()
     s = mi.load_dict(scene)
@@ -196,12 +232,15 @@ def main():
     lum = img[..., :3].mean(axis=2)
     res = {
         "peer": f"mitsuba {mi.__version__} scalar_spectral volpath",
-        "boundary": a.boundary if a.boundary == "smooth" else f"roughdielectric ggx alpha {a.alpha}",
+        "boundary": "white Lambertian plane" if a.white else (
+            a.boundary if a.boundary == "smooth" else f"roughdielectric ggx alpha {a.alpha}"),
+        "phase": a.phase, "walls": not a.no_walls,
         "spp": a.spp, "seed": a.seed, "render_seconds": secs, "load_seconds": t_load,
         "seconds_per_spp": secs / a.spp,
         "mean": float(lum.mean()), "max": float(lum.max()),
         "zero_pixel_fraction": float((lum == 0).mean()),
-        "approximations": ["HG g at 550 nm per medium", "media extend past the patch's sides"],
+        "approximations": ["HG g at 550 nm per medium"]
+        + ([] if not a.no_walls else ["media extend past the patch's sides"]),
     }
     if a.out:
         mi.Bitmap(img).write(a.out)

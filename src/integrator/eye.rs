@@ -6,7 +6,7 @@ use crate::geometry::{Ray, RayQuery};
 use crate::light::Light;
 use crate::model::AIR;
 use crate::optics::fresnel::{fresnel, refract};
-use crate::optics::microfacet::ggx_reflect;
+use crate::optics::microfacet::{ggx_reflect, rough_transmission};
 use crate::spectrum::{Spectrum, N_BINS};
 use crate::transport::{GeometryMode, Skin};
 use glam::DVec3;
@@ -25,6 +25,8 @@ pub struct MarchSettings {
     pub offset: f64,
     /// Seed of the ray's choices between reflection and refraction at voxel faces (voxel mode).
     pub branch_seed: u64,
+    /// Two uniforms for the microfacet normal the ray refracts about at a rough skin surface.
+    pub facet: (f64, f64),
 }
 
 /// Eye ray `sidx` of `spp` through pixel (x, y) and its march settings: the pixel centre for one
@@ -59,6 +61,7 @@ pub fn pixel_ray(
         roughness,
         offset: rng.uniform(),
         branch_seed: (rng.uniform() * 9_007_199_254_740_992.0) as u64,
+        facet: (rng.uniform(), rng.uniform()),
     };
     (ray, ms)
 }
@@ -188,6 +191,14 @@ pub fn trace_eye(
     out.hit = true;
     let n0 = skin.layer_n[0];
     let ns = if ns.dot(d) < 0.0 { ns } else { ng };
+    // A rough skin surface (`Skin::surface_alpha`) is one microsurface for the highlight, the
+    // photons and the refracted eye ray; otherwise the highlight has its own lobe.
+    let rough = skin.surface_alpha > 0.0;
+    let alpha = if rough {
+        skin.surface_alpha
+    } else {
+        s.roughness
+    };
     // Specular highlight: next-event estimation towards the light through the GGX lobe.
     if let Some((wi, factor, dist)) = light.incident(x) {
         let shadow = Ray {
@@ -195,19 +206,26 @@ pub fn trace_eye(
             d: wi.as_vec3(),
         };
         if wi.dot(ng) > 0.0 && !acc.occluded(&shadow, 0.0, (dist - 1e-3).min(1e30) as f32) {
-            let f = ggx_reflect(ns, wi, -d, s.roughness, skin.n_above, n0);
+            let f = ggx_reflect(ns, wi, -d, alpha, skin.n_above, n0);
             let k = f * ns.dot(wi).max(0.0) * factor;
             out.specular = light.spectrum * k;
         }
     }
-    // Refraction into the skin with the smooth normal.
-    let cos_i = -d.dot(ns);
-    let (r, cos_t) = fresnel(cos_i, skin.n_above, n0);
-    if r < 1.0 {
-        let dir = refract(d, ns, skin.n_above / n0, cos_i, cos_t);
+    // Refraction into the skin: about the smooth normal, or about a visible microfacet normal
+    // of the rough surface with weight (1 − F)·G1 (its mean is the transmitted fraction).
+    let refracted = if rough {
+        let (u1, u2) = s.facet;
+        rough_transmission(d, ns, skin.n_above, n0, alpha, u1, u2)
+            .filter(|(dir, _)| dir.dot(ng) < 0.0)
+    } else {
+        let cos_i = -d.dot(ns);
+        let (r, cos_t) = fresnel(cos_i, skin.n_above, n0);
+        (r < 1.0).then(|| (refract(d, ns, skin.n_above / n0, cos_i, cos_t), 1.0 - r))
+    };
+    if let Some((dir, w)) = refracted {
         match cell {
-            Some(c) => march_voxel(skin, s, x, dir, c, 1.0 - r, &mut visit),
-            None => march(skin, s, x - ng * 2e-5, dir, 0, 1.0 - r, &mut visit),
+            Some(c) => march_voxel(skin, s, x, dir, c, w, &mut visit),
+            None => march(skin, s, x - ng * 2e-5, dir, 0, w, &mut visit),
         }
     }
     out

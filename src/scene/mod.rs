@@ -90,6 +90,11 @@ pub struct RenderConfig {
     pub max_interactions: u32,
     /// Phase function: exact Henyey–Greenstein, or its delta–Eddington approximation.
     pub phase: PhaseModel,
+    /// GGX roughness α of the skin surface for light crossing it: 0 is a smooth dielectric
+    /// (the original set-up); > 0 makes the surface one rough microsurface for the photons
+    /// (in and out), the eye rays' refraction and the highlight, whose `roughness` in
+    /// `[pm]`/`[ppm]` then has no effect.
+    pub surface_roughness: f64,
 }
 
 /// How scattering is modelled in renders.
@@ -113,6 +118,7 @@ impl Default for RenderConfig {
             n_above: 1.0,
             max_interactions: 1_000_000,
             phase: PhaseModel::Hg,
+            surface_roughness: 0.0,
         }
     }
 }
@@ -235,6 +241,12 @@ impl SceneConfig {
         if r.max_interactions == 0 {
             return Err(Error::Invalid("render.max_interactions must be ≥ 1".into()));
         }
+        let a = r.surface_roughness;
+        if !(a == 0.0 || (1e-3..=1.0).contains(&a)) {
+            return Err(Error::Invalid(format!(
+                "render.surface_roughness = {a} must be 0 (smooth) or in [1e-3, 1]"
+            )));
+        }
         Light::new(self.light.clone())?;
         Ok(())
     }
@@ -290,6 +302,7 @@ impl Scene {
             None,
         )?;
         skin.max_interactions = config.render.max_interactions;
+        skin.surface_alpha = config.render.surface_roughness;
         if config.render.phase == PhaseModel::DeltaEddington {
             skin.medium.table.apply_delta_eddington();
         }

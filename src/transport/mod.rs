@@ -172,6 +172,9 @@ pub enum Fate {
     Absorbed(usize),
     /// Stopped at the interaction cap (counted, never silent).
     Capped,
+    /// Lost on a rough surface's microfacets: the energy the single-scattering microfacet model
+    /// does not return (shadowed directions), or a direction sent to the wrong side.
+    Masked,
     /// Never reached the skin.
     Missed,
 }
@@ -227,6 +230,9 @@ pub struct Skin {
     /// roulette below [`ROULETTE_W`] ends paths without bias. Off (analog absorption) by
     /// default; the slab experiment uses it for a far smaller variance per photon.
     pub implicit_capture: bool,
+    /// GGX roughness α of the skin surface (interface 0) for photons crossing it: 0 is a smooth
+    /// dielectric, > 0 a rough one ([`crate::optics::microfacet::rough_dielectric`]).
+    pub surface_alpha: f64,
 }
 
 /// Room free of interfaces around a point of a layer ([`Skin::clearance`]) [mm].
@@ -366,6 +372,7 @@ impl Skin {
                 .collect(),
             skip_embree: true,
             implicit_capture: false,
+            surface_alpha: 0.0,
         })
     }
 
@@ -438,6 +445,45 @@ impl Skin {
     /// Number of modelled layers.
     pub fn layers(&self) -> usize {
         self.layer_n.len()
+    }
+
+    /// A photon along `dir` meets a boundary from index `n1` into `n2` with shading normal `ns`
+    /// and geometric normal `ng`: the skin surface (`surface`) is rough when
+    /// [`surface_alpha`](Self::surface_alpha) > 0, every other boundary smooth. `None`: lost on
+    /// the rough surface's microfacets.
+    #[inline]
+    pub(crate) fn cross(
+        &self,
+        surface: bool,
+        dir: DVec3,
+        ns: DVec3,
+        ng: DVec3,
+        (n1, n2): (f64, f64),
+        rng: &mut Sampler,
+    ) -> Option<Boundary> {
+        if !surface || self.surface_alpha <= 0.0 {
+            return Some(cross_boundary(dir, ns, ng, n1, n2, rng.uniform()));
+        }
+        use crate::optics::microfacet::{rough_dielectric, RoughEvent};
+        // The macro normal: the shading normal on the side the photon comes from, or the
+        // geometric one where the shading normal faces away.
+        let ng = if dir.dot(ng) < 0.0 { ng } else { -ng };
+        let mut n = if dir.dot(ns) < 0.0 { ns } else { -ns };
+        if n.dot(ng) <= 0.0 {
+            n = ng;
+        }
+        let u = [rng.uniform(), rng.uniform(), rng.uniform(), rng.uniform()];
+        match rough_dielectric(dir, n, n1, n2, self.surface_alpha, u)? {
+            RoughEvent::Reflected(d) if d.dot(ng) > 0.0 => Some(Boundary {
+                dir: d,
+                transmitted: false,
+            }),
+            RoughEvent::Transmitted(d) if d.dot(ng) < 0.0 => Some(Boundary {
+                dir: d,
+                transmitted: true,
+            }),
+            _ => None,
+        }
     }
 
     /// Traces a photon that starts above the skin until it leaves, is absorbed or capped. On

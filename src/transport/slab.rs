@@ -431,7 +431,7 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
                     Fate::ExitBottom => t.unscattered_t += 1,
                     Fate::Absorbed(l) => t.absorbed[l.min(layers - 1)] += 1,
                     Fate::Capped => t.capped += 1,
-                    Fate::ExitSide | Fate::Missed => t.lost += 1,
+                    Fate::ExitSide | Fate::Missed | Fate::Masked => t.lost += 1,
                 }
             }
             t

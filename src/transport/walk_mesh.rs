@@ -1,6 +1,6 @@
 //! The random walk with mesh boundaries: Embree gives the distance to the next interface, the
 //! layer's medium the free-flight distance; whichever is shorter decides the event.
-use super::{collide, cross_boundary, sample_tau, Fate, Photon, Skin, Visitor, SURFACE_EPS};
+use super::{collide, sample_tau, Fate, Photon, Skin, Visitor, SURFACE_EPS};
 use crate::geometry::{Ray, RayQuery};
 use crate::rng::Sampler;
 
@@ -104,14 +104,16 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             let h = hit.unwrap_or_else(|| unreachable!());
             let hp = p.pos + p.dir * t_hit;
             let ng = h.ng.as_dvec3();
-            let b = cross_boundary(
+            let Some(b) = skin.cross(
+                true,
                 p.dir,
                 h.ns.as_dvec3(),
                 ng,
-                skin.n_above,
-                skin.n_of(Some(0)),
-                rng.uniform(),
-            );
+                (skin.n_above, skin.n_of(Some(0))),
+                rng,
+            ) else {
+                return Fate::Masked;
+            };
             p.dir = b.dir;
             if b.transmitted {
                 p.pos = hp - ng * SURFACE_EPS;
@@ -164,7 +166,9 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         let hp = p.pos + p.dir * t_hit;
         let n1 = skin.n_of(from);
         let n2 = skin.n_of(to);
-        let b = cross_boundary(p.dir, h.ns.as_dvec3(), ng, n1, n2, rng.uniform());
+        let Some(b) = skin.cross(k == 0, p.dir, h.ns.as_dvec3(), ng, (n1, n2), rng) else {
+            return Fate::Masked;
+        };
         let side = if up { 1.0 } else { -1.0 };
         p.dir = b.dir;
         if !b.transmitted {

@@ -156,7 +156,10 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         } else {
             fnorm
         };
-        let b = cross_boundary(p.dir, ns, fnorm, n1 as f64, n2 as f64, rng.uniform());
+        let surface = id == AIR || next == AIR;
+        let Some(b) = skin.cross(surface, p.dir, ns, fnorm, (n1 as f64, n2 as f64), rng) else {
+            return Fate::Masked;
+        };
         p.dir = b.dir;
         p.pos = at;
         origin = at;
