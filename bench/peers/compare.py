@@ -5,11 +5,11 @@ usage: compare.py DERMA_SLABS.json MCX_SLABS.json  (prints a Markdown table)
 
 MCML is not installed here; its photon rates are the ones measured on a machine of this kind
 (shared/peers/README.md: 3.6e6, 1.3e6, 7.7e5 photons/s on one core). Its σ per photon is not
-published with a photon count, so it is taken from derma's weighted run: with index-matched
-boundaries (cases 1 and 3) MCML's estimator is the same one (implicit capture, roulette below
-1e-4 with 1 in 10 surviving), so its variance per photon is the same and the FOM ratio is the
-photon-rate ratio. With n = 1.5 MCML splits the weight at the boundary instead of choosing a
-branch, which lowers its variance by an unknown amount: the ratio there is an upper bound (≤).
+published with a photon count, so it is taken from derma's weighted run: MCML's estimator is the
+same one (implicit capture, roulette below 1e-4 with 1 in 10 surviving, and at a mismatched
+boundary a statistical choice between reflection and transmission — MCML's default,
+`PARTIALREFLECTION 0` in mcmlgo.c, as derma's walk does), so its variance per photon is the same
+and the FOM ratio is the photon-rate ratio on all three slabs.
 (The ±0.00009 quoted with MCML's classic-case Rd would mean a per-photon variance of 8.1e-3 if it
 were for 1e6 photons, below what any weighting can give when ~7 % of photons leave after one or two
 collisions with weight ~0.8; it must be for more photons.)
@@ -35,12 +35,11 @@ for i, ((case, k), x) in enumerate(zip(by_case.items(), mcx["rows"])):
     an, w = k["analog"], k["weighted"]
     var_photon = w["rd_se"] ** 2 * w["photons"]
     mcml_fom = MCML_RATE[i] / var_photon
-    bound = "≤ " if case[3] != 1.0 else ""
     best_a = max(an["fom_absorbed_all_threads"], w["fom_absorbed_all_threads"])
     name = ", ".join(f"{v:g}" for v in case)
     print(f'| {name} | {an["photons_per_s_1_thread"]:.2e} / {w["photons_per_s_1_thread"]:.2e} | '
-          f'{MCML_RATE[i]:.1e} | {w["fom_rd_1_thread"]:.2e} | {bound}{mcml_fom:.2e} | '
-          f'{"≥ " if bound else ""}{w["fom_rd_1_thread"] / mcml_fom:.2f}× | '
+          f'{MCML_RATE[i]:.1e} | {w["fom_rd_1_thread"]:.2e} | {mcml_fom:.2e} | '
+          f'{w["fom_rd_1_thread"] / mcml_fom:.2f}× | '
           f'{an["fom_absorbed_all_threads"]:.2e} / {w["fom_absorbed_all_threads"]:.2e} | '
           f'{x["fom_per_s"]:.2e} | {best_a / x["fom_per_s"]:.2f}× |')
 print(f'\nderma {derma["version"]}: {derma["repeat"]} runs of {rows[0]["photons"]} photons per '

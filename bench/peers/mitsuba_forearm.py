@@ -145,7 +145,7 @@ def main():
     def add_mesh(key, v, f, bsdf, interior, exterior):
         path = os.path.join(os.path.dirname(os.path.abspath(a.out or "x")), f".mi_{key}.ply")
         write_ply(path, v, f)
-        s = {"type": "ply", "filename": path, "bsdf": bsdf, "face_normals": True}
+        s = {"type": "ply", "filename": path, "bsdf": bsdf, "face_normals": False}
         if interior is not None:
             s["interior"] = ref(interior)
         if exterior is not None:

@@ -88,12 +88,22 @@ pub struct Args {
     /// absorption: the same walk, a far smaller error on absorbed fractions for the same photons.
     #[arg(long)]
     pub weighted: bool,
+    /// GGX roughness α of the slab's top surface (0: smooth; else in [1e-3, 1]), as the scene
+    /// key `render.surface_roughness`: photons cross it by visible-normal sampling, and those its
+    /// masking term shadows are counted as lost.
+    #[arg(long, default_value_t = 0.0)]
+    pub surface_roughness: f64,
 }
 
 /// The slab's skin as the arguments ask: phase model and analog or weighted photons.
 fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Skin, Vec<String>)> {
     let (mut skin, notes) = setup.skin()?;
     skin.implicit_capture = a.weighted;
+    let alpha = a.surface_roughness;
+    if !(alpha == 0.0 || (1e-3..=1.0).contains(&alpha)) {
+        anyhow::bail!("--surface-roughness {alpha} must be 0 (smooth) or in [1e-3, 1]");
+    }
+    skin.surface_alpha = alpha;
     if a.phase == crate::scene::PhaseModel::DeltaEddington {
         skin.medium.table.apply_delta_eddington();
     }
@@ -422,6 +432,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             );
         }
         println!("{:<28} {}", "capped photons", tally.capped);
+        if tally.lost > 0 {
+            println!("{:<28} {}", "lost photons", tally.lost);
+        }
         let kind = if a.weighted { "weighted" } else { "analog" };
         println!("{:<28} {kind}", "photons");
         println!(
