@@ -193,7 +193,7 @@ pub fn trace_eye(
     let ns = if ns.dot(d) < 0.0 { ns } else { ng };
     // A rough skin surface (`Skin::surface_alpha`) is one microsurface for the highlight, the
     // photons and the refracted eye ray; otherwise the highlight has its own lobe.
-    let rough = skin.surface_alpha > 0.0;
+    let rough = skin.surface_alpha > 0.0 && skin.n_above != n0;
     let alpha = if rough {
         skin.surface_alpha
     } else {

@@ -461,7 +461,8 @@ impl Skin {
         (n1, n2): (f64, f64),
         rng: &mut Sampler,
     ) -> Option<Boundary> {
-        if !surface || self.surface_alpha <= 0.0 {
+        // An index-matched surface is no boundary, however rough.
+        if !surface || self.surface_alpha <= 0.0 || n1 == n2 {
             return Some(cross_boundary(dir, ns, ng, n1, n2, rng.uniform()));
         }
         use crate::optics::microfacet::{rough_dielectric, RoughEvent};
@@ -570,6 +571,13 @@ pub(crate) fn cross_boundary(
     n2: f64,
     u: f64,
 ) -> Boundary {
+    if n1 == n2 {
+        // An index-matched boundary neither reflects nor bends.
+        return Boundary {
+            dir,
+            transmitted: true,
+        };
+    }
     // Orient the geometric normal against the direction of travel.
     let ng = if dir.dot(ng) < 0.0 { ng } else { -ng };
     let mut n = if dir.dot(ns) < 0.0 { ns } else { -ns };
