@@ -231,11 +231,33 @@ pub fn trace_eye(
     out
 }
 
+/// The bin whose extinction places the points within their strata (555 nm, the peak of ȳ).
+const REFERENCE_BIN: usize = (555 - 380) / 5;
+
+/// Where in each stratum of length `h` (from its start) the points of a straight piece sit, and
+/// the length each stands for: the offset drawn with density ∝ e^{−σt} over the stratum
+/// (σ the piece's extinction at [`REFERENCE_BIN`]), so T(t)/pdf(t) is constant where the
+/// extinction is σ: the estimate of ∫ T·L dt over the stratum no longer carries the
+/// transmittance's fall across it (one point per Δx in the dermis's first millimetre saw e^{−σΔx}
+/// vary by a factor of 2). Unbiased for any σ: the length is (1 − e^{−σh}) / (σ·e^{−σδ}).
+#[inline]
+fn stratum_sample(u: f64, sigma: f64, h: f64) -> (f64, f64) {
+    let x = sigma * h;
+    if x < 1e-9 {
+        return (u * h, h);
+    }
+    // q = 1 − e^{−σh}; δ = −ln(1 − u·q)/σ; e^{−σδ} = 1 − u·q.
+    let q = -(-x).exp_m1();
+    let delta = -(-u * q).ln_1p() / sigma;
+    (delta.min(h), q / (sigma * (1.0 - u * q)))
+}
+
 /// Marches from `pos` along `dir` inside the skin, crossing interfaces along their transmitted
 /// branch (mesh mode), and calls `visit` every Δx. In mesh mode each straight piece between two
 /// interfaces of length L gets n = ⌈L/Δx⌉ points at spacing h = L/n (jittered by the same
-/// offset), each standing for h: a layer thinner than Δx (the corneum, 10–20 µm) is sampled by
-/// every ray instead of by a random few with a weight Δx, which made pixel-sized noise.
+/// offset, placed within each stratum by [`stratum_sample`]), each standing for its stratum: a
+/// layer thinner than Δx (the corneum, 10–20 µm) is sampled by every ray instead of by a random
+/// few with a weight Δx, which made pixel-sized noise.
 fn march(
     skin: &Skin,
     s: &MarchSettings,
@@ -248,7 +270,9 @@ fn march(
     let acc = &skin.geometry.accel;
     let table = &skin.medium.table;
     let mut path = EyePath::new();
-    let mut to_next = s.offset.clamp(1e-6, 1.0) * s.step_mm;
+    // Distance to the next point, and what each point stands for [mm]: its stratum's length
+    // over the density of its place in it (set for each straight piece).
+    let (mut to_next, mut stratum);
     let (bottom, top) = (skin.bottom_z, skin.medium.grid.upper().z);
     loop {
         let (side, _, _) = skin.lateral_exit(pos, dir);
@@ -263,8 +287,10 @@ fn march(
         let mut h = s.step_mm;
         if hit.is_some() && seg.is_finite() {
             h = seg / (seg / s.step_mm).ceil().max(1.0);
-            to_next = s.offset.clamp(1e-6, 1.0) * h;
         }
+        // Strata of length h from the piece's start, one point each.
+        let sigma = table.sigma_t[layer + 1][REFERENCE_BIN] as f64;
+        (to_next, stratum) = stratum_sample(s.offset.clamp(1e-6, 1.0), sigma, h);
         let mut t = 0.0;
         let mut id = (layer + 1) as u8;
         // A layer with a basal band: the straight piece in pieces of constant medium, so the
@@ -292,7 +318,7 @@ fn march(
             t = end;
             to_next -= step;
             if to_next <= 1e-12 {
-                let k = boundary_w * (skin.n_above / table.n[id as usize] as f64).powi(2) * h;
+                let k = boundary_w * (skin.n_above / table.n[id as usize] as f64).powi(2) * stratum;
                 path.emit(visit, pos + dir * t, dir, id, k);
                 to_next = h;
             }
@@ -333,7 +359,8 @@ fn march(
 
 /// Voxel mode: marches voxel by voxel. A run of voxels of one medium, of length L, is a straight
 /// piece like one between two interfaces in mesh mode: it gets ⌈L/Δx⌉ evenly spaced points
-/// (spacing h = L/n, first at the ray's offset·h), so a medium one voxel thick is sampled by
+/// (spacing h = L/n, each at the ray's offset in its stratum, [`stratum_sample`]), so a medium
+/// one voxel thick is sampled by
 /// every ray with its true path length; its transmittance is exact (σt constant in the run). At
 /// a face where the index changes the ray is reflected with probability R (the Fresnel
 /// reflectance for the face's normal) and refracted otherwise, as photons cross voxel faces: on a
@@ -378,10 +405,12 @@ fn march_voxel(
         let n1 = table.n[id as usize] as f64;
         let pieces = (len / s.step_mm).ceil().max(1.0);
         let h = len / pieces;
-        let k = boundary_w * (skin.n_above / n1).powi(2) * h;
+        let (delta, stratum) =
+            stratum_sample(offset, table.sigma_t[id as usize][REFERENCE_BIN] as f64, h);
+        let k = boundary_w * (skin.n_above / n1).powi(2) * stratum;
         let mut t = 0.0;
         for i in 0..pieces as usize {
-            let tp = (i as f64 + offset) * h;
+            let tp = i as f64 * h + delta;
             path.attenuate(table, id, tp - t);
             t = tp;
             path.emit(visit, pos + dir * tp, dir, id, k);
@@ -448,5 +477,48 @@ fn voxel_surface(skin: &Skin, o: DVec3, d: DVec3) -> Option<(DVec3, DVec3, [i64;
             return Some((x, med.surface_normal[j * grid.n[0] + i].as_dvec3(), w.cell));
         }
         w.advance();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::stratum_sample;
+
+    /// Over the ray's uniform offset, a point at δ standing for w estimates ∫₀ʰ T·L dt exactly
+    /// in expectation whatever the bin's extinction (here ≠ the placing one), and with no
+    /// variance when the extinction is the placing one and L is constant.
+    #[test]
+    fn stratum_points_are_unbiased_and_follow_the_transmittance() {
+        let h = 0.08;
+        for (sigma_ref, sigma_bin) in [(0.0, 5.0), (8.0, 8.0), (8.0, 30.0), (30.0, 2.0), (1e4, 1e4)]
+        {
+            let l = |t: f64| 1.0 + 20.0 * t;
+            let want = {
+                let n = 200_000;
+                (0..n)
+                    .map(|i| {
+                        let t = (i as f64 + 0.5) * h / n as f64;
+                        (-sigma_bin * t).exp() * l(t) * h / n as f64
+                    })
+                    .sum::<f64>()
+            };
+            let n = 200_000;
+            let (mut sum, mut lo, mut hi) = (0.0, f64::INFINITY, 0.0f64);
+            for i in 0..n {
+                let u = (i as f64 + 0.5) / n as f64;
+                let (delta, w) = stratum_sample(u, sigma_ref, h);
+                assert!((0.0..=h).contains(&delta) && w.is_finite() && w > 0.0);
+                let x = (-sigma_bin * delta).exp() * w;
+                sum += x * l(delta) / n as f64;
+                (lo, hi) = (lo.min(x), hi.max(x));
+            }
+            assert!(
+                (sum - want).abs() < 1e-6 * want.max(1e-12) + 1e-12,
+                "σ {sigma_ref}/{sigma_bin}: {sum} vs {want}"
+            );
+            if sigma_ref == sigma_bin {
+                assert!(hi / lo - 1.0 < 1e-9, "T/pdf varies: {lo} – {hi}");
+            }
+        }
     }
 }
