@@ -159,7 +159,7 @@ fn embree_skip_is_exact() {
     use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
     let cfg = SceneConfig::parse("test", &scene_text()).unwrap();
     let mut scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
-    assert!(scene.skin.interface_slope.iter().all(|c| c.is_some()));
+    assert!(scene.skin.interface_bounds.iter().all(|c| c.is_some()));
     let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
     let run = |skin: &derma::transport::Skin| {
         trace_pass(skin, &scene.light, &bins, 5, 0, 40_000, u64::MAX, 0.5).photons

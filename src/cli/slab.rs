@@ -100,7 +100,7 @@ fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Sk
     let (mut skin, notes) = setup.skin()?;
     skin.implicit_capture = a.weighted;
     let alpha = a.surface_roughness;
-    if !(alpha == 0.0 || (1e-3..=1.0).contains(&alpha)) {
+    if !crate::transport::valid_surface_alpha(alpha) {
         anyhow::bail!("--surface-roughness {alpha} must be 0 (smooth) or in [1e-3, 1]");
     }
     skin.surface_alpha = alpha;

@@ -193,12 +193,8 @@ pub fn trace_eye(
     let ns = if ns.dot(d) < 0.0 { ns } else { ng };
     // A rough skin surface (`Skin::surface_alpha`) is one microsurface for the highlight, the
     // photons and the refracted eye ray; otherwise the highlight has its own lobe.
-    let rough = skin.surface_alpha > 0.0 && skin.n_above != n0;
-    let alpha = if rough {
-        skin.surface_alpha
-    } else {
-        s.roughness
-    };
+    let rough = skin.surface_microfacets(true, skin.n_above, n0);
+    let alpha = rough.unwrap_or(s.roughness);
     // Specular highlight: next-event estimation towards the light through the GGX lobe.
     if let Some((wi, factor, dist)) = light.incident(x) {
         let shadow = Ray {
@@ -213,7 +209,7 @@ pub fn trace_eye(
     }
     // Refraction into the skin: about the smooth normal, or about a visible microfacet normal
     // of the rough surface with weight (1 − F)·G1 (its mean is the transmitted fraction).
-    let refracted = if rough {
+    let refracted = if rough.is_some() {
         let (u1, u2) = s.facet;
         rough_transmission(d, ns, skin.n_above, n0, alpha, u1, u2)
             .filter(|(dir, _)| dir.dot(ng) < 0.0)
@@ -360,8 +356,8 @@ fn march(
 /// Voxel mode: marches voxel by voxel. A run of voxels of one medium, of length L, is a straight
 /// piece like one between two interfaces in mesh mode: it gets ⌈L/Δx⌉ evenly spaced points
 /// (spacing h = L/n, each at the ray's offset in its stratum, [`stratum_sample`]), so a medium
-/// one voxel thick is sampled by
-/// every ray with its true path length; its transmittance is exact (σt constant in the run). At
+/// one voxel thick is sampled by every ray with its true path length; its transmittance is exact
+/// (σt constant in the run). At
 /// a face where the index changes the ray is reflected with probability R (the Fresnel
 /// reflectance for the face's normal) and refracted otherwise, as photons cross voxel faces: on a
 /// staircase boundary many faces are met at grazing angles, where dropping the reflected branch

@@ -242,7 +242,7 @@ impl SceneConfig {
             return Err(Error::Invalid("render.max_interactions must be ≥ 1".into()));
         }
         let a = r.surface_roughness;
-        if !(a == 0.0 || (1e-3..=1.0).contains(&a)) {
+        if !crate::transport::valid_surface_alpha(a) {
             return Err(Error::Invalid(format!(
                 "render.surface_roughness = {a} must be 0 (smooth) or in [1e-3, 1]"
             )));

@@ -4,9 +4,9 @@
 //! pieces of constant medium by conservative steps: a vertical gap g to the band's top cannot be
 //! closed before g / (vertical speed towards it + L × horizontal speed), L the junction's
 //! steepest slope ([`closing_distance`]), so a step of that length cannot cross it; crossings are
-//! located to within [`MIN_STEP_MM`]. The result does
-//! not depend on the voxel grid (the voxelised band did, by up to ±10 % in mean luminance under
-//! sub-voxel grid shifts: a 10 µm band on 20 µm voxels).
+//! located to within [`MIN_STEP_MM`]. The result does not depend on the voxel grid (the
+//! voxelised band did, by up to ±10 % in mean luminance under sub-voxel grid shifts: a 10 µm band
+//! on 20 µm voxels).
 use crate::model::heightfield::closing_distance;
 use crate::model::HeightField;
 use glam::DVec3;

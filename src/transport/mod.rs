@@ -218,10 +218,11 @@ pub struct Skin {
     pub max_interactions: u32,
     /// Every interface as a height field, top to bottom (for the distance to a layer's bounds).
     pub interface_fields: Vec<crate::model::HeightField>,
-    /// Per interface, its steepest slope L when its mesh is exactly its height field's
-    /// triangulation (None otherwise, e.g. an OBJ surface): a ray cannot meet it before it has
-    /// closed the vertical gap, at most by (vertical speed + L × horizontal speed) per mm.
-    pub interface_slope: Vec<Option<InterfaceBound>>,
+    /// Per interface, its steepest slope L (and whether it is flat) when its mesh is exactly its
+    /// height field's triangulation (None otherwise, e.g. an OBJ surface): a ray cannot meet it
+    /// before it has closed the vertical gap, at most by (vertical speed + L × horizontal speed)
+    /// per mm.
+    pub interface_bounds: Vec<Option<InterfaceBound>>,
     /// Skip the Embree query for a free flight that provably ends before any interface (mesh
     /// mode; the walk is bit-identical either way).
     pub skip_embree: bool,
@@ -252,6 +253,12 @@ impl Clearance {
     };
 }
 
+/// Whether `alpha` is a usable GGX roughness for [`Skin::surface_alpha`]: 0 (smooth) or in
+/// [1e-3, 1] (below 1e-3 the microfacet lobe is narrower than f32 directions resolve).
+pub fn valid_surface_alpha(alpha: f64) -> bool {
+    alpha == 0.0 || (1e-3..=1.0).contains(&alpha)
+}
+
 /// Weight below which an implicit-capture photon plays Russian roulette (MCML's 1e-4).
 pub const ROULETTE_W: f64 = 1e-4;
 /// Survival chance at the roulette (its weight is divided by it: MCML's 1 in 10).
@@ -261,7 +268,7 @@ pub const ROULETTE_SURVIVAL: f64 = 0.1;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InterfaceBound {
     /// L = max |∇h| over the interface's triangles.
-    pub max: f64,
+    pub slope: f64,
     /// 1/√(1 + L²): a vertical gap g means no point of the interface is nearer than g times this.
     pub cone: f64,
     /// The height [mm] of a flat interface (then no height lookup is needed).
@@ -269,17 +276,24 @@ pub struct InterfaceBound {
 }
 
 impl InterfaceBound {
-    fn new(max: f64, flat: Option<f64>) -> InterfaceBound {
+    /// A horizontal plane (the model's flat bottom, whose height the walk knows).
+    const LEVEL: InterfaceBound = InterfaceBound {
+        slope: 0.0,
+        cone: 1.0,
+        flat: None,
+    };
+
+    fn new(slope: f64, flat: Option<f64>) -> InterfaceBound {
         InterfaceBound {
-            max,
-            cone: 1.0 / (1.0 + max * max).sqrt(),
+            slope,
+            cone: 1.0 / (1.0 + slope * slope).sqrt(),
             flat,
         }
     }
 }
 
-/// The steepest triangle slope L of `f`, if `mesh` is exactly `f`'s triangulation.
-fn interface_slope(
+/// The slope bound of `f` (and its height if flat), if `mesh` is exactly `f`'s triangulation.
+fn interface_bound(
     f: &crate::model::HeightField,
     mesh: &crate::geometry::mesh::TriMesh,
 ) -> Option<InterfaceBound> {
@@ -365,10 +379,10 @@ impl Skin {
             periodic,
             max_interactions: 1_000_000,
             interface_fields: model.interfaces.iter().map(|i| i.field.clone()).collect(),
-            interface_slope: model
+            interface_bounds: model
                 .interfaces
                 .iter()
-                .map(|i| interface_slope(&i.field, &i.mesh))
+                .map(|i| interface_bound(&i.field, &i.mesh))
                 .collect(),
             skip_embree: true,
             implicit_capture: false,
@@ -412,18 +426,18 @@ impl Skin {
         const MARGIN_MM: f64 = 1e-5;
         let f = &self.interface_fields;
         let bound = |k: usize, below: bool| -> Clearance {
-            let (gap, slope) = match (f.get(k), self.interface_slope.get(k).copied().flatten()) {
+            let (gap, b) = match (f.get(k), self.interface_bounds.get(k).copied().flatten()) {
                 (Some(hf), Some(l)) => {
                     let h = l.flat.unwrap_or_else(|| hf.height(p.x, p.y) as f64);
                     (if below { p.z - h } else { h - p.z }, l)
                 }
                 (Some(_), None) => return Clearance::NONE,
-                (None, _) => (p.z - self.bottom_z, InterfaceBound::new(0.0, None)),
+                (None, _) => (p.z - self.bottom_z, InterfaceBound::LEVEL),
             };
             let gap = (gap - MARGIN_MM).max(0.0);
             Clearance {
-                along: closing_distance(gap, slope.max, d, below),
-                around: gap * slope.cone,
+                along: closing_distance(gap, b.slope, d, below),
+                around: gap * b.cone,
             }
         };
         if layer >= f.len() {
@@ -447,6 +461,14 @@ impl Skin {
         self.layer_n.len()
     }
 
+    /// The GGX α of a boundary from index `n1` into `n2` when it is the rough skin surface
+    /// (`surface`), `None` when it is smooth: every other boundary, a surface with α = 0, and an
+    /// index-matched surface, which is no boundary however rough. Photons and eye rays ask here.
+    #[inline]
+    pub fn surface_microfacets(&self, surface: bool, n1: f64, n2: f64) -> Option<f64> {
+        (surface && self.surface_alpha > 0.0 && n1 != n2).then_some(self.surface_alpha)
+    }
+
     /// A photon along `dir` meets a boundary from index `n1` into `n2` with shading normal `ns`
     /// and geometric normal `ng`: the skin surface (`surface`) is rough when
     /// [`surface_alpha`](Self::surface_alpha) > 0, every other boundary smooth. `None`: lost on
@@ -461,20 +483,14 @@ impl Skin {
         (n1, n2): (f64, f64),
         rng: &mut Sampler,
     ) -> Option<Boundary> {
-        // An index-matched surface is no boundary, however rough.
-        if !surface || self.surface_alpha <= 0.0 || n1 == n2 {
+        let Some(alpha) = self.surface_microfacets(surface, n1, n2) else {
             return Some(cross_boundary(dir, ns, ng, n1, n2, rng.uniform()));
-        }
+        };
         use crate::optics::microfacet::{rough_dielectric, RoughEvent};
-        // The macro normal: the shading normal on the side the photon comes from, or the
-        // geometric one where the shading normal faces away.
-        let ng = if dir.dot(ng) < 0.0 { ng } else { -ng };
-        let mut n = if dir.dot(ns) < 0.0 { ns } else { -ns };
-        if n.dot(ng) <= 0.0 {
-            n = ng;
-        }
+        // The macro normal: the shading normal on the side the photon comes from.
+        let (n, ng) = facing_normals(dir, ns, ng);
         let u = [rng.uniform(), rng.uniform(), rng.uniform(), rng.uniform()];
-        match rough_dielectric(dir, n, n1, n2, self.surface_alpha, u)? {
+        match rough_dielectric(dir, n, n1, n2, alpha, u)? {
             RoughEvent::Reflected(d) if d.dot(ng) > 0.0 => Some(Boundary {
                 dir: d,
                 transmitted: false,
@@ -578,12 +594,7 @@ pub(crate) fn cross_boundary(
             transmitted: true,
         };
     }
-    // Orient the geometric normal against the direction of travel.
-    let ng = if dir.dot(ng) < 0.0 { ng } else { -ng };
-    let mut n = if dir.dot(ns) < 0.0 { ns } else { -ns };
-    if n.dot(ng) <= 0.0 {
-        n = ng;
-    }
+    let (mut n, ng) = facing_normals(dir, ns, ng);
     for attempt in 0..2 {
         if attempt == 1 {
             n = ng;
@@ -616,6 +627,15 @@ pub(crate) fn cross_boundary(
         dir,
         transmitted: true,
     }
+}
+
+/// The shading and geometric normals of a boundary turned to face a ray along `dir`; the
+/// shading normal is replaced by the geometric one where it would face the other side.
+#[inline]
+fn facing_normals(dir: DVec3, ns: DVec3, ng: DVec3) -> (DVec3, DVec3) {
+    let ng = if dir.dot(ng) < 0.0 { ng } else { -ng };
+    let n = if dir.dot(ns) < 0.0 { ns } else { -ns };
+    (if n.dot(ng) <= 0.0 { ng } else { n }, ng)
 }
 
 /// Samples a free-flight optical depth −ln(1 − ξ).
