@@ -83,11 +83,19 @@ impl PhotonMap {
                 (count[l] > 0).then(|| Shape::new(lo[l], hi[l], count[l], h))
             })
             .collect();
+        // Morton quantisation per layer box: 2²¹ − 1 steps across each axis.
+        let morton_scale: Vec<[f64; 3]> = (0..layers)
+            .map(|l| {
+                std::array::from_fn(|a| {
+                    ((1u64 << 21) - 1) as f64 / (hi[l][a] - lo[l][a]).max(1e-12) as f64
+                })
+            })
+            .collect();
         photons.par_sort_by_cached_key(|p| {
             let l = p.layer as usize;
             let key = match &shapes[l] {
                 Some(s) => s.cell(p.pos) as u64,
-                None => morton_key(p.pos, lo[l], hi[l]),
+                None => morton_key(p.pos, lo[l], morton_scale[l]),
             };
             (p.layer, key)
         });
@@ -287,12 +295,12 @@ impl Shape {
     }
 }
 
-/// The Morton (Z-order) code of a position in the box [lo, hi], 21 bits per axis.
+/// The Morton (Z-order) code of a position in a box from `lo`, `scale` steps per mm along each
+/// axis (21 bits per axis across the box).
 #[inline]
-fn morton_key(p: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> u64 {
+fn morton_key(p: [f32; 3], lo: [f32; 3], scale: [f64; 3]) -> u64 {
     (0..3).fold(0u64, |key, a| {
-        let scale = ((1u64 << 21) - 1) as f64 / (hi[a] - lo[a]).max(1e-12) as f64;
-        let q = ((p[a] - lo[a]) as f64 * scale) as u64;
+        let q = ((p[a] - lo[a]) as f64 * scale[a]) as u64;
         key | (spread3(q) << a)
     })
 }
