@@ -12,6 +12,10 @@ use derma::transport::slab::{self, SlabLayer, SlabSetup};
 use derma::transport::GeometryMode;
 use std::path::Path;
 
+/// The fixture's quadrature error: its values change by less than this between its grid and
+/// one half as fine (and derma's own quadrature in `optics::microfacet` agrees to 1e-5).
+const QUADRATURE_ERROR: f64 = 3e-5;
+
 /// (α, n, reflected, transmitted) at normal incidence from air, from the quadrature.
 const QUADRATURE: [(f64, f64, f64, f64); 2] = [
     (0.1, 1.5, 0.039637456, 0.959202457),
@@ -44,13 +48,18 @@ fn clear_slab_under_a_rough_surface_matches_the_bsdf_quadrature() {
             for (what, got, want) in [("R", r, r_q), ("T", tt, t_q)] {
                 let se = (want * (1.0 - want) / photons as f64).sqrt();
                 assert!(
-                    (got - want).abs() < 4.0 * se + 1e-4,
+                    (got - want).abs() < 4.0 * se + QUADRATURE_ERROR,
                     "{mode:?} α {alpha} n {n}: {what} {got:.5} vs quadrature {want:.5} ± {se:.5}"
                 );
             }
             // The microfacet loss is what the model lacks: 1 − R − T of the quadrature.
             let lost = t.lost as f64 / photons as f64;
-            assert!((lost - (1.0 - r_q - t_q)).abs() < 4.0 * (lost / photons as f64).sqrt() + 1e-4);
+            let want = 1.0 - r_q - t_q;
+            let se = (want / photons as f64).sqrt();
+            assert!(
+                (lost - want).abs() < 4.0 * se + 2.0 * QUADRATURE_ERROR,
+                "{mode:?} α {alpha} n {n}: lost {lost:.5} vs {want:.5} ± {se:.5}"
+            );
         }
     }
 }
@@ -133,7 +142,8 @@ fn eye_rays_refract_through_the_rough_surface_with_the_bsdf_weight() {
         };
         let mut w = 0.0;
         trace_eye(&skin, &light, &ray, &ms, |pt| {
-            let h = thickness / pt.dir.z.abs();
+            // The march starts 2e-5 mm below the surface hit (z = 0) and ends at the bottom.
+            let h = (thickness - 2e-5) / pt.dir.z.abs();
             w = pt.factor / ((1.0 / n).powi(2) * h);
         });
         sum += w;
@@ -143,7 +153,7 @@ fn eye_rays_refract_through_the_rough_surface_with_the_bsdf_weight() {
     let se = ((sum2 / rays as f64 - mean * mean) / rays as f64).sqrt();
     let smooth = 1.0 - ((n - 1.0) / (n + 1.0)).powi(2);
     assert!(
-        (mean - t_q).abs() < 4.0 * se + 2e-4,
+        (mean - t_q).abs() < 4.0 * se + QUADRATURE_ERROR,
         "mean weight {mean:.5} ± {se:.5}, quadrature {t_q:.5} (smooth {smooth:.5})"
     );
     assert!((mean - smooth).abs() > 10.0 * se);
@@ -154,7 +164,7 @@ fn scene(extra_render: &str, highlight: f64) -> SceneConfig {
         24,
         18,
         &format!(
-            "[render]\nmethod = \"ppm\"\n{extra_render}\n[ppm]\npasses = 3\nphotons_per_pass = 20000\nstep_mm = 0.03\nroughness = {highlight}\n"
+            "[render]\nmethod = \"ppm\"\n{extra_render}\n[ppm]\npasses = 4\nphotons_per_pass = 100000\nstep_mm = 0.03\nroughness = {highlight}\n"
         ),
     );
     SceneConfig::parse("test", &text).unwrap()
@@ -194,7 +204,7 @@ fn rough_render_is_finite_and_tends_to_the_smooth_one() {
     let mean = d.iter().sum::<f64>() / n;
     let sd = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     assert!(
-        mean.abs() < 4.0 * sd / n.sqrt() + 2e-3,
+        mean.abs() < 4.0 * sd / n.sqrt(),
         "rough/smooth − 1 = {mean:.4} ± {:.4} ({d:?})",
         sd / n.sqrt()
     );

@@ -175,9 +175,8 @@ mod tests {
     use crate::rng::Sampler;
 
     /// ∫ f(wi → wo) |cos θo| dωo over the reflected and the transmitted hemisphere, by the
-    /// midpoint rule in (cos θo, φo), refined around the specular directions by a fine grid.
-    fn albedos(wi: DVec3, alpha: f64, n1: f64, n2: f64) -> (f64, f64) {
-        let (nt, np) = (4000, 720);
+    /// midpoint rule on `nt` × `np` cells in ((1 − cos θo)^½, φo), fine near the normal.
+    fn albedos(wi: DVec3, alpha: f64, n1: f64, n2: f64, (nt, np): (usize, usize)) -> (f64, f64) {
         let (mut r, mut t) = (0.0, 0.0);
         for i in 0..nt {
             // cos θ on (0, 1], squared spacing: fine near the normal, where the lobes sit.
@@ -212,7 +211,10 @@ mod tests {
             (0.5, 1.0, 2.5, 1.0),
         ] {
             let wi = DVec3::new(theta.sin(), 0.0, theta.cos());
-            let (r_q, t_q) = albedos(wi, alpha, n1, n2);
+            let (r_q, t_q) = albedos(wi, alpha, n1, n2, (4000, 720));
+            // The quadrature's own error, from a grid half as fine.
+            let (r_c, t_c) = albedos(wi, alpha, n1, n2, (2000, 360));
+            let (dr, dt) = ((r_q - r_c).abs(), (t_q - t_c).abs());
             let n = 400_000;
             let (mut r, mut t) = (0.0, 0.0);
             for _ in 0..n {
@@ -230,27 +232,27 @@ mod tests {
                 }
             }
             let (r, t) = (r / n as f64, t / n as f64);
-            // The eye rays' weighted transmission has the same mean.
+            // The eye rays' weighted transmission has the same mean; its error from the
+            // weights' own spread (far below a Bernoulli draw's).
             let m = 100_000;
-            let tw: f64 = (0..m)
-                .filter_map(|_| {
-                    rough_transmission(-wi, DVec3::Z, n1, n2, alpha, rng.uniform(), rng.uniform())
-                })
-                .map(|(w, k)| {
+            let (mut s1, mut s2) = (0.0, 0.0);
+            for _ in 0..m {
+                let (u1, u2) = (rng.uniform(), rng.uniform());
+                if let Some((w, k)) = rough_transmission(-wi, DVec3::Z, n1, n2, alpha, u1, u2) {
                     assert!(w.z < 0.0);
-                    k
-                })
-                .sum::<f64>()
-                / m as f64;
-            let se = (t_q * (1.0 - t_q) / m as f64).sqrt();
+                    (s1, s2) = (s1 + k, s2 + k * k);
+                }
+            }
+            let tw = s1 / m as f64;
+            let se = ((s2 / m as f64 - tw * tw) / m as f64).sqrt();
             assert!(
-                (tw - t_q).abs() < 4.0 * se + 2e-3 * t_q,
-                "α {alpha} {n1}→{n2} θ {theta}: weighted T {tw:.5} vs {t_q:.5}"
+                (tw - t_q).abs() < 4.0 * se + dt,
+                "α {alpha} {n1}→{n2} θ {theta}: weighted T {tw:.6} ± {se:.1e} vs {t_q:.6}"
             );
-            for (what, got, want) in [("R", r, r_q), ("T", t, t_q)] {
+            for (what, got, want, dq) in [("R", r, r_q, dr), ("T", t, t_q, dt)] {
                 let se = (want * (1.0 - want) / n as f64).sqrt();
                 assert!(
-                    (got - want).abs() < 4.0 * se + 2e-3 * want,
+                    (got - want).abs() < 4.0 * se + dq,
                     "α {alpha} {n1}→{n2} θ {theta}: {what} sampled {got:.5} vs quadrature {want:.5} ± {se:.5}"
                 );
             }
