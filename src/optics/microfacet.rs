@@ -38,31 +38,6 @@ pub fn ggx_reflect(n: DVec3, wi: DVec3, wo: DVec3, alpha: f64, n1: f64, n2: f64)
     ggx_d(ch, alpha) * ggx_g1(ci, alpha) * ggx_g1(co, alpha) * f / (4.0 * ci * co)
 }
 
-/// BTDF value [1/sr] of transmission from `wi` (index `n1` side, towards where the light comes
-/// from) to `wo` (the `n2` side) about the macro normal `n` (facing `wi`) (Walter et al. 2007,
-/// eq. 21, with the generalised half vector h = −(n1·wi + n2·wo)). Its integral ∫ f_t |cos θo|
-/// dωo is the transmitted fraction of the flux from `wi` (the n2² cancels the Jacobian dωh/dωo).
-pub fn ggx_transmit(n: DVec3, wi: DVec3, wo: DVec3, alpha: f64, n1: f64, n2: f64) -> f64 {
-    let ci = n.dot(wi);
-    let co = n.dot(wo);
-    if ci <= 0.0 || co >= 0.0 || n1 == n2 {
-        return 0.0;
-    }
-    let mut h = -(wi * n1 + wo * n2).normalize();
-    if h.dot(n) < 0.0 {
-        h = -h;
-    }
-    let (ih, oh) = (wi.dot(h), wo.dot(h));
-    if ih <= 0.0 || oh >= 0.0 {
-        return 0.0;
-    }
-    let (f, _) = fresnel(ih, n1, n2);
-    let den = n1 * ih + n2 * oh;
-    let g = ggx_g1(ci, alpha) * ggx_g1(co, alpha);
-    (ih * oh.abs()) / (ci * co.abs()) * n2 * n2 * (1.0 - f) * ggx_d(n.dot(h), alpha) * g
-        / (den * den)
-}
-
 /// A microfacet normal of GGX roughness `alpha` drawn from the distribution of normals visible
 /// from `wi` (Heitz 2018, "Sampling the GGX distribution of visible normals"), all in the frame
 /// whose z is the macro normal; `wi.z` > 0. Density D_wi(m) = G1(wi)·max(0, wi·m)·D(m)/wi.z.
@@ -173,6 +148,31 @@ pub fn rough_transmission(
 mod tests {
     use super::*;
     use crate::rng::Sampler;
+
+    /// BTDF value [1/sr] of transmission from `wi` (index `n1` side, towards where the light comes
+    /// from) to `wo` (the `n2` side) about the macro normal `n` (facing `wi`) (Walter et al. 2007,
+    /// eq. 21, with the generalised half vector h = −(n1·wi + n2·wo)). Its integral ∫ f_t |cos θo|
+    /// dωo is the transmitted fraction of the flux from `wi` (the n2² cancels the Jacobian dωh/dωo).
+    fn ggx_transmit(n: DVec3, wi: DVec3, wo: DVec3, alpha: f64, n1: f64, n2: f64) -> f64 {
+        let ci = n.dot(wi);
+        let co = n.dot(wo);
+        if ci <= 0.0 || co >= 0.0 || n1 == n2 {
+            return 0.0;
+        }
+        let mut h = -(wi * n1 + wo * n2).normalize();
+        if h.dot(n) < 0.0 {
+            h = -h;
+        }
+        let (ih, oh) = (wi.dot(h), wo.dot(h));
+        if ih <= 0.0 || oh >= 0.0 {
+            return 0.0;
+        }
+        let (f, _) = fresnel(ih, n1, n2);
+        let den = n1 * ih + n2 * oh;
+        let g = ggx_g1(ci, alpha) * ggx_g1(co, alpha);
+        (ih * oh.abs()) / (ci * co.abs()) * n2 * n2 * (1.0 - f) * ggx_d(n.dot(h), alpha) * g
+            / (den * den)
+    }
 
     /// ∫ f(wi → wo) |cos θo| dωo over the reflected and the transmitted hemisphere, by the
     /// midpoint rule on `nt` × `np` cells in ((1 − cos θo)^½, φo), fine near the normal.

@@ -55,13 +55,6 @@ pub fn basis(n: DVec3) -> (DVec3, DVec3) {
     )
 }
 
-/// The direction at angle θ (cos θ = `cos_theta`) from unit `d`, azimuth 2π·`u`.
-#[inline]
-pub fn rotate(d: DVec3, cos_theta: f64, u: f64) -> DVec3 {
-    let (sin_phi, cos_phi) = (2.0 * std::f64::consts::PI * u).sin_cos();
-    rotate_by(d, cos_theta, cos_phi, sin_phi)
-}
-
 /// The direction at angle θ from unit `d` with azimuth φ given by its cosine and sine. The
 /// result is renormalised by one Newton step (|w|² = 1 + ε → (3 − |w|²)/2 · w, error O(ε²)),
 /// which keeps a direction rotated millions of times unit without a square root and a division.
@@ -241,11 +234,13 @@ mod tests {
         for _ in 0..10_000 {
             let d = DVec3::new(s.uniform() - 0.5, s.uniform() - 0.5, s.uniform() - 0.5).normalize();
             let c = 2.0 * s.uniform() - 1.0;
-            let w = rotate(d, c, s.uniform());
+            let (cp, sp) = azimuth(&mut s);
+            let w = rotate_by(d, c, cp, sp);
             assert!((w.length() - 1.0).abs() < 1e-12 && (w.dot(d) - c).abs() < 1e-9);
         }
         for d in [DVec3::Z, DVec3::NEG_Z] {
-            let w = rotate(d, 0.3, 0.7);
+            let (sp, cp) = 0.7f64.sin_cos();
+            let w = rotate_by(d, 0.3, cp, sp);
             assert!((w.dot(d) - 0.3).abs() < 1e-12);
         }
     }
