@@ -6,6 +6,7 @@
 use derma::transport::slab::{self, SlabLayer, SlabSetup};
 use derma::transport::GeometryMode;
 
+#[derive(Clone)]
 struct Case {
     layer: SlabLayer,
     r: f64,
@@ -174,14 +175,23 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
     }
 }
 
-/// Weighted photons (implicit capture with roulette) must estimate the same totals: R, T and
-/// the absorbed fraction A = 1 − R − T, each within
-/// 4 of its own standard errors (from the photons' Σx and Σx²) plus the same allowances.
+/// Weighted photons (implicit capture with roulette, expected-value crossings of the outer
+/// boundary) must estimate the same totals: R, T and the absorbed fraction A = 1 − R − T, each
+/// within 4 of its own standard errors (from the photons' Σx and Σx²) plus the same
+/// allowances. Mesh mode on every case; voxel mode, whose outer boundaries are voxel faces, on
+/// the cases with an index mismatch (where the crossings differ).
 #[test]
 fn weighted_photons_match_adding_doubling() {
     let mut worst: f64 = 0.0;
-    for (i, c) in cases().iter().enumerate() {
-        let setup = SlabSetup::single(c.layer.clone(), GeometryMode::Mesh, 0.01).unwrap();
+    let runs = cases().into_iter().enumerate().flat_map(|(i, c)| {
+        let voxel = (c.layer.n != 1.0).then_some(GeometryMode::Voxel);
+        [Some(GeometryMode::Mesh), voxel]
+            .into_iter()
+            .flatten()
+            .map(move |m| (i, c.clone(), m))
+    });
+    for (i, c, mode) in runs {
+        let setup = SlabSetup::single(c.layer.clone(), mode, 0.01).unwrap();
         let (mut skin, _) = setup.skin().unwrap();
         skin.implicit_capture = true;
         let t = slab::run(&skin, &setup, 100_000, 3000 + i as u64, 0);
@@ -201,7 +211,7 @@ fn weighted_photons_match_adding_doubling() {
             worst = worst.max((got - want).abs() / se.max(1e-12));
             assert!(
                 (got - want).abs() <= tol,
-                "case {i} {:?}: {name} {got:.5}±{se:.5} vs {want:.5}",
+                "case {i} {mode:?} {:?}: {name} {got:.5}±{se:.5} vs {want:.5}",
                 c.layer
             );
         }

@@ -179,12 +179,30 @@ pub enum Fate {
     Missed,
 }
 
+/// Weight leaving the model for good ([`Visitor::leave`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Exit {
+    /// Through the top (into the ambient above) or the bottom.
+    pub top: bool,
+    /// Where it crosses the outer boundary, without periodic wrapping [mm].
+    pub pos: DVec3,
+    /// Direction it leaves along (unit).
+    pub dir: DVec3,
+    /// Its weight (of the launched 1, before the carried bins' own weights).
+    pub w: f64,
+}
+
 /// Receives the medium events of a walk (photon maps store them).
 pub trait Visitor {
     /// A scattering event at `pos` in `layer`, the photon arriving along `dir_in`.
     fn scatter(&mut self, _p: &Photon, _layer: usize) {}
     /// Under implicit capture: weight `w` (of the launched 1) absorbed in `layer` at a collision.
     fn deposit(&mut self, _layer: usize, _w: f64) {}
+    /// Weight leaving the model: the whole photon when its path ends outside, and under
+    /// implicit capture also the expected shares split off at smooth outer boundaries
+    /// ([`Skin::cross_photon`]), so one path may report several. `p` is the photon as it meets
+    /// the boundary (its carried bins' weights settled).
+    fn leave(&mut self, _p: &Photon, _exit: &Exit) {}
 }
 
 /// A visitor that records nothing.
@@ -505,13 +523,119 @@ impl Skin {
 
     /// Traces a photon that starts above the skin until it leaves, is absorbed or capped. On
     /// return the carried bins' weights include the last flight (e^{−τ} to where it left).
+    /// Weight that leaves through the top or bottom is reported to [`Visitor::leave`].
     pub fn trace(&self, p: &mut Photon, rng: &mut Sampler, v: &mut impl Visitor) -> Fate {
         let fate = match self.mode {
             GeometryMode::Mesh => walk_mesh::trace(self, p, rng, v),
             GeometryMode::Voxel => walk_voxel::trace(self, p, rng, v),
         };
         p.settle();
+        let top = match fate {
+            Fate::ExitTop => true,
+            Fate::ExitBottom => false,
+            _ => return fate,
+        };
+        // A path that leaves after its weight was split off at the boundary carries none.
+        if p.w > 0.0 {
+            v.leave(
+                p,
+                &Exit {
+                    top,
+                    pos: p.unwrapped(),
+                    dir: p.dir,
+                    w: p.w,
+                },
+            );
+        }
         fate
+    }
+
+    /// Whether a photon that crosses the skin surface upwards certainly leaves (and one
+    /// reflected off it from above): always in mesh mode, where the walk ends there; in voxel
+    /// mode when the surface is flat (over a relief the photon flies on through the air voxels
+    /// and may come back).
+    fn surface_is_exit(&self) -> bool {
+        self.mode == GeometryMode::Mesh
+            || self
+                .interface_bounds
+                .first()
+                .is_some_and(|b| b.is_some_and(|b| b.flat.is_some()))
+    }
+
+    /// A photon meets a boundary at `at` (as [`Skin::cross`]), `outer` saying whether one side
+    /// of it is the outside for good. Under implicit capture a smooth mismatched outer boundary
+    /// is crossed by its expected value (MCML's launch without specular weight, and
+    /// the same for every exit): entering, the reflected share 𝑅·w is reported as leaving and
+    /// the photon goes on refracted with (1 − 𝑅)·w; leaving, the transmitted share (1 − 𝑅)·w is
+    /// reported and the photon reflects with probability 𝑅 keeping w, or ends (w = 0). The
+    /// path's law is the analog one's, so the estimate is unbiased, and the reported weight
+    /// no longer jumps between 0 and w at every escape (the n = 1.5 slab's Rd variance falls
+    /// by half). Falls back to [`Skin::cross`] where the shading normal would send one of the
+    /// two directions to the wrong side of the surface.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub(crate) fn cross_photon(
+        &self,
+        p: &mut Photon,
+        outer: Outer,
+        surface: bool,
+        at: DVec3,
+        (ns, ng): (DVec3, DVec3),
+        (n1, n2): (f64, f64),
+        rng: &mut Sampler,
+        v: &mut impl Visitor,
+    ) -> Option<Boundary> {
+        let split = match outer {
+            Outer::No => false,
+            Outer::Enter => self.surface_is_exit(),
+            Outer::Leave { top } => !top || self.surface_is_exit(),
+        };
+        if split && self.implicit_capture && self.surface_microfacets(surface, n1, n2).is_none() {
+            if let Some(s) = fresnel_split(p.dir, ns, ng, n1, n2) {
+                p.settle();
+                let wrap = DVec3::new(p.wrap.x, p.wrap.y, 0.0);
+                let mut exit = |top: bool, dir: DVec3, w: f64, p: &Photon| {
+                    if w > 0.0 {
+                        v.leave(
+                            p,
+                            &Exit {
+                                top,
+                                pos: at + wrap,
+                                dir,
+                                w,
+                            },
+                        );
+                    }
+                };
+                return Some(match outer {
+                    Outer::Enter => {
+                        exit(true, s.reflected, p.w * s.r, p);
+                        p.w *= 1.0 - s.r;
+                        Boundary {
+                            dir: s.transmitted,
+                            transmitted: true,
+                        }
+                    }
+                    Outer::Leave { top } => {
+                        exit(top, s.transmitted, p.w * (1.0 - s.r), p);
+                        if rng.uniform() < s.r {
+                            Boundary {
+                                dir: s.reflected,
+                                transmitted: false,
+                            }
+                        } else {
+                            p.w = 0.0;
+                            Boundary {
+                                dir: s.transmitted,
+                                transmitted: true,
+                            }
+                        }
+                    }
+                    Outer::No => unreachable!(),
+                });
+            }
+        }
+        self.cross(surface, p.dir, ns, ng, (n1, n2), rng)
     }
 
     /// Distance along `dir` from `pos` to the patch's lateral boundary (∞ if it never gets there).
@@ -573,6 +697,60 @@ pub(crate) struct Boundary {
     pub dir: DVec3,
     /// Whether it was transmitted.
     pub transmitted: bool,
+}
+
+/// Which side of a boundary, if any, is the outside for good ([`Skin::cross_photon`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Outer {
+    /// Both sides are inside the model.
+    No,
+    /// The photon comes from the ambient above into the skin.
+    Enter,
+    /// The photon comes from inside; across is the outside above (`top`) or below.
+    Leave { top: bool },
+}
+
+/// Both outcomes of a smooth boundary on the shading normal: reflectance `r`, and the
+/// reflected and transmitted directions (the latter meaningless when `r` = 1).
+struct Split {
+    r: f64,
+    reflected: DVec3,
+    transmitted: DVec3,
+}
+
+/// [`Split`] of a ray along `dir` meeting a mismatched boundary, `None` where the shading
+/// normal sends either direction to the wrong side of the geometric one (there
+/// [`cross_boundary`] decides, falling back to the geometric normal). Where it is `Some`,
+/// [`cross_boundary`] picks between its two directions with probability `r`.
+#[inline]
+fn fresnel_split(dir: DVec3, ns: DVec3, ng: DVec3, n1: f64, n2: f64) -> Option<Split> {
+    if n1 == n2 {
+        return None;
+    }
+    let (n, ng) = facing_normals(dir, ns, ng);
+    let cos_i = -dir.dot(n);
+    if cos_i <= 0.0 {
+        return None;
+    }
+    let (r, cos_t) = fresnel(cos_i, n1, n2);
+    let reflected = reflect(dir, n);
+    if reflected.dot(ng) <= 0.0 {
+        return None;
+    }
+    let transmitted = if r < 1.0 {
+        let d = refract(dir, n, n1 / n2, cos_i, cos_t);
+        if d.dot(ng) >= 0.0 {
+            return None;
+        }
+        d
+    } else {
+        dir
+    };
+    Some(Split {
+        r,
+        reflected,
+        transmitted,
+    })
 }
 
 /// Fresnel at a boundary with shading normal `ns` and geometric normal `ng` (any orientation),

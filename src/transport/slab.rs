@@ -1,7 +1,7 @@
 //! The slab experiment: a laterally infinite stack of plane-parallel layers under a normally
 //! incident collimated beam, traced by the same walk as every render (Embree meshes or voxel
 //! faces, periodic lateral wrap), with every outcome tallied and its standard error.
-use super::{Fate, GeometryMode, NoVisitor, Photon, Skin, Visitor};
+use super::{Fate, GeometryMode, Photon, Skin, Visitor};
 use crate::error::{Error, Result};
 use crate::model::SkinModel;
 use crate::optics::LayerOptics;
@@ -195,18 +195,119 @@ impl Sums {
     }
 }
 
-/// Collects one photon's deposits (implicit capture).
-struct Deposits<'a> {
-    layer: &'a mut [f64],
-    total: f64,
+/// One photon's contributions to every tally: what it deposits (implicit capture) and what
+/// leaves (possibly in several shares, [`Visitor::leave`]), summed over its path so that the
+/// sums of squares are per photon.
+struct PhotonSums {
+    /// Deposited weight per layer, and in all.
+    layer: Vec<f64>,
+    absorbed: f64,
+    reflected: f64,
+    diffuse_r: f64,
+    transmitted: f64,
+    diffuse_t: f64,
+    normal_cone: f64,
+    /// Diffusely reflected weight per angular and radial bin, and the bins touched.
+    angular: Vec<f64>,
+    radial: Vec<f64>,
+    touched: Vec<(bool, usize)>,
+    /// Radial bin width [mm].
+    dr: f64,
 }
 
-impl Visitor for Deposits<'_> {
+impl PhotonSums {
+    fn new(layers: usize, (nbins, dr): (usize, f64), angular: usize) -> PhotonSums {
+        PhotonSums {
+            layer: vec![0.0; layers],
+            absorbed: 0.0,
+            reflected: 0.0,
+            diffuse_r: 0.0,
+            transmitted: 0.0,
+            diffuse_t: 0.0,
+            normal_cone: 0.0,
+            angular: vec![0.0; angular],
+            radial: vec![0.0; nbins],
+            touched: Vec::with_capacity(16),
+            dr,
+        }
+    }
+
+    /// Adds the photon's contributions to `s` and clears them for the next photon.
+    fn flush(&mut self, s: &mut Sums) {
+        add2(&mut s.absorbed, self.absorbed);
+        for (a, x) in s.absorbed_layer.iter_mut().zip(&mut self.layer) {
+            if *x != 0.0 {
+                add2(a, *x);
+                *x = 0.0;
+            }
+        }
+        for (sum, x) in [
+            (&mut s.reflected, &mut self.reflected),
+            (&mut s.diffuse_r, &mut self.diffuse_r),
+            (&mut s.transmitted, &mut self.transmitted),
+            (&mut s.diffuse_t, &mut self.diffuse_t),
+            (&mut s.normal_cone, &mut self.normal_cone),
+        ] {
+            if *x != 0.0 {
+                add2(sum, *x);
+                *x = 0.0;
+            }
+        }
+        self.absorbed = 0.0;
+        for (angular, b) in self.touched.drain(..) {
+            let (sum, x) = if angular {
+                (&mut s.angular[b], &mut self.angular[b])
+            } else {
+                (&mut s.radial[b], &mut self.radial[b])
+            };
+            // A bin touched twice is flushed at its first entry.
+            if *x != 0.0 {
+                add2(sum, *x);
+                *x = 0.0;
+            }
+        }
+    }
+}
+
+impl Visitor for PhotonSums {
     #[inline]
     fn deposit(&mut self, layer: usize, w: f64) {
         let n = self.layer.len();
         self.layer[layer.min(n - 1)] += w;
-        self.total += w;
+        self.absorbed += w;
+    }
+
+    #[inline]
+    fn leave(&mut self, p: &Photon, e: &super::Exit) {
+        let w = e.w;
+        if !e.top {
+            self.transmitted += w;
+            if p.scattered {
+                self.diffuse_t += w;
+            }
+            return;
+        }
+        self.reflected += w;
+        if !p.scattered {
+            return;
+        }
+        self.diffuse_r += w;
+        if e.dir.z >= NORMAL_CONE_COS {
+            self.normal_cone += w;
+        }
+        let nang = self.angular.len();
+        if nang > 0 {
+            let b = ((e.dir.z * nang as f64) as usize).min(nang - 1);
+            self.angular[b] += w;
+            self.touched.push((true, b));
+        }
+        if !self.radial.is_empty() {
+            let b = ((e.pos.x * e.pos.x + e.pos.y * e.pos.y).sqrt() / self.dr) as usize;
+            if b < self.radial.len() {
+                self.radial[b] += w;
+                self.touched.push((false, b));
+            }
+        }
     }
 }
 
@@ -437,7 +538,7 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
     const CHUNK: u64 = NET_BLOCK;
     let chunks = photons.div_ceil(CHUNK);
     let layers = skin.layers();
-    let (nbins, dr) = setup.radial;
+    let nbins = setup.radial.0;
     let nang = setup.angular;
     let empty = || Tally {
         absorbed: vec![0; layers],
@@ -448,63 +549,26 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
         .into_par_iter()
         .map(|c| {
             let mut t = empty();
-            let mut deposits = vec![0.0; layers];
+            let mut sums = PhotonSums::new(layers, setup.radial, nang);
             let end = ((c + 1) * CHUNK).min(photons);
             let mut net = Net::new(seed, domain::SLAB, c * CHUNK);
             for i in c * CHUNK..end {
                 let mut rng = net.stream(i);
                 let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, bin);
-                deposits.fill(0.0);
-                let mut d = Deposits {
-                    layer: &mut deposits,
-                    total: 0.0,
-                };
-                let fate = skin.trace(&mut p, &mut rng, &mut d);
+                let fate = skin.trace(&mut p, &mut rng, &mut sums);
                 if let Fate::Absorbed(l) = fate {
                     if !skin.implicit_capture {
                         // Analog: the whole photon is absorbed where its path ends.
-                        d.deposit(l, 1.0);
+                        sums.deposit(l, 1.0);
                     }
                 }
-                let total = d.total;
                 t.photons += 1;
                 t.interactions += p.interactions as u64;
-                let s = &mut t.sums;
-                add2(&mut s.absorbed, total);
-                for (a, &x) in s.absorbed_layer.iter_mut().zip(&deposits) {
-                    if x != 0.0 {
-                        add2(a, x);
-                    }
-                }
+                sums.flush(&mut t.sums);
                 match fate {
-                    Fate::ExitTop => add2(&mut s.reflected, p.w),
-                    Fate::ExitBottom => add2(&mut s.transmitted, p.w),
-                    _ => {}
-                }
-                match fate {
-                    Fate::ExitTop if p.scattered => {
-                        t.diffuse_r += 1;
-                        add2(&mut s.diffuse_r, p.w);
-                        if p.dir.z >= NORMAL_CONE_COS {
-                            add2(&mut s.normal_cone, p.w);
-                        }
-                        if nang > 0 {
-                            let b = ((p.dir.z * nang as f64) as usize).min(nang - 1);
-                            add2(&mut s.angular[b], p.w);
-                        }
-                        if nbins > 0 {
-                            let q = p.unwrapped();
-                            let b = ((q.x * q.x + q.y * q.y).sqrt() / dr) as usize;
-                            if b < nbins {
-                                add2(&mut s.radial[b], p.w);
-                            }
-                        }
-                    }
+                    Fate::ExitTop if p.scattered => t.diffuse_r += 1,
                     Fate::ExitTop => t.specular += 1,
-                    Fate::ExitBottom if p.scattered => {
-                        t.diffuse_t += 1;
-                        add2(&mut s.diffuse_t, p.w);
-                    }
+                    Fate::ExitBottom if p.scattered => t.diffuse_t += 1,
                     Fate::ExitBottom => t.unscattered_t += 1,
                     Fate::Absorbed(l) => t.absorbed[l.min(layers - 1)] += 1,
                     Fate::Capped => t.capped += 1,
@@ -518,6 +582,19 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
         .collect::<Vec<_>>()
         .into_iter()
         .fold(empty(), Tally::merge)
+}
+
+/// One hero photon's weight leaving through the top and the bottom, per carried bin.
+#[derive(Default)]
+struct BinExits([[f64; 2]; super::MAX_HEROES]);
+
+impl Visitor for BinExits {
+    #[inline]
+    fn leave(&mut self, p: &Photon, e: &super::Exit) {
+        for j in 0..p.heroes {
+            self.0[j][usize::from(!e.top)] += p.weight[j] * e.w;
+        }
+    }
 }
 
 /// Per-bin result of [`run_spectral`]: total reflectance and transmittance with standard errors.
@@ -563,15 +640,13 @@ pub fn run_spectral(
                 let hero = ((rng.uniform() * n as f64) as usize).min(n - 1);
                 let mut p =
                     Photon::with_heroes(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, bins, hero);
-                let slot = match skin.trace(&mut p, &mut rng, &mut NoVisitor) {
-                    Fate::ExitTop => 0,
-                    Fate::ExitBottom => 2,
-                    _ => continue,
-                };
+                let mut out = BinExits::default();
+                skin.trace(&mut p, &mut rng, &mut out);
                 for j in 0..n {
-                    let w = p.weight[j] * p.w;
-                    s[j][slot] += w;
-                    s[j][slot + 1] += w * w;
+                    for (slot, w) in [(0, out.0[j][0]), (2, out.0[j][1])] {
+                        s[j][slot] += w;
+                        s[j][slot + 1] += w * w;
+                    }
                 }
             }
             s

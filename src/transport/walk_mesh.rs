@@ -1,6 +1,6 @@
 //! The random walk with mesh boundaries: Embree gives the distance to the next interface, the
 //! layer's medium the free-flight distance; whichever is shorter decides the event.
-use super::{collide, sample_tau, Fate, Photon, Skin, Visitor, SURFACE_EPS};
+use super::{collide, sample_tau, Fate, Outer, Photon, Skin, Visitor, SURFACE_EPS};
 use crate::geometry::{Ray, RayQuery};
 use crate::rng::Sampler;
 
@@ -104,13 +104,15 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             let h = hit.unwrap_or_else(|| unreachable!());
             let hp = p.pos + p.dir * t_hit;
             let ng = h.ng.as_dvec3();
-            let Some(b) = skin.cross(
+            let Some(b) = skin.cross_photon(
+                p,
+                Outer::Enter,
                 true,
-                p.dir,
-                h.ns.as_dvec3(),
-                ng,
+                hp,
+                (h.ns.as_dvec3(), ng),
                 (skin.n_above, skin.n_of(Some(0))),
                 rng,
+                v,
             ) else {
                 return Fate::Masked;
             };
@@ -166,7 +168,13 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         let hp = p.pos + p.dir * t_hit;
         let n1 = skin.n_of(from);
         let n2 = skin.n_of(to);
-        let Some(b) = skin.cross(k == 0, p.dir, h.ns.as_dvec3(), ng, (n1, n2), rng) else {
+        let outer = match to {
+            None => Outer::Leave { top: true },
+            Some(t) if t >= skin.layers() => Outer::Leave { top: false },
+            Some(_) => Outer::No,
+        };
+        let normals = (h.ns.as_dvec3(), ng);
+        let Some(b) = skin.cross_photon(p, outer, k == 0, hp, normals, (n1, n2), rng, v) else {
             return Fate::Masked;
         };
         let side = if up { 1.0 } else { -1.0 };

@@ -1,7 +1,7 @@
 //! The random walk through the voxel grid alone: exact voxel traversal, index changes at voxel
 //! faces, and at the skin surface the normal stored in the surface voxel (as the original method
 //! refracted at its voxelised surface).
-use super::{collide, cross_boundary, sample_tau, Fate, Photon, Skin, Visitor};
+use super::{collide, sample_tau, Fate, Outer, Photon, Skin, Visitor};
 use crate::medium::{Crossing, VoxelWalk};
 use crate::model::AIR;
 use crate::rng::Sampler;
@@ -113,7 +113,17 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             if c.axis == 2 && c.sign < 0 {
                 // The bottom face of the grid: the model's bottom, with the index below.
                 let n1 = table.n[id as usize] as f64;
-                let b = cross_boundary(p.dir, DVec3::Z, DVec3::Z, n1, skin.n_below, rng);
+                let b = skin.cross_photon(
+                    p,
+                    Outer::Leave { top: false },
+                    false,
+                    at,
+                    (DVec3::Z, DVec3::Z),
+                    (n1, skin.n_below),
+                    rng,
+                    v,
+                );
+                let b = b.unwrap_or_else(|| unreachable!("a smooth boundary loses no photon"));
                 p.pos = at;
                 if b.transmitted {
                     p.dir = b.dir;
@@ -157,7 +167,15 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             fnorm
         };
         let surface = id == AIR || next == AIR;
-        let Some(b) = skin.cross(surface, p.dir, ns, fnorm, (n1 as f64, n2 as f64), rng) else {
+        let outer = if id == AIR {
+            Outer::Enter
+        } else if next == AIR {
+            Outer::Leave { top: true }
+        } else {
+            Outer::No
+        };
+        let n12 = (n1 as f64, n2 as f64);
+        let Some(b) = skin.cross_photon(p, outer, surface, at, (ns, fnorm), n12, rng, v) else {
             return Fate::Masked;
         };
         p.dir = b.dir;
@@ -166,6 +184,10 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         // The flight goes on from here with the optical depth it has left.
         tau -= acc;
         (acc, t0) = (0.0, 0.0);
+        if b.transmitted && p.w == 0.0 {
+            // Its weight was reported as it crossed the (flat) surface: nothing flies on.
+            return Fate::ExitTop;
+        }
         if b.transmitted {
             id = next;
             w = start_walk(skin, origin, p.dir, Some(w.cell));

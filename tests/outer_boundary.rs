@@ -1,0 +1,99 @@
+//! Weighted photons cross the skin's outer boundary by its expected value: entering, the
+//! reflected share leaves at once and the photon goes on with the rest; leaving, the
+//! transmitted share leaves and the photon reflects with the Fresnel probability. Checked on a
+//! clear slab (μa = μs = 0) where the answer is the incoherent sum of the two surfaces'
+//! reflections, R = 2r/(1 + r) and T = (1 − r)/(1 + r) (r the normal-incidence Fresnel
+//! reflectance), in both geometry modes: the first share is r exactly, no share exceeds the
+//! launched weight, the means agree within 4σ, and the per-photon variance is well below the
+//! analog walk's (the expected-value crossing is in use, not silently skipped). A photon's
+//! shares may add up to more than 1: one that reflects keeps its whole weight for the
+//! probability-R branch it stands for, as in Russian roulette.
+use derma::rng::{domain, stream};
+use derma::transport::slab::{SlabLayer, SlabSetup};
+use derma::transport::{Exit, GeometryMode, Photon, Visitor};
+use glam::DVec3;
+
+#[derive(Default)]
+struct Record(Vec<Exit>);
+
+impl Visitor for Record {
+    fn leave(&mut self, _p: &Photon, e: &Exit) {
+        self.0.push(*e);
+    }
+}
+
+/// Mean and per-photon variance of the top and bottom weights of `photons` photons.
+fn run(mode: GeometryMode, n: f64, weighted: bool, photons: u64) -> [(f64, f64); 2] {
+    let layer = SlabLayer {
+        mua: 0.0,
+        mus: 0.0,
+        g: 0.0,
+        n,
+        thickness: 0.2,
+    };
+    let setup = SlabSetup::single(layer, mode, 0.01).unwrap();
+    let (mut skin, _) = setup.skin().unwrap();
+    skin.implicit_capture = weighted;
+    let r = ((n - 1.0) / (n + 1.0)).powi(2);
+    let mut s = [[0.0f64; 2]; 2];
+    for i in 0..photons {
+        let mut rng = stream(9, domain::SLAB, i);
+        let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, 0);
+        let mut rec = Record::default();
+        skin.trace(&mut p, &mut rng, &mut rec);
+        let first = rec.0.first().expect("every photon leaves a clear slab");
+        if weighted {
+            assert!(
+                first.top && (first.w - r).abs() < 1e-12,
+                "{mode:?}: {first:?}"
+            );
+            assert!(
+                (first.dir - DVec3::Z).length() < 1e-9,
+                "{mode:?}: {first:?}"
+            );
+        }
+        let mut x = [0.0; 2];
+        for e in &rec.0 {
+            assert!(e.w > 0.0 && e.w <= 1.0, "{mode:?}: {e:?}");
+            assert!(e.dir.z.abs() > 1.0 - 1e-9, "{mode:?}: {e:?}");
+            x[usize::from(!e.top)] += e.w;
+        }
+        for k in 0..2 {
+            s[k][0] += x[k];
+            s[k][1] += x[k] * x[k];
+        }
+    }
+    let m = photons as f64;
+    s.map(|[a, b]| (a / m, b / m - (a / m).powi(2)))
+}
+
+#[test]
+fn weighted_photons_cross_the_outer_boundary_by_expected_value() {
+    let photons = 20_000;
+    for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+        for n in [1.5f64, 2.5] {
+            let r = ((n - 1.0) / (n + 1.0)).powi(2);
+            let want = [2.0 * r / (1.0 + r), (1.0 - r) / (1.0 + r)];
+            let weighted = run(mode, n, true, photons);
+            let analog = run(mode, n, false, photons);
+            for k in 0..2 {
+                let (mean, var) = weighted[k];
+                let se = (var / photons as f64).sqrt();
+                assert!(
+                    (mean - want[k]).abs() <= 4.0 * se + 1e-9,
+                    "{mode:?} n {n} {}: {mean} ± {se} vs {}",
+                    ["R", "T"][k],
+                    want[k]
+                );
+                assert!(
+                    var < 0.6 * analog[k].1,
+                    "{mode:?} n {n}: variance {var:.3e} vs analog {:.3e}",
+                    analog[k].1
+                );
+                let (mean_a, var_a) = analog[k];
+                let se_a = (var_a / photons as f64).sqrt();
+                assert!((mean_a - want[k]).abs() <= 4.0 * se_a + 1e-9);
+            }
+        }
+    }
+}
