@@ -298,3 +298,58 @@ fn block_error_is_the_real_error() {
         );
     }
 }
+
+/// `derma slab --weighted --mcml-exits` runs MCML's estimator (each exit through a mismatched
+/// boundary decided whole by a draw): on the n = 1.5 fixture slab it agrees with
+/// adding–doubling, as the default expected-value exits do, and its per-photon error on Rd is
+/// the larger one. Without `--weighted` the flag is refused.
+#[test]
+fn mcml_exits_are_the_same_estimate_with_a_larger_error() {
+    let c = cases()
+        .into_iter()
+        .find(|c| c.layer.n == 1.5 && c.layer.mua == 1.0 && c.layer.thickness == 0.2)
+        .expect("the n = 1.5 peer slab is in the fixture");
+    let run = |extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+            .args([
+                "slab", "--mua", "1", "--mus", "9", "--g", "0.75", "--n", "1.5",
+            ])
+            .args(["--thickness", "0.2", "--photons", "400000", "--json"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
+        for (key, want) in [("total_reflectance", c.r), ("total_transmittance", c.t)] {
+            let v = &j[key];
+            let (x, se) = (f(v, "value"), f(v, "se"));
+            assert!(
+                (x - want).abs() <= 4.0 * se + c.spread + 5e-4,
+                "{extra:?}: {x} ± {se} vs {want}"
+            );
+        }
+        f(&j["diffuse_reflectance"], "se")
+    };
+    let expected = run(&["--weighted"]);
+    let mcml = run(&["--weighted", "--mcml-exits"]);
+    // Per-photon variance ratio measured 0.88 (independent σ 1.83e-4 vs 1.95e-4 at 10⁶).
+    assert!(
+        expected < 0.985 * mcml,
+        "expected-value exits σ {expected:.3e} vs MCML's {mcml:.3e}"
+    );
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args([
+            "slab",
+            "--mua",
+            "1",
+            "--mus",
+            "9",
+            "--thickness",
+            "0.2",
+            "--mcml-exits",
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+}

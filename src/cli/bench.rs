@@ -136,6 +136,18 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
             let fom = |sig: f64, secs: f64| 1.0 / (sig * sig * secs);
             let rate = t1.photons as f64 / s1;
             let kind = if weighted { "weighted" } else { "analog" };
+            // MCML's own estimator, for its σ per photon: the weighted walk with each exit
+            // decided whole by a random draw, independent photons (its Σx² error), any time.
+            let mcml = weighted.then(|| {
+                let (mut skin, _) = setup.skin()?;
+                skin.implicit_capture = true;
+                skin.expected_exits = false;
+                let t = slab::run(&skin, &setup, a.photons, 1, 0);
+                anyhow::Ok((t.diffuse_reflectance().1, t.absorbed_fraction().1))
+            });
+            let mcml = mcml.transpose()?.map(
+                |(r, a)| serde_json::json!({"rd_se_independent": r, "absorbed_se_independent": a}),
+            );
             println!(
                 "| {mua}, {mus}, {g}, {n}, {d} | {kind} | {rd:.5} ± {se:.5} ({rd_iid:.5}) | {ab:.5} ± {sa:.5} ({ab_iid:.5}) | {rate:.3e} | {:.3e} | {:.3e} | {:.3e} |",
                 fom(se, s1),
@@ -150,12 +162,14 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
                 "absorbed": ab, "absorbed_se": sa, "absorbed_se_independent": ab_iid,
                 "photons_per_s_1_thread": rate, "fom_rd_1_thread": fom(se, s1),
                 "fom_absorbed_1_thread": fom(sa, s1), "fom_absorbed_all_threads": fom(sa, sn),
+                "mcml_estimator": mcml,
             }));
         }
     }
     println!(
         "\nmesh mode (Embree): analog photons and weighted ones (implicit capture, roulette below \
-         1e-4); each block of 4096 photons shares a randomised Sobol net, σ from the spread of the \
+         1e-4, expected-value exits; JSON `mcml_estimator`: the σ of independent photons with \
+         MCML's exits, decided by a draw); each block of 4096 photons shares a randomised Sobol net, σ from the spread of the \
          block means of all runs (in brackets: the σ of independent photons, from Σx and Σx²); \
          median time of {} runs, derma {}",
         a.repeat,

@@ -88,6 +88,11 @@ pub struct Args {
     /// absorption: the same walk, a far smaller error on absorbed fractions for the same photons.
     #[arg(long)]
     pub weighted: bool,
+    /// With `--weighted`: decide each exit through a mismatched top or bottom by a random draw
+    /// (leave or reflect whole), as MCML does, instead of tallying the transmitted share by its
+    /// expected value (the same means, a larger error).
+    #[arg(long, requires = "weighted")]
+    pub mcml_exits: bool,
     /// GGX roughness α of the slab's top surface (0: smooth; else in [1e-3, 1]), as the scene
     /// key `render.surface_roughness`: photons cross it by visible-normal sampling, and those its
     /// masking term shadows are counted as lost.
@@ -99,6 +104,7 @@ pub struct Args {
 fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Skin, Vec<String>)> {
     let (mut skin, notes) = setup.skin()?;
     skin.implicit_capture = a.weighted;
+    skin.expected_exits = !a.mcml_exits;
     let alpha = a.surface_roughness;
     if !crate::transport::valid_surface_alpha(alpha) {
         anyhow::bail!("--surface-roughness {alpha} must be 0 (smooth) or in [1e-3, 1]");
@@ -401,7 +407,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "photons": tally.photons,
         "seed": a.seed,
         "geometry": a.geometry,
-        "photons_kind": if a.weighted { "weighted" } else { "analog" },
+        "photons_kind": match (a.weighted, a.mcml_exits) {
+            (false, _) => "analog",
+            (true, false) => "weighted",
+            (true, true) => "weighted, MCML's exits",
+        },
         "specular_reflectance": f(tally.specular),
         "diffuse_reflectance": vb(Quantity::DiffuseR),
         "total_reflectance": vb(Quantity::Reflected),

@@ -249,6 +249,11 @@ pub struct Skin {
     /// roulette below [`ROULETTE_W`] ends paths without bias. Off (analog absorption) by
     /// default; the slab experiment uses it for a far smaller variance per photon.
     pub implicit_capture: bool,
+    /// Under implicit capture, whether a photon leaving through a smooth mismatched outer
+    /// boundary reports its transmitted share by expected value ([`Skin::cross_photon`]; on by
+    /// default) or leaves or reflects whole by a random draw (MCML's `PARTIALREFLECTION 0`,
+    /// kept to measure MCML's estimator). Entering is by expected value either way, as in MCML.
+    pub expected_exits: bool,
     /// GGX roughness α of the skin surface (interface 0) for photons crossing it: 0 is a smooth
     /// dielectric, > 0 a rough one ([`crate::optics::microfacet::rough_dielectric`]).
     pub surface_alpha: f64,
@@ -404,6 +409,7 @@ impl Skin {
                 .collect(),
             skip_embree: true,
             implicit_capture: false,
+            expected_exits: true,
             surface_alpha: 0.0,
         })
     }
@@ -588,7 +594,7 @@ impl Skin {
         let split = match outer {
             Outer::No => false,
             Outer::Enter => self.surface_is_exit(),
-            Outer::Leave { top } => !top || self.surface_is_exit(),
+            Outer::Leave { top } => self.expected_exits && (!top || self.surface_is_exit()),
         };
         if split && self.implicit_capture && self.surface_microfacets(surface, n1, n2).is_none() {
             if let Some(s) = fresnel_split(p.dir, ns, ng, n1, n2) {
