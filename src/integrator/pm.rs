@@ -8,7 +8,7 @@ use super::eye::{pixel_ray, trace_eye};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::{Light, LightConfig};
-use crate::optics::phase::hg_eval4;
+use crate::optics::phase::HgTable;
 use crate::photon::{trace_pass, BinSampler, PhotonMap, StoredPhoton, WavelengthSampling};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::{Skin, MAX_HEROES};
@@ -179,15 +179,20 @@ pub fn white_reference(light: &Light, extent: [f64; 4]) -> f64 {
 }
 
 /// What each carried slot of a stored photon of the sample point's own layer adds to
-/// σs·∫p L dω there, per unit of gather volume: p(ω_p·wo)·ΔΦ_p with the anisotropies `g` of the
-/// sample point's medium, the four hero slots at once in f32 (unused slots have power 0).
+/// σs·∫p L dω there, per unit of gather volume: p(ω_p·wo)·ΔΦ_p with the phase table `hg` of
+/// the sample point's medium ([`hg_tables`]), the four hero slots at once in f32 (unused slots have power 0).
 /// Gathers take photons of the same layer only (the basal band shares its layer's μs and n), so
 /// no rescaling between media is needed. Both gathers, PM's and PPM's, use it.
 #[inline]
-pub fn in_scatter(ph: &StoredPhoton, wo: [f32; 3], g: &[f32; N_BINS]) -> [f32; MAX_HEROES] {
+pub fn in_scatter(ph: &StoredPhoton, wo: [f32; 3], hg: &HgTable<N_BINS>) -> [f32; MAX_HEROES] {
     let cos = ph.dir[0] * wo[0] + ph.dir[1] * wo[1] + ph.dir[2] * wo[2];
-    let p = hg_eval4(ph.bins.map(|b| g[b as usize]), cos);
+    let p = hg.eval4(ph.bins, cos);
     std::array::from_fn(|k| p[k] * ph.power[k])
+}
+
+/// The phase-function table of every medium, for [`in_scatter`].
+pub fn hg_tables(skin: &Skin) -> Vec<HgTable<N_BINS>> {
+    skin.medium.table.g.iter().map(HgTable::new).collect()
 }
 
 /// Volume of the part of a gather sphere of radius `r` inside a locally flat layer whose top and
@@ -247,6 +252,7 @@ pub fn render_with(
     let t = Instant::now();
     let norm = 1.0 / white_reference(light, skin.extent);
     let inv_emitted = 1.0 / map.emitted.max(1) as f64;
+    let hg = hg_tables(skin);
     let w = camera.width as usize;
     let rows: Vec<(Film, u64)> = (0..camera.height as usize)
         .into_par_iter()
@@ -285,7 +291,7 @@ pub fn render_with(
                         let (up, down) = skin.layer_bounds(sp.pos, layer);
                         let vol = layer_volume(r2.sqrt(), up, down);
                         let wo = (-sp.dir).as_vec3().to_array();
-                        let g = &skin.medium.table.g[sp.medium as usize];
+                        let g = &hg[sp.medium as usize];
                         let scale = inv_emitted / vol;
                         for n in &nn {
                             let ph = &lm.photons[n.item as usize];

@@ -20,10 +20,11 @@
 //! (`partial::PassSums`, fixed point) added up: a split render equals the one-machine render.
 use super::eye::{pixel_ray, trace_eye, MAX_MEDIA};
 use super::partial::PassSums;
-use super::pm::{in_scatter, layer_volume, white_reference};
+use super::pm::{hg_tables, in_scatter, layer_volume, white_reference};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
+use crate::optics::phase::HgTable;
 use crate::photon::{trace_pass, BinSampler, LayerView, PhotonMap, PhotonPass, WavelengthSampling};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
@@ -343,14 +344,14 @@ impl PointWeights {
 /// The flux a point receives from the photons of its layer within `r` (per bin, times the
 /// point's weights `w`, not yet divided by the volume). Returns the number of photons found.
 fn point_flux(
-    skin: &Skin,
+    hg: &[HgTable<N_BINS>],
     pt: &Point,
     w: &[f32; N_BINS],
     lm: &LayerView<'_>,
     r: f32,
     phi: &mut [f64; N_BINS],
 ) -> usize {
-    let g = &skin.medium.table.g[pt.medium as usize];
+    let g = &hg[pt.medium as usize];
     // Σ p(ω_p·wo)·ΔΦ_p per bin over the photons found, then weighted once per bin.
     let mut acc = [0.0f64; N_BINS];
     let found = lm.for_each_within(&pt.pos, r, |ph| {
@@ -418,6 +419,7 @@ pub fn gather_pass(
     initial_nearest: usize,
 ) {
     let cmf: Vec<[f64; 3]> = (0..N_BINS).map(cie::cmf_weight).collect();
+    let hg = hg_tables(skin);
     let update = |i: usize, pt: &mut Point, tau_s: Option<&mut [f32; N_BINS]>| {
         let Some(lm) = map.layer(pt.layer as usize) else {
             return;
@@ -428,7 +430,7 @@ pub fn gather_pass(
         }
         let mut phi_s = [0.0f64; N_BINS];
         let m = weights.with(skin, i, pt, |w| {
-            point_flux(skin, pt, w, &lm, pt.r, &mut phi_s)
+            point_flux(&hg, pt, w, &lm, pt.r, &mut phi_s)
         }) as f64;
         if m == 0.0 {
             return;
@@ -482,6 +484,7 @@ pub fn gather_pass_sums(
     sums: &mut PassSums,
 ) {
     let w = sums.width as usize;
+    let hg = hg_tables(skin);
     let rejected: u64 = sums
         .sums
         .par_chunks_mut(w)
@@ -502,7 +505,7 @@ pub fn gather_pass_sums(
                     let r = pt.r as f64 * scale;
                     let mut phi = [0.0f64; N_BINS];
                     let found = weights.with(skin, i, pt, |w| {
-                        point_flux(skin, pt, w, &lm, r as f32, &mut phi)
+                        point_flux(&hg, pt, w, &lm, r as f32, &mut phi)
                     });
                     if found == 0 {
                         continue;

@@ -28,6 +28,41 @@ pub fn hg_eval4(g: [f32; 4], cos_theta: f32) -> [f32; 4] {
     })
 }
 
+/// [`hg_eval4`] with the per-anisotropy constants of one table row taken once: for each bin,
+/// (1 ∓ g)², ±2g, the sign σ that picks 1 − σ cos θ, and (1 − g)(1 + g)/(4π). The gathers
+/// evaluate the phase function for every photon a sample point finds (tens of millions per
+/// pass), with the bins' g fixed per medium; the result is bit-identical to [`hg_eval4`].
+#[derive(Clone, Debug)]
+pub struct HgTable<const N: usize>(Box<[[f32; 4]; N]>);
+
+impl<const N: usize> HgTable<N> {
+    /// The table of a row of anisotropies.
+    pub fn new(g: &[f32; N]) -> Self {
+        HgTable(Box::new(std::array::from_fn(|b| {
+            let g = g[b];
+            if g >= 0.0 {
+                let c = (1.0 - g) * (1.0 + g) * std::f32::consts::FRAC_1_PI * 0.25;
+                [(1.0 - g) * (1.0 - g), 2.0 * g, 1.0, c]
+            } else {
+                let c = (1.0 - g) * (1.0 + g) * std::f32::consts::FRAC_1_PI * 0.25;
+                [(1.0 + g) * (1.0 + g), -2.0 * g, -1.0, c]
+            }
+        })))
+    }
+
+    /// p(cos θ) for the anisotropies of four bins.
+    #[inline]
+    pub fn eval4(&self, bins: [u8; 4], cos_theta: f32) -> [f32; 4] {
+        std::array::from_fn(|k| {
+            let [q, s, sigma, c] = self.0[bins[k] as usize];
+            // (1 − g)² + 2g(1 − cos θ), or (1 + g)² − 2g(1 + cos θ): σ·cos θ is exact, so this is
+            // hg_eval4's arithmetic to the bit.
+            let d = (q + s * (1.0 - sigma * cos_theta)).max(1e-12);
+            c / (d * d.sqrt())
+        })
+    }
+}
+
 /// Samples cos θ by inverting the CDF (Wang et al. 1995, MCML); exact `2u − 1` for |g| < 1e-3,
 /// where the general formula loses precision. Stable for g in [−0.9999, 0.9999].
 #[inline]
@@ -143,6 +178,23 @@ mod tests {
                     let rel = (v[l] as f64 - want).abs() / want;
                     assert!(rel < 2e-5, "g {gl} cos {cos}: {} vs {want}", v[l]);
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn hg_table_is_hg_eval4_to_the_bit() {
+        let gs: [f32; 12] = [
+            -0.9999, -0.9, -0.5, -1e-4, 0.0, 1e-4, 0.3, 0.5, 0.8, 0.9, 0.99, 0.9999,
+        ];
+        let table = HgTable::new(&gs);
+        for k in 0..=4000 {
+            let cos = (k as f32 / 2000.0 - 1.0).clamp(-1.0, 1.0);
+            for b0 in 0..gs.len() {
+                let bins = [b0, (b0 + 3) % 12, (b0 + 7) % 12, (b0 + 11) % 12];
+                let got = table.eval4(bins.map(|b| b as u8), cos);
+                let want = hg_eval4(bins.map(|b| gs[b]), cos);
+                assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "cos {cos}");
             }
         }
     }
