@@ -284,11 +284,7 @@ pub fn radius_scale(i: u32, alpha: f64) -> f64 {
 
 /// The first radius of a point: the distance to its `k`-th nearest photon of its layer.
 fn first_radius(pt: &Point, lm: &LayerView<'_>, k: usize) -> f32 {
-    lm.nearest_n(&pt.pos, k)
-        .iter()
-        .fold(0.0f32, |m, n| m.max(n.distance))
-        .sqrt()
-        .max(1e-5)
+    lm.kth_nearest_distance2(&pt.pos, k).sqrt().max(1e-5)
 }
 
 /// A point's weight per bin: its factor (Fresnel transmissions, n²-law, Δx) × its spectral

@@ -169,6 +169,97 @@ impl LayerView<'_> {
         self.tree().nearest_n::<SquaredEuclidean>(q, k)
     }
 
+    /// The squared distance from `q` to its `k`-th nearest photon (the farthest of the `k`
+    /// nearest; all photons if fewer), exactly the value the kd-tree's `nearest_n` gives. With a
+    /// grid it searches shells of cells around `q`'s cell until the `k` best found so far are
+    /// nearer than any cell not yet searched, which in the dense parts of a layer touches a few
+    /// hundred photons where the tree walks and sorts far more (PPM's first radii, 50-nearest,
+    /// for every sample point); past `MAX_SHELLS` shells (a sparse region) it asks the tree.
+    pub fn kth_nearest_distance2(&self, q: &[f32; 3], k: usize) -> f32 {
+        const MAX_SHELLS: i64 = 6;
+        let k = k.clamp(1, self.photons.len().max(1));
+        let from_tree = || {
+            self.nearest_n(q, k)
+                .iter()
+                .fold(0.0f32, |m, n| m.max(n.distance))
+        };
+        let Some(g) = &self.index.grid else {
+            return from_tree();
+        };
+        let shape = &g.shape;
+        let dims = shape.dims.map(|d| d as i64);
+        // q's cell, unclamped (q may lie outside the grid's box).
+        let c: [i64; 3] = std::array::from_fn(|a| {
+            let f = ((q[a] - shape.lo[a]) * shape.inv_h).floor();
+            f.clamp(-1e9, 1e9) as i64
+        });
+        // The k smallest squared distances so far, as ordered bits (non-negative f32).
+        let mut best = std::collections::BinaryHeap::with_capacity(k + 1);
+        for s in 0..=MAX_SHELLS {
+            let lo: [i64; 3] = std::array::from_fn(|a| (c[a] - s).max(0));
+            let hi: [i64; 3] = std::array::from_fn(|a| (c[a] + s).min(dims[a] - 1));
+            for iz in lo[2]..=hi[2] {
+                let shell_z = (iz - c[2]).abs() == s;
+                for iy in lo[1]..=hi[1] {
+                    let shell_zy = shell_z || (iy - c[1]).abs() == s;
+                    let row = ((iz * dims[1] + iy) * dims[0]) as usize;
+                    // Cells of this row on the shell: all of the row's range when the (y, z)
+                    // row is on it, else only its two ends.
+                    let mut scan = |x0: i64, x1: i64| {
+                        if x0 > x1 {
+                            return;
+                        }
+                        let a = g.start[row + x0 as usize] as usize;
+                        let b = g.start[row + x1 as usize + 1] as usize;
+                        for p in &g.pos[a..b] {
+                            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                            keep_nearest(&mut best, k, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                        }
+                    };
+                    if shell_zy {
+                        scan(lo[0], hi[0]);
+                    } else {
+                        let (x0, x1) = (c[0] - s, c[0] + s);
+                        if x0 >= lo[0] && x0 <= hi[0] {
+                            scan(x0, x0);
+                        }
+                        if x1 != x0 && x1 >= lo[0] && x1 <= hi[0] {
+                            scan(x1, x1);
+                        }
+                    }
+                }
+            }
+            // No photon outside the searched cube [c − s, c + s]³ is nearer than q's distance
+            // to the cube's faces that still have grid cells beyond them (in f64, less a margin
+            // for the f32 rounding with which photons were put in cells: (p − lo)·(1/h) is off
+            // by a few 1e-7 of its value in cells; stopping late costs a shell, stopping early
+            // would be wrong).
+            let h = shape.h as f64;
+            let mut bound = f64::INFINITY;
+            for a in 0..3 {
+                let (lo_a, q_a) = (shape.lo[a] as f64, q[a] as f64);
+                let slack = (4e-7 * (dims[a] + c[a].abs() + 2) as f64 + 1e-6) * h + 1e-7;
+                if c[a] - s > 0 {
+                    bound = bound.min(q_a - (lo_a + (c[a] - s) as f64 * h) - slack);
+                }
+                if c[a] + s < dims[a] - 1 {
+                    bound = bound.min(lo_a + (c[a] + s + 1) as f64 * h - q_a - slack);
+                }
+            }
+            if bound == f64::INFINITY {
+                // Every cell searched.
+                return best.peek().map_or(0.0, |&b| f32::from_bits(b));
+            }
+            if best.len() == k && bound > 0.0 {
+                let kth = f32::from_bits(*best.peek().unwrap_or(&u32::MAX));
+                if (kth as f64) <= bound * bound {
+                    return kth;
+                }
+            }
+        }
+        from_tree()
+    }
+
     /// Calls `f` for every photon within `r` of `q` (|p − q|² ≤ r²), in an order fixed by the
     /// map, and returns how many there were. Uses the grid when the map has one.
     #[inline]
@@ -225,6 +316,19 @@ impl LayerView<'_> {
             }
         }
         found
+    }
+}
+
+/// Keeps the `k` smallest squared distances in a max-heap of their bits (non-negative f32 sort
+/// as their bits do).
+#[inline]
+fn keep_nearest(best: &mut std::collections::BinaryHeap<u32>, k: usize, d2: f32) {
+    let bits = d2.to_bits();
+    if best.len() < k {
+        best.push(bits);
+    } else if best.peek().is_some_and(|&top| bits < top) {
+        best.pop();
+        best.push(bits);
     }
 }
 
@@ -390,6 +494,43 @@ mod tests {
                 let b = ids(&grid.layer(layer).unwrap(), &q, r);
                 assert_eq!(a, b, "cell {cell}, layer {layer}, q {q:?}, r {r}");
                 assert_eq!(a.0, a.1.len());
+            }
+        }
+    }
+
+    #[test]
+    fn grid_kth_nearest_is_the_kd_trees() {
+        let mut rng = stream(8, 1, 0);
+        for (n, cell) in [
+            (20_000, 0.0f32),
+            (20_000, 0.05),
+            (20_000, 0.5),
+            (300, 0.0),
+            (3, 0.0),
+        ] {
+            let grid = PhotonMap::with_grids(pass(n), 2, &[cell, cell]);
+            for i in 0..600 {
+                let layer = i % 2;
+                let lm = grid.layer(layer).unwrap();
+                let q: [f32; 3] = match i % 40 {
+                    0 => [40.0, -3.0, 0.0],
+                    1 => [0.25, 0.5, -0.125],
+                    _ => {
+                        std::array::from_fn(|a| ((rng.uniform() as f32) - 0.5) * [6.0, 5.0, 3.0][a])
+                    }
+                };
+                for k in [1, 7, 50, 100] {
+                    let want = lm
+                        .nearest_n(&q, k)
+                        .iter()
+                        .fold(0.0f32, |m, n| m.max(n.distance));
+                    let got = lm.kth_nearest_distance2(&q, k);
+                    assert_eq!(
+                        got.to_bits(),
+                        want.to_bits(),
+                        "n {n} cell {cell} q {q:?} k {k}"
+                    );
+                }
             }
         }
     }
