@@ -97,3 +97,49 @@ fn weighted_photons_cross_the_outer_boundary_by_expected_value() {
         }
     }
 }
+
+/// The parts that leave without scattering, against their closed forms for a slab of optical
+/// thickness τ between two surfaces of normal reflectance r (incoherent sums of the beam's
+/// bounces): R_u = r + (1 − r)² r e^{−2τ} / (1 − r² e^{−2τ}), T_u = (1 − r)² e^{−τ} / (1 − r² e^{−2τ}).
+/// Analog and weighted photons, both within 4σ; the weighted specular part carries the entry's
+/// reflected share r (not a count of whole photons).
+#[test]
+fn unscattered_parts_match_their_closed_forms() {
+    use derma::transport::slab::{self, Quantity};
+    let (n, tau) = (1.5f64, 2.0f64);
+    let r = ((n - 1.0) / (n + 1.0)).powi(2);
+    let e = (-tau).exp();
+    let den = 1.0 - r * r * e * e;
+    let want_r = r + (1.0 - r).powi(2) * r * e * e / den;
+    let want_t = (1.0 - r).powi(2) * e / den;
+    let layer = SlabLayer {
+        mua: 1.0,
+        mus: 9.0,
+        g: 0.75,
+        n,
+        thickness: 0.2,
+    };
+    for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+        for weighted in [false, true] {
+            let setup = SlabSetup::single(layer.clone(), mode, 0.01).unwrap();
+            let (mut skin, _) = setup.skin().unwrap();
+            skin.implicit_capture = weighted;
+            let t = slab::run(&skin, &setup, 200_000, 5, 0);
+            for (q, want) in [
+                (Quantity::Specular, want_r),
+                (Quantity::UnscatteredT, want_t),
+            ] {
+                let (got, se) = t.estimate(q);
+                assert!(
+                    (got - want).abs() <= 4.0 * se + 1e-6,
+                    "{mode:?} weighted {weighted} {q:?}: {got} ± {se} vs {want}"
+                );
+            }
+            let (spec, _) = t.specular_reflectance();
+            if weighted {
+                // Every photon reports r at entry: the estimate cannot fall below it.
+                assert!(spec >= r - 1e-12, "{mode:?}: {spec}");
+            }
+        }
+    }
+}

@@ -321,7 +321,17 @@ fn mcml_exits_are_the_same_estimate_with_a_larger_error() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
-        for (key, want) in [("total_reflectance", c.r), ("total_transmittance", c.t)] {
+        // The unscattered parts' closed forms (tests/outer_boundary.rs): r = 0.04, τ = 2.
+        let (e, r) = ((-2.0f64).exp(), 0.04);
+        let den = 1.0 - r * r * e * e;
+        let specular = r + (1.0 - r) * (1.0 - r) * r * e * e / den;
+        let unscattered = (1.0 - r) * (1.0 - r) * e / den;
+        for (key, want) in [
+            ("total_reflectance", c.r),
+            ("total_transmittance", c.t),
+            ("specular_reflectance", specular),
+            ("unscattered_transmittance", unscattered),
+        ] {
             let v = &j[key];
             let (x, se) = (f(v, "value"), f(v, "se"));
             assert!(

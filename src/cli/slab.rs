@@ -388,7 +388,6 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let tally = slab::run(&skin, &setup, a.photons, a.seed, 0);
     let secs = t.elapsed().as_secs_f64();
     let v = |(v, se): (f64, f64)| serde_json::json!({"value": v, "se": se});
-    let f = |k| v(tally.fraction(k));
     // The photons of a block are stratified together: the block spread is the estimate's
     // actual error ("se" treats photons as independent, which overstates it).
     let vb = |q| {
@@ -412,10 +411,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             (true, false) => "weighted",
             (true, true) => "weighted, MCML's exits",
         },
-        "specular_reflectance": f(tally.specular),
+        "specular_reflectance": vb(Quantity::Specular),
         "diffuse_reflectance": vb(Quantity::DiffuseR),
         "total_reflectance": vb(Quantity::Reflected),
-        "unscattered_transmittance": f(tally.unscattered_t),
+        "unscattered_transmittance": vb(Quantity::UnscatteredT),
         "diffuse_transmittance": vb(Quantity::DiffuseT),
         "total_transmittance": vb(Quantity::Transmitted),
         "absorbed": vb(Quantity::Absorbed),

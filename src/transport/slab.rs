@@ -102,16 +102,23 @@ pub enum Quantity {
     DiffuseT,
     /// Absorbed fraction.
     Absorbed,
+    /// Reflectance without scattering (the specular reflection and the unscattered beam's
+    /// internal bounces).
+    Specular,
+    /// Transmittance without scattering.
+    UnscatteredT,
 }
 
 impl Quantity {
     /// Every quantity, in the order of [`Tally::blocks`].
-    pub const ALL: [Quantity; 5] = [
+    pub const ALL: [Quantity; 7] = [
         Quantity::Reflected,
         Quantity::DiffuseR,
         Quantity::Transmitted,
         Quantity::DiffuseT,
         Quantity::Absorbed,
+        Quantity::Specular,
+        Quantity::UnscatteredT,
     ];
 }
 
@@ -130,6 +137,10 @@ pub struct Sums {
     pub diffuse_t: [f64; 2],
     /// Weight absorbed (all layers).
     pub absorbed: [f64; 2],
+    /// Weight leaving the top without scattering.
+    pub specular: [f64; 2],
+    /// Weight leaving the bottom without scattering.
+    pub unscattered_t: [f64; 2],
     /// Weight absorbed per layer.
     pub absorbed_layer: Vec<[f64; 2]>,
     /// Diffusely reflected weight per radial bin.
@@ -156,6 +167,8 @@ impl Sums {
             Quantity::Transmitted => self.transmitted,
             Quantity::DiffuseT => self.diffuse_t,
             Quantity::Absorbed => self.absorbed,
+            Quantity::Specular => self.specular,
+            Quantity::UnscatteredT => self.unscattered_t,
         }
     }
 
@@ -179,6 +192,8 @@ impl Sums {
             (&mut self.transmitted, &o.transmitted),
             (&mut self.diffuse_t, &o.diffuse_t),
             (&mut self.absorbed, &o.absorbed),
+            (&mut self.specular, &o.specular),
+            (&mut self.unscattered_t, &o.unscattered_t),
             (&mut self.normal_cone, &o.normal_cone),
         ] {
             sum(a, b);
@@ -206,6 +221,8 @@ struct PhotonSums {
     diffuse_r: f64,
     transmitted: f64,
     diffuse_t: f64,
+    specular: f64,
+    unscattered_t: f64,
     normal_cone: f64,
     /// Diffusely reflected weight per angular and radial bin, and the bins touched.
     angular: Vec<f64>,
@@ -224,6 +241,8 @@ impl PhotonSums {
             diffuse_r: 0.0,
             transmitted: 0.0,
             diffuse_t: 0.0,
+            specular: 0.0,
+            unscattered_t: 0.0,
             normal_cone: 0.0,
             angular: vec![0.0; angular],
             radial: vec![0.0; nbins],
@@ -246,6 +265,8 @@ impl PhotonSums {
             (&mut s.diffuse_r, &mut self.diffuse_r),
             (&mut s.transmitted, &mut self.transmitted),
             (&mut s.diffuse_t, &mut self.diffuse_t),
+            (&mut s.specular, &mut self.specular),
+            (&mut s.unscattered_t, &mut self.unscattered_t),
             (&mut s.normal_cone, &mut self.normal_cone),
         ] {
             if *x != 0.0 {
@@ -284,11 +305,14 @@ impl Visitor for PhotonSums {
             self.transmitted += w;
             if p.scattered {
                 self.diffuse_t += w;
+            } else {
+                self.unscattered_t += w;
             }
             return;
         }
         self.reflected += w;
         if !p.scattered {
+            self.specular += w;
             return;
         }
         self.diffuse_r += w;
@@ -385,6 +409,16 @@ impl Tally {
         self.estimate(Quantity::Reflected)
     }
 
+    /// Reflectance without scattering and its standard error.
+    pub fn specular_reflectance(&self) -> (f64, f64) {
+        self.estimate(Quantity::Specular)
+    }
+
+    /// Transmittance without scattering and its standard error.
+    pub fn unscattered_transmittance(&self) -> (f64, f64) {
+        self.estimate(Quantity::UnscatteredT)
+    }
+
     /// Diffuse reflectance and its standard error.
     pub fn diffuse_reflectance(&self) -> (f64, f64) {
         self.estimate(Quantity::DiffuseR)
@@ -417,7 +451,7 @@ impl Tally {
 }
 
 /// [`Tally::block_se`] over blocks pooled from any number of runs of the same setup.
-pub fn block_se(blocks: &[(u64, [f64; 5])], q: Quantity) -> Option<f64> {
+pub fn block_se(blocks: &[(u64, [f64; Quantity::ALL.len()])], q: Quantity) -> Option<f64> {
     let k = q as usize;
     let b = blocks.len();
     if b < 2 {
