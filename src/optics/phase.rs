@@ -9,29 +9,13 @@ pub fn hg_eval(g: f64, cos_theta: f64) -> f64 {
     (1.0 - g * g) / (4.0 * std::f64::consts::PI * d * d.sqrt().max(1e-300))
 }
 
-/// [`hg_eval`] for four anisotropies at one angle in f32 (the gather's hero-wavelength slots,
-/// in SIMD lanes). Writes 1 + g² − 2g cos θ as (1 − g)² + 2g(1 − cos θ) for g ≥ 0 and as
-/// (1 + g)² − 2g(1 + cos θ) for g < 0: sums of non-negative terms, precise at the peak when
-/// |g| → 1, where the plain form cancels in f32.
-#[inline]
-pub fn hg_eval4(g: [f32; 4], cos_theta: f32) -> [f32; 4] {
-    let (minus, plus) = (1.0 - cos_theta, 1.0 + cos_theta);
-    std::array::from_fn(|k| {
-        let g = g[k];
-        let d = if g >= 0.0 {
-            (1.0 - g) * (1.0 - g) + 2.0 * g * minus
-        } else {
-            (1.0 + g) * (1.0 + g) - 2.0 * g * plus
-        };
-        let d = d.max(1e-12);
-        (1.0 - g) * (1.0 + g) * std::f32::consts::FRAC_1_PI * 0.25 / (d * d.sqrt())
-    })
-}
-
-/// [`hg_eval4`] with the per-anisotropy constants of one table row taken once: for each bin,
-/// (1 ∓ g)², ±2g, the sign σ that picks 1 − σ cos θ, and (1 − g)(1 + g)/(4π). The gathers
-/// evaluate the phase function for every photon a sample point finds (tens of millions per
-/// pass), with the bins' g fixed per medium; the result is bit-identical to [`hg_eval4`].
+/// [`hg_eval`] in f32 for the gathers, four hero slots at once (SIMD lanes), with each bin's
+/// constants taken once per medium: the gathers evaluate it for every photon a sample point
+/// finds (tens of millions per pass) with g fixed per medium and bin. 1 + g² − 2g cos θ is
+/// written as (1 − g)² + 2g(1 − cos θ) for g ≥ 0 and as (1 + g)² − 2g(1 + cos θ) for g < 0:
+/// sums of non-negative terms, precise at the peak when |g| → 1, where the plain form cancels
+/// in f32. Per bin the table holds (1 ∓ g)², ±2g, the sign σ that picks 1 − σ cos θ, and
+/// (1 − g)(1 + g)/(4π).
 #[derive(Clone, Debug)]
 pub struct HgTable<const N: usize>(Box<[[f32; 4]; N]>);
 
@@ -40,11 +24,10 @@ impl<const N: usize> HgTable<N> {
     pub fn new(g: &[f32; N]) -> Self {
         HgTable(Box::new(std::array::from_fn(|b| {
             let g = g[b];
+            let c = (1.0 - g) * (1.0 + g) * std::f32::consts::FRAC_1_PI * 0.25;
             if g >= 0.0 {
-                let c = (1.0 - g) * (1.0 + g) * std::f32::consts::FRAC_1_PI * 0.25;
                 [(1.0 - g) * (1.0 - g), 2.0 * g, 1.0, c]
             } else {
-                let c = (1.0 - g) * (1.0 + g) * std::f32::consts::FRAC_1_PI * 0.25;
                 [(1.0 + g) * (1.0 + g), -2.0 * g, -1.0, c]
             }
         })))
@@ -55,8 +38,6 @@ impl<const N: usize> HgTable<N> {
     pub fn eval4(&self, bins: [u8; 4], cos_theta: f32) -> [f32; 4] {
         std::array::from_fn(|k| {
             let [q, s, sigma, c] = self.0[bins[k] as usize];
-            // (1 − g)² + 2g(1 − cos θ), or (1 + g)² − 2g(1 + cos θ): σ·cos θ is exact, so this is
-            // hg_eval4's arithmetic to the bit.
             let d = (q + s * (1.0 - sigma * cos_theta)).max(1e-12);
             c / (d * d.sqrt())
         })
@@ -164,37 +145,21 @@ mod tests {
     use super::*;
 
     #[test]
-    fn four_lane_f32_evaluation_matches_f64() {
-        let gs = [
-            -0.99f32, -0.5, 0.0, 0.3, 0.8, 0.9, 0.95, 0.99, -0.9999, 0.9999, -0.2, 0.5,
-        ];
-        for k in 0..=400 {
-            let cos = (k as f32 / 200.0 - 1.0).clamp(-1.0, 1.0);
-            for pair in gs.chunks(4) {
-                let g: [f32; 4] = pair.try_into().unwrap();
-                let v = hg_eval4(g, cos);
-                for (l, &gl) in g.iter().enumerate() {
-                    let want = hg_eval(gl as f64, cos as f64);
-                    let rel = (v[l] as f64 - want).abs() / want;
-                    assert!(rel < 2e-5, "g {gl} cos {cos}: {} vs {want}", v[l]);
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn hg_table_is_hg_eval4_to_the_bit() {
-        let gs: [f32; 12] = [
-            -0.9999, -0.9, -0.5, -1e-4, 0.0, 1e-4, 0.3, 0.5, 0.8, 0.9, 0.99, 0.9999,
+    fn four_lane_f32_table_matches_f64() {
+        let gs: [f32; 14] = [
+            -0.99, -0.5, 0.0, 0.3, 0.8, 0.9, 0.95, 0.99, -0.9999, 0.9999, -0.2, 0.5, -1e-4, 1e-4,
         ];
         let table = HgTable::new(&gs);
         for k in 0..=4000 {
             let cos = (k as f32 / 2000.0 - 1.0).clamp(-1.0, 1.0);
             for b0 in 0..gs.len() {
-                let bins = [b0, (b0 + 3) % 12, (b0 + 7) % 12, (b0 + 11) % 12];
-                let got = table.eval4(bins.map(|b| b as u8), cos);
-                let want = hg_eval4(bins.map(|b| gs[b]), cos);
-                assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "cos {cos}");
+                let bins = [b0, (b0 + 3) % 14, (b0 + 7) % 14, (b0 + 11) % 14];
+                let v = table.eval4(bins.map(|b| b as u8), cos);
+                for (l, &b) in bins.iter().enumerate() {
+                    let want = hg_eval(gs[b] as f64, cos as f64);
+                    let rel = (v[l] as f64 - want).abs() / want;
+                    assert!(rel < 2e-5, "g {} cos {cos}: {} vs {want}", gs[b], v[l]);
+                }
             }
         }
     }
