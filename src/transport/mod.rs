@@ -575,8 +575,8 @@ impl Skin {
     /// the photon goes on refracted with (1 − 𝑅)·w; leaving, the transmitted share (1 − 𝑅)·w is
     /// reported and the photon reflects with probability 𝑅 keeping w, or ends (w = 0). The
     /// path's law is the analog one's, so the estimate is unbiased, and the reported weight
-    /// no longer jumps between 0 and w at every escape (the n = 1.5 slab's Rd variance falls
-    /// by half). Falls back to [`Skin::cross`] where the shading normal would send one of the
+    /// no longer jumps between 0 and w at every escape (the n = 1.5 slab's Rd variance ×0.82,
+    /// docs/PHYSICS.md says when it helps). Falls back to [`Skin::cross`] where the shading normal would send one of the
     /// two directions to the wrong side of the surface.
     #[allow(clippy::too_many_arguments)]
     #[inline]
@@ -716,8 +716,50 @@ pub(crate) enum Outer {
     Leave { top: bool },
 }
 
+/// A ray along `dir` meeting a smooth mismatched boundary whose normal `n` faces it: Fresnel's
+/// reflectance `r` and either outgoing direction on demand.
+struct Smooth {
+    dir: DVec3,
+    n: DVec3,
+    eta: f64,
+    cos_i: f64,
+    cos_t: f64,
+    r: f64,
+}
+
+impl Smooth {
+    /// `None` when the ray does not meet the side `n` faces.
+    #[inline]
+    fn new(dir: DVec3, n: DVec3, n1: f64, n2: f64) -> Option<Smooth> {
+        let cos_i = -dir.dot(n);
+        if cos_i <= 0.0 {
+            return None;
+        }
+        let (r, cos_t) = fresnel(cos_i, n1, n2);
+        Some(Smooth {
+            dir,
+            n,
+            eta: n1 / n2,
+            cos_i,
+            cos_t,
+            r,
+        })
+    }
+
+    #[inline]
+    fn reflected(&self) -> DVec3 {
+        reflect(self.dir, self.n)
+    }
+
+    /// Meaningless under total internal reflection (`r` = 1).
+    #[inline]
+    fn transmitted(&self) -> DVec3 {
+        refract(self.dir, self.n, self.eta, self.cos_i, self.cos_t)
+    }
+}
+
 /// Both outcomes of a smooth boundary on the shading normal: reflectance `r`, and the
-/// reflected and transmitted directions (the latter meaningless when `r` = 1).
+/// reflected and transmitted directions (the latter the incoming one when `r` = 1).
 struct Split {
     r: f64,
     reflected: DVec3,
@@ -734,17 +776,13 @@ fn fresnel_split(dir: DVec3, ns: DVec3, ng: DVec3, n1: f64, n2: f64) -> Option<S
         return None;
     }
     let (n, ng) = facing_normals(dir, ns, ng);
-    let cos_i = -dir.dot(n);
-    if cos_i <= 0.0 {
-        return None;
-    }
-    let (r, cos_t) = fresnel(cos_i, n1, n2);
-    let reflected = reflect(dir, n);
+    let f = Smooth::new(dir, n, n1, n2)?;
+    let reflected = f.reflected();
     if reflected.dot(ng) <= 0.0 {
         return None;
     }
-    let transmitted = if r < 1.0 {
-        let d = refract(dir, n, n1 / n2, cos_i, cos_t);
+    let transmitted = if f.r < 1.0 {
+        let d = f.transmitted();
         if d.dot(ng) >= 0.0 {
             return None;
         }
@@ -753,7 +791,7 @@ fn fresnel_split(dir: DVec3, ns: DVec3, ng: DVec3, n1: f64, n2: f64) -> Option<S
         dir
     };
     Some(Split {
-        r,
+        r: f.r,
         reflected,
         transmitted,
     })
@@ -781,18 +819,13 @@ pub(crate) fn cross_boundary(
         };
     }
     let u = rng.uniform();
-    let (mut n, ng) = facing_normals(dir, ns, ng);
-    for attempt in 0..2 {
-        if attempt == 1 {
-            n = ng;
-        }
-        let cos_i = -dir.dot(n);
-        if cos_i <= 0.0 {
-            continue;
-        }
-        let (r, cos_t) = fresnel(cos_i, n1, n2);
-        if u < r {
-            let d = reflect(dir, n);
+    let (n, ng) = facing_normals(dir, ns, ng);
+    for f in [n, ng]
+        .into_iter()
+        .filter_map(|n| Smooth::new(dir, n, n1, n2))
+    {
+        if u < f.r {
+            let d = f.reflected();
             if d.dot(ng) > 0.0 {
                 return Boundary {
                     dir: d,
@@ -800,7 +833,7 @@ pub(crate) fn cross_boundary(
                 };
             }
         } else {
-            let d = refract(dir, n, n1 / n2, cos_i, cos_t);
+            let d = f.transmitted();
             if d.dot(ng) < 0.0 {
                 return Boundary {
                     dir: d,
