@@ -123,24 +123,12 @@ impl Quantity {
 }
 
 /// Σx and Σx² over photons of each photon's contribution x: the weight it leaves with (1 in an
-/// analog walk, so the sums are counts and the errors binomial) or deposits. Each photon leaves
-/// at most once, so one slot per photon of every exit tally holds its weight.
+/// analog walk, so the sums are counts and the errors binomial) or deposits, summed over the
+/// shares of its path ([`PhotonSums`]).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Sums {
-    /// Weight leaving the top (specular or diffuse).
-    pub reflected: [f64; 2],
-    /// Weight leaving the top after scattering.
-    pub diffuse_r: [f64; 2],
-    /// Weight leaving the bottom (unscattered or diffuse).
-    pub transmitted: [f64; 2],
-    /// Weight leaving the bottom after scattering.
-    pub diffuse_t: [f64; 2],
-    /// Weight absorbed (all layers).
-    pub absorbed: [f64; 2],
-    /// Weight leaving the top without scattering.
-    pub specular: [f64; 2],
-    /// Weight leaving the bottom without scattering.
-    pub unscattered_t: [f64; 2],
+    /// Per [`Quantity`] (`q as usize`).
+    pub quantity: [[f64; 2]; Quantity::ALL.len()],
     /// Weight absorbed per layer.
     pub absorbed_layer: Vec<[f64; 2]>,
     /// Diffusely reflected weight per radial bin.
@@ -161,15 +149,7 @@ fn add2(s: &mut [f64; 2], x: f64) {
 impl Sums {
     /// [Σx, Σx²] of a quantity.
     pub fn of(&self, q: Quantity) -> [f64; 2] {
-        match q {
-            Quantity::Reflected => self.reflected,
-            Quantity::DiffuseR => self.diffuse_r,
-            Quantity::Transmitted => self.transmitted,
-            Quantity::DiffuseT => self.diffuse_t,
-            Quantity::Absorbed => self.absorbed,
-            Quantity::Specular => self.specular,
-            Quantity::UnscatteredT => self.unscattered_t,
-        }
+        self.quantity[q as usize]
     }
 
     fn new(layers: usize, radial: usize, angular: usize) -> Sums {
@@ -186,18 +166,10 @@ impl Sums {
             a[0] += b[0];
             a[1] += b[1];
         };
-        for (a, b) in [
-            (&mut self.reflected, &o.reflected),
-            (&mut self.diffuse_r, &o.diffuse_r),
-            (&mut self.transmitted, &o.transmitted),
-            (&mut self.diffuse_t, &o.diffuse_t),
-            (&mut self.absorbed, &o.absorbed),
-            (&mut self.specular, &o.specular),
-            (&mut self.unscattered_t, &o.unscattered_t),
-            (&mut self.normal_cone, &o.normal_cone),
-        ] {
+        for (a, b) in self.quantity.iter_mut().zip(&o.quantity) {
             sum(a, b);
         }
+        sum(&mut self.normal_cone, &o.normal_cone);
         for (a, b) in [
             (&mut self.absorbed_layer, &o.absorbed_layer),
             (&mut self.radial, &o.radial),
@@ -214,16 +186,11 @@ impl Sums {
 /// leaves (possibly in several shares, [`Visitor::leave`]), summed over its path so that the
 /// sums of squares are per photon.
 struct PhotonSums {
-    /// Deposited weight per layer, and in all.
-    layer: Vec<f64>,
-    absorbed: f64,
-    reflected: f64,
-    diffuse_r: f64,
-    transmitted: f64,
-    diffuse_t: f64,
-    specular: f64,
-    unscattered_t: f64,
+    /// Per [`Quantity`].
+    quantity: [f64; Quantity::ALL.len()],
     normal_cone: f64,
+    /// Deposited weight per layer.
+    layer: Vec<f64>,
     /// Diffusely reflected weight per angular and radial bin, and the bins touched.
     angular: Vec<f64>,
     radial: Vec<f64>,
@@ -235,15 +202,9 @@ struct PhotonSums {
 impl PhotonSums {
     fn new(layers: usize, (nbins, dr): (usize, f64), angular: usize) -> PhotonSums {
         PhotonSums {
-            layer: vec![0.0; layers],
-            absorbed: 0.0,
-            reflected: 0.0,
-            diffuse_r: 0.0,
-            transmitted: 0.0,
-            diffuse_t: 0.0,
-            specular: 0.0,
-            unscattered_t: 0.0,
+            quantity: [0.0; Quantity::ALL.len()],
             normal_cone: 0.0,
+            layer: vec![0.0; layers],
             angular: vec![0.0; angular],
             radial: vec![0.0; nbins],
             touched: Vec::with_capacity(16),
@@ -251,30 +212,22 @@ impl PhotonSums {
         }
     }
 
+    #[inline]
+    fn add(&mut self, q: Quantity, w: f64) {
+        self.quantity[q as usize] += w;
+    }
+
     /// Adds the photon's contributions to `s` and clears them for the next photon.
     fn flush(&mut self, s: &mut Sums) {
-        add2(&mut s.absorbed, self.absorbed);
-        for (a, x) in s.absorbed_layer.iter_mut().zip(&mut self.layer) {
-            if *x != 0.0 {
-                add2(a, *x);
-                *x = 0.0;
-            }
-        }
-        for (sum, x) in [
-            (&mut s.reflected, &mut self.reflected),
-            (&mut s.diffuse_r, &mut self.diffuse_r),
-            (&mut s.transmitted, &mut self.transmitted),
-            (&mut s.diffuse_t, &mut self.diffuse_t),
-            (&mut s.specular, &mut self.specular),
-            (&mut s.unscattered_t, &mut self.unscattered_t),
-            (&mut s.normal_cone, &mut self.normal_cone),
-        ] {
+        let pairs = s.quantity.iter_mut().zip(&mut self.quantity);
+        let layers = s.absorbed_layer.iter_mut().zip(&mut self.layer);
+        let cone = std::iter::once((&mut s.normal_cone, &mut self.normal_cone));
+        for (sum, x) in pairs.chain(layers).chain(cone) {
             if *x != 0.0 {
                 add2(sum, *x);
                 *x = 0.0;
             }
         }
-        self.absorbed = 0.0;
         for (angular, b) in self.touched.drain(..) {
             let (sum, x) = if angular {
                 (&mut s.angular[b], &mut self.angular[b])
@@ -295,27 +248,30 @@ impl Visitor for PhotonSums {
     fn deposit(&mut self, layer: usize, w: f64) {
         let n = self.layer.len();
         self.layer[layer.min(n - 1)] += w;
-        self.absorbed += w;
+        self.add(Quantity::Absorbed, w);
     }
 
     #[inline]
     fn leave(&mut self, p: &Photon, e: &super::Exit) {
         let w = e.w;
-        if !e.top {
-            self.transmitted += w;
-            if p.scattered {
-                self.diffuse_t += w;
-            } else {
-                self.unscattered_t += w;
-            }
-            return;
-        }
-        self.reflected += w;
+        let (all, scattered, unscattered) = if e.top {
+            (Quantity::Reflected, Quantity::DiffuseR, Quantity::Specular)
+        } else {
+            (
+                Quantity::Transmitted,
+                Quantity::DiffuseT,
+                Quantity::UnscatteredT,
+            )
+        };
+        self.add(all, w);
         if !p.scattered {
-            self.specular += w;
+            self.add(unscattered, w);
             return;
         }
-        self.diffuse_r += w;
+        self.add(scattered, w);
+        if !e.top {
+            return;
+        }
         if e.dir.z >= NORMAL_CONE_COS {
             self.normal_cone += w;
         }
@@ -609,8 +565,7 @@ pub fn run(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64, bin: usize) 
                     Fate::ExitSide | Fate::Missed | Fate::Masked => t.lost += 1,
                 }
             }
-            t.blocks
-                .push((t.photons, Quantity::ALL.map(|q| t.sums.of(q)[0])));
+            t.blocks.push((t.photons, t.sums.quantity.map(|s| s[0])));
             t
         })
         .collect::<Vec<_>>()
