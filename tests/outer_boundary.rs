@@ -101,8 +101,9 @@ fn weighted_photons_cross_the_outer_boundary_by_expected_value() {
 /// The parts that leave without scattering, against their closed forms for a slab of optical
 /// thickness τ between two surfaces of normal reflectance r (incoherent sums of the beam's
 /// bounces): R_u = r + (1 − r)² r e^{−2τ} / (1 − r² e^{−2τ}), T_u = (1 − r)² e^{−τ} / (1 − r² e^{−2τ}).
-/// Analog and weighted photons, both within 4σ; the weighted specular part carries the entry's
-/// reflected share r (not a count of whole photons).
+/// Analog and weighted photons, both within 4σ. Weighted photons all carry the entry's
+/// reflected share r, so their specular estimate has a far smaller error than the analog count
+/// of the 4 % of photons that reflect whole (it fails if the entry split is not in use).
 #[test]
 fn unscattered_parts_match_their_closed_forms() {
     use derma::transport::slab::{self, Quantity};
@@ -120,6 +121,7 @@ fn unscattered_parts_match_their_closed_forms() {
         thickness: 0.2,
     };
     for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+        let mut specular_se = [0.0; 2];
         for weighted in [false, true] {
             let setup = SlabSetup::single(layer.clone(), mode, 0.01).unwrap();
             let (mut skin, _) = setup.skin().unwrap();
@@ -135,11 +137,14 @@ fn unscattered_parts_match_their_closed_forms() {
                     "{mode:?} weighted {weighted} {q:?}: {got} ± {se} vs {want}"
                 );
             }
-            let (spec, _) = t.specular_reflectance();
-            if weighted {
-                // Every photon reports r at entry: the estimate cannot fall below it.
-                assert!(spec >= r - 1e-12, "{mode:?}: {spec}");
-            }
+            specular_se[usize::from(weighted)] = t.specular_reflectance().1;
         }
+        // Analog: σ ≈ √(0.04·0.96/N) = 4.4e-4; weighted: only the rare unscattered bounces vary.
+        assert!(
+            specular_se[1] < 0.3 * specular_se[0],
+            "{mode:?}: specular σ weighted {:.2e} vs analog {:.2e}",
+            specular_se[1],
+            specular_se[0]
+        );
     }
 }

@@ -169,9 +169,10 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
     println!(
         "\nmesh mode (Embree): analog photons and weighted ones (implicit capture, roulette below \
          1e-4, expected-value exits; JSON `mcml_estimator`: the σ of independent photons with \
-         MCML's exits, decided by a draw); each block of 4096 photons shares a randomised Sobol net, σ from the spread of the \
-         block means of all runs (in brackets: the σ of independent photons, from Σx and Σx²); \
-         median time of {} runs, derma {}",
+         MCML's exits, decided by a draw); each block of {} photons shares a randomised Sobol \
+         net, σ from the spread of the block means of all runs (in brackets: the σ of \
+         independent photons, from Σx and Σx²); median time of {} runs, derma {}",
+        crate::rng::NET_BLOCK,
         a.repeat,
         env!("CARGO_PKG_VERSION")
     );
