@@ -30,6 +30,7 @@ use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BinaryHeap;
 use std::time::Instant;
 
 /// How the gather radius shrinks from pass to pass.
@@ -283,8 +284,10 @@ pub fn radius_scale(i: u32, alpha: f64) -> f64 {
 }
 
 /// The first radius of a point: the distance to its `k`-th nearest photon of its layer.
-fn first_radius(pt: &Point, lm: &LayerView<'_>, k: usize) -> f32 {
-    lm.kth_nearest_distance2(&pt.pos, k).sqrt().max(1e-5)
+fn first_radius(pt: &Point, lm: &LayerView<'_>, k: usize, scratch: &mut BinaryHeap<u32>) -> f32 {
+    lm.kth_nearest_distance2(&pt.pos, k, scratch)
+        .sqrt()
+        .max(1e-5)
 }
 
 /// A point's weight per bin: its factor (Fresnel transmissions, n²-law, Δx) × its spectral
@@ -416,13 +419,16 @@ pub fn gather_pass(
 ) {
     let cmf: Vec<[f64; 3]> = (0..N_BINS).map(cie::cmf_weight).collect();
     let hg = hg_tables(skin);
-    let update = |i: usize, pt: &mut Point, tau_s: Option<&mut [f32; N_BINS]>| {
+    let update = |i: usize,
+                  pt: &mut Point,
+                  tau_s: Option<&mut [f32; N_BINS]>,
+                  scratch: &mut BinaryHeap<u32>| {
         let Some(lm) = map.layer(pt.layer as usize) else {
             return;
         };
         // The first radius, at the first pass with photons in the point's layer.
         if pt.r <= 0.0 {
-            pt.r = first_radius(pt, &lm, initial_nearest);
+            pt.r = first_radius(pt, &lm, initial_nearest, scratch);
         }
         let mut phi_s = [0.0f64; N_BINS];
         let m = weights.with(skin, i, pt, |w| {
@@ -457,11 +463,11 @@ pub fn gather_pass(
             .par_iter_mut()
             .zip(ts.par_iter_mut())
             .enumerate()
-            .for_each(|(i, (pt, t))| update(i, pt, Some(t))),
+            .for_each_init(BinaryHeap::new, |h, (i, (pt, t))| update(i, pt, Some(t), h)),
         None => points
             .par_iter_mut()
             .enumerate()
-            .for_each(|(i, pt)| update(i, pt, None)),
+            .for_each_init(BinaryHeap::new, |h, (i, pt)| update(i, pt, None, h)),
     }
 }
 
@@ -696,11 +702,13 @@ impl<'a> Progressive<'a> {
     /// does not start at pass 0, so every part uses the same radii).
     fn set_first_radii(&mut self, map: &PhotonMap) {
         let k = self.settings.initial_nearest;
-        self.points.par_iter_mut().for_each(|pt| {
-            if let Some(lm) = map.layer(pt.layer as usize) {
-                pt.r = first_radius(pt, &lm, k);
-            }
-        });
+        self.points
+            .par_iter_mut()
+            .for_each_init(BinaryHeap::new, |heap, pt| {
+                if let Some(lm) = map.layer(pt.layer as usize) {
+                    pt.r = first_radius(pt, &lm, k, heap);
+                }
+            });
         self.radii_ready = true;
     }
 

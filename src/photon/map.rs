@@ -12,6 +12,7 @@
 use super::{PhotonPass, StoredPhoton};
 use kiddo::{ImmutableKdTree, NearestNeighbour, SquaredEuclidean};
 use rayon::prelude::*;
+use std::collections::BinaryHeap;
 use std::num::NonZero;
 use std::ops::Range;
 use std::sync::OnceLock;
@@ -175,7 +176,8 @@ impl LayerView<'_> {
     /// nearer than any cell not yet searched, which in the dense parts of a layer touches a few
     /// hundred photons where the tree walks and sorts far more (PPM's first radii, 50-nearest,
     /// for every sample point); past `MAX_SHELLS` shells (a sparse region) it asks the tree.
-    pub fn kth_nearest_distance2(&self, q: &[f32; 3], k: usize) -> f32 {
+    /// `best` is scratch space (cleared here), so a caller's loop of queries allocates once.
+    pub fn kth_nearest_distance2(&self, q: &[f32; 3], k: usize, best: &mut BinaryHeap<u32>) -> f32 {
         const MAX_SHELLS: i64 = 6;
         let k = k.clamp(1, self.photons.len().max(1));
         let from_tree = || {
@@ -194,7 +196,7 @@ impl LayerView<'_> {
             f.clamp(-1e9, 1e9) as i64
         });
         // The k smallest squared distances so far, as ordered bits (non-negative f32).
-        let mut best = std::collections::BinaryHeap::with_capacity(k + 1);
+        best.clear();
         for s in 0..=MAX_SHELLS {
             let lo: [i64; 3] = std::array::from_fn(|a| (c[a] - s).max(0));
             let hi: [i64; 3] = std::array::from_fn(|a| (c[a] + s).min(dims[a] - 1));
@@ -213,7 +215,7 @@ impl LayerView<'_> {
                         let b = g.start[row + x1 as usize + 1] as usize;
                         for p in &g.pos[a..b] {
                             let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                            keep_nearest(&mut best, k, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                            keep_nearest(best, k, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
                         }
                     };
                     if shell_zy {
@@ -322,7 +324,7 @@ impl LayerView<'_> {
 /// Keeps the `k` smallest squared distances in a max-heap of their bits (non-negative f32 sort
 /// as their bits do).
 #[inline]
-fn keep_nearest(best: &mut std::collections::BinaryHeap<u32>, k: usize, d2: f32) {
+fn keep_nearest(best: &mut BinaryHeap<u32>, k: usize, d2: f32) {
     let bits = d2.to_bits();
     if best.len() < k {
         best.push(bits);
@@ -501,6 +503,7 @@ mod tests {
     #[test]
     fn grid_kth_nearest_is_the_kd_trees() {
         let mut rng = stream(8, 1, 0);
+        let mut heap = BinaryHeap::new();
         for (n, cell) in [
             (20_000, 0.0f32),
             (20_000, 0.05),
@@ -524,7 +527,7 @@ mod tests {
                         .nearest_n(&q, k)
                         .iter()
                         .fold(0.0f32, |m, n| m.max(n.distance));
-                    let got = lm.kth_nearest_distance2(&q, k);
+                    let got = lm.kth_nearest_distance2(&q, k, &mut heap);
                     assert_eq!(
                         got.to_bits(),
                         want.to_bits(),
