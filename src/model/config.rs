@@ -62,9 +62,10 @@ fn one() -> f64 {
 pub enum Lateral {
     /// It leaves the model and is lost (counted as escaped laterally).
     Escape,
-    /// It re-enters through the opposite side: the patch repeats without end, a laterally
-    /// infinite slab (validation against slab methods). Only for laterally uniform models
-    /// (flat surface, flat junction), which tile without seams. Eye rays stop at a side.
+    /// It re-enters through the opposite side: the patch repeats without end (a laterally
+    /// infinite skin: the transport-only oracle, the slab methods). The synthetic relief and
+    /// the papillae then tile by construction; a height map must tile itself (its last row and
+    /// column repeating its first); an OBJ surface is refused. Eye rays stop at a side.
     Periodic,
 }
 
@@ -142,6 +143,10 @@ pub struct ModelConfig {
     pub relief: Option<ReliefSpec>,
     /// Lateral boundary behaviour.
     pub lateral: Lateral,
+    /// The synthetic relief and the papillae as `tiles × tiles` copies of one tile of side
+    /// `size_mm / tiles` that itself tiles (1: one tile, the whole patch). With a periodic
+    /// patch, a camera can then see exactly one period away from the patch's sides.
+    pub tiles: u32,
     /// Per-layer overrides, keyed by layer name (see `LAYER_NAMES`).
     pub layer: BTreeMap<String, LayerOverride>,
 }
@@ -160,6 +165,7 @@ impl Default for ModelConfig {
             junction: None,
             relief: None,
             lateral: Lateral::Escape,
+            tiles: 1,
             layer: BTreeMap::new(),
         }
     }
@@ -224,18 +230,22 @@ impl ModelConfig {
             chk("junction.period_mm", j.period_mm, 1e-3, 10.0)?;
             chk("junction.jitter", j.jitter, 0.0, 0.5)?;
         }
-        if self.lateral == Lateral::Periodic {
-            let flat_junction = self
-                .junction
-                .as_ref()
-                .is_some_and(|j| j.amplitude_mm == 0.0);
-            if self.surface != SurfaceSource::Flat || !flat_junction {
-                return Err(Error::Invalid(
-                    "model.lateral = \"periodic\" needs a laterally uniform model: surface = { source = \"flat\" } \
-                     and junction.amplitude_mm = 0 (other surfaces do not tile)"
-                        .into(),
-                ));
-            }
+        if !(1..=16).contains(&self.tiles) {
+            return Err(Error::Invalid(format!(
+                "model.tiles = {} must be in 1..=16",
+                self.tiles
+            )));
+        }
+        if self.tiles > 1 && !matches!(self.surface, SurfaceSource::Synthetic | SurfaceSource::Flat)
+        {
+            return Err(Error::Invalid(
+                "model.tiles > 1 repeats the synthetic relief: it needs surface = \"synthetic\" or \"flat\"".into(),
+            ));
+        }
+        if self.lateral == Lateral::Periodic && matches!(self.surface, SurfaceSource::Obj { .. }) {
+            return Err(Error::Invalid(
+                "model.lateral = \"periodic\" cannot use an OBJ surface (its edges are not known to tile); use a synthetic, flat or height-map surface".into(),
+            ));
         }
         self.layers()?;
         Ok(())

@@ -118,6 +118,80 @@ impl HeightField {
         self.z.iter().map(|&v| v as f64).sum::<f64>() / self.z.len() as f64
     }
 
+    /// Mean height over one period of a field that tiles (its last row and column, which
+    /// repeat the first, left out).
+    pub fn cell_mean(&self) -> f64 {
+        let (nx, ny) = (self.nx.max(2) - 1, self.ny.max(2) - 1);
+        let mut sum = 0.0;
+        for j in 0..ny {
+            for i in 0..nx {
+                sum += self.at(i, j) as f64;
+            }
+        }
+        sum / (nx * ny) as f64
+    }
+
+    /// Sets the last column to the first and the last row to the first, so a field that is
+    /// periodic up to rounding tiles exactly.
+    pub fn make_seamless(&mut self) {
+        let nx = self.nx;
+        for j in 0..self.ny {
+            self.z[j * nx + nx - 1] = self.z[j * nx];
+        }
+        let last = (self.ny - 1) * nx;
+        for i in 0..nx {
+            self.z[last + i] = self.z[i];
+        }
+    }
+
+    /// The largest difference [mm] between opposite edges (last column against first, last row
+    /// against first): 0 for a field that tiles.
+    pub fn seam_mismatch(&self) -> f32 {
+        let nx = self.nx;
+        let mut m = 0.0f32;
+        for j in 0..self.ny {
+            m = m.max((self.z[j * nx + nx - 1] - self.z[j * nx]).abs());
+        }
+        let last = (self.ny - 1) * nx;
+        for i in 0..nx {
+            m = m.max((self.z[last + i] - self.z[i]).abs());
+        }
+        m
+    }
+
+    /// `k × k` copies of a field that tiles, side by side from the same corner.
+    pub fn tiled(&self, k: usize) -> HeightField {
+        if k <= 1 {
+            return self.clone();
+        }
+        let (tx, ty) = (self.nx - 1, self.ny - 1);
+        let (nx, ny) = (k * tx + 1, k * ty + 1);
+        let mut z = Vec::with_capacity(nx * ny);
+        for j in 0..ny {
+            for i in 0..nx {
+                z.push(self.at(i % tx, j % ty));
+            }
+        }
+        HeightField {
+            nx,
+            ny,
+            dx: self.dx,
+            x0: self.x0 * k as f64,
+            y0: self.y0 * k as f64,
+            z,
+        }
+    }
+
+    /// (x, y) moved by whole periods into the field's span (a field that tiles).
+    #[inline]
+    pub fn wrap_point(&self, x: f64, y: f64) -> (f64, f64) {
+        let (w, h) = (self.width(), self.height_span());
+        (
+            self.x0 + (x - self.x0).rem_euclid(w),
+            self.y0 + (y - self.y0).rem_euclid(h),
+        )
+    }
+
     #[inline]
     fn at(&self, i: usize, j: usize) -> f32 {
         self.z[j * self.nx + i]

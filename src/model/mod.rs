@@ -89,6 +89,10 @@ pub struct SkinModel {
 /// Medium id of air.
 pub const AIR: u8 = 0;
 
+/// How far [mm] opposite edges of a periodic model's surface may differ (then they are made
+/// equal): well below the f32 resolution of the interfaces' heights that matters for light.
+const SEAM_TOLERANCE_MM: f64 = 1e-3;
+
 impl SkinModel {
     /// Builds the model from its configuration; relative paths are resolved against `base`.
     pub fn build(cfg: &ModelConfig, base: &Path) -> Result<SkinModel> {
@@ -98,9 +102,16 @@ impl SkinModel {
         let junction = cfg.junction.clone().unwrap_or(preset.junction);
         let relief = cfg.relief.clone().unwrap_or(preset.relief);
         let res = cfg.mesh_resolution_mm;
+        let periodic = cfg.lateral == Lateral::Periodic;
+        let tiles = cfg.tiles.max(1);
         let n_for = |size: f64| ((size / res).round() as usize).max(1) + 1;
 
         let (surface, surface_mesh) = match &cfg.surface {
+            SurfaceSource::Synthetic if periodic || tiles > 1 => {
+                let tile = cfg.size_mm / tiles as f64;
+                let t = relief::generate_periodic(&relief, tile, n_for(tile), cfg.seed);
+                (t.tiled(tiles as usize), None)
+            }
             SurfaceSource::Synthetic => {
                 let hf = relief::generate(&relief, cfg.size_mm, n_for(cfg.size_mm), cfg.seed);
                 (hf, None)
@@ -144,11 +155,32 @@ impl SkinModel {
                 (hf, Some(m))
             }
         };
+        if periodic {
+            let seam = surface.seam_mismatch() as f64;
+            if seam > SEAM_TOLERANCE_MM {
+                return Err(Error::Invalid(format!(
+                    "model.lateral = \"periodic\": the surface does not tile (opposite edges differ by up to {:.2} µm, limit {:.2} µm); give a height map whose last row and column repeat its first",
+                    seam * 1e3,
+                    SEAM_TOLERANCE_MM * 1e3
+                )));
+            }
+        }
+        let mut surface = surface;
+        if periodic {
+            surface.make_seamless();
+        }
         let flat = matches!(cfg.surface, SurfaceSource::Flat);
         let papillae = if flat || junction.amplitude_mm == 0.0 {
             None
         } else {
-            Some(papillae_field(&surface, &junction, cfg.seed))
+            Some(if tiles > 1 {
+                let n = (surface.nx - 1) / tiles as usize + 1;
+                let k = tiles as f64;
+                let tile = HeightField::flat(n, n, surface.dx, surface.x0 / k, surface.y0 / k, 0.0);
+                papillae_field(&tile, &junction, cfg.seed, true).tiled(tiles as usize)
+            } else {
+                papillae_field(&surface, &junction, cfg.seed, periodic)
+            })
         };
 
         // Interface height fields, top to bottom.
@@ -430,21 +462,38 @@ fn sample_mesh_heights(m: &TriMesh, res: f64, path: &Path) -> Result<HeightField
 
 /// Dermal papillae: jittered Gaussian bumps at spacing `period_mm`, zero mean, peak
 /// `amplitude_mm` above the mean.
-fn papillae_field(surface: &HeightField, j: &JunctionSpec, seed: u64) -> HeightField {
+fn papillae_field(
+    surface: &HeightField,
+    j: &JunctionSpec,
+    seed: u64,
+    periodic: bool,
+) -> HeightField {
     let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x000d_e17a_5eed);
     let p = j.period_mm;
-    let x0 = surface.x0 - p;
-    let y0 = surface.y0 - p;
-    let ncx = ((surface.width() + 2.0 * p) / p).ceil() as usize + 1;
-    let ncy = ((surface.height_span() + 2.0 * p) / p).ceil() as usize + 1;
+    // A periodic patch holds whole numbers of papillae across it (an even number of rows, for
+    // the half-period shift of every other row): the spacing is adjusted to fit, and centres
+    // are indexed modulo the counts. Otherwise the centres cover the patch and a margin.
+    let (x0, y0, ncx, ncy, px, py) = if periodic {
+        let ncx = ((surface.width() / p).round() as usize).max(1);
+        let ncy = 2 * ((surface.height_span() / (2.0 * p)).round() as usize).max(1);
+        let (px, py) = (
+            surface.width() / ncx as f64,
+            surface.height_span() / ncy as f64,
+        );
+        (surface.x0, surface.y0, ncx, ncy, px, py)
+    } else {
+        let ncx = ((surface.width() + 2.0 * p) / p).ceil() as usize + 1;
+        let ncy = ((surface.height_span() + 2.0 * p) / p).ceil() as usize + 1;
+        (surface.x0 - p, surface.y0 - p, ncx, ncy, p, p)
+    };
     let centres: Vec<(f64, f64)> = (0..ncx * ncy)
         .map(|k| {
             let (i, jj) = ((k % ncx) as f64, (k / ncx) as f64);
             // Offset every other row by half a period: a hexagonal-like arrangement.
             let shift = if (k / ncx) % 2 == 1 { 0.5 } else { 0.0 };
             (
-                x0 + (i + shift + j.jitter * rng.random_range(-1.0..1.0)) * p,
-                y0 + (jj + j.jitter * rng.random_range(-1.0..1.0)) * p,
+                (i + shift + j.jitter * rng.random_range(-1.0..1.0)) * px,
+                (jj + j.jitter * rng.random_range(-1.0..1.0)) * py,
             )
         })
         .collect();
@@ -453,19 +502,33 @@ fn papillae_field(surface: &HeightField, j: &JunctionSpec, seed: u64) -> HeightF
     for jj in 0..f.ny {
         for i in 0..f.nx {
             let (x, y) = (f.x0 + i as f64 * f.dx, f.y0 + jj as f64 * f.dx);
-            let ci = ((x - x0) / p).floor() as i64;
-            let cj = ((y - y0) / p).floor() as i64;
+            let ci = ((x - x0) / px).floor() as i64;
+            let cj = ((y - y0) / py).floor() as i64;
             let mut v = 0.0;
-            for b in (cj - 2).max(0)..=(cj + 2).min(ncy as i64 - 1) {
-                for a in (ci - 2).max(0)..=(ci + 2).min(ncx as i64 - 1) {
-                    let (cx, cy) = centres[b as usize * ncx + a as usize];
+            for b in (cj - 2)..=(cj + 2) {
+                for a in (ci - 2)..=(ci + 2) {
+                    // Periodic: the centre of cell (a, b) is its primary cell's, moved by the
+                    // whole periods between them.
+                    let (ka, kb) = if periodic {
+                        (a.rem_euclid(ncx as i64), b.rem_euclid(ncy as i64))
+                    } else if (0..ncx as i64).contains(&a) && (0..ncy as i64).contains(&b) {
+                        (a, b)
+                    } else {
+                        continue;
+                    };
+                    let (cx, cy) = centres[kb as usize * ncx + ka as usize];
+                    let cx = x0 + cx + (a - ka) as f64 * px;
+                    let cy = y0 + cy + (b - kb) as f64 * py;
                     v += (-((x - cx).powi(2) + (y - cy).powi(2)) / sigma2).exp();
                 }
             }
             f.z[jj * f.nx + i] = v as f32;
         }
     }
-    let mean = f.mean() as f32;
+    if periodic {
+        f.make_seamless();
+    }
+    let mean = if periodic { f.cell_mean() } else { f.mean() } as f32;
     let (_, hi) = f.range();
     let scale = if hi - mean > 0.0 {
         j.amplitude_mm as f32 / (hi - mean)

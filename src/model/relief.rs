@@ -157,6 +157,221 @@ pub fn generate(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> HeightF
     hf
 }
 
+/// `d` moved by whole periods `s` into [−s/2, s/2) (the minimum image on a torus).
+#[inline]
+fn wrap(d: f64, s: f64) -> f64 {
+    d - s * (d / s).round()
+}
+
+/// The primitive integer direction (a, b) (gcd 1, a > 0 or a = 0 < b) of length at most
+/// `l_max` nearest in angle to `theta` [rad], modulo π: on a torus of side S a straight line
+/// closes only along such a direction, after S·√(a² + b²).
+fn torus_direction(theta: f64, l_max: f64) -> (i64, i64) {
+    let m = l_max.floor().max(1.0) as i64;
+    let target = theta.rem_euclid(std::f64::consts::PI);
+    let mut best = ((1, 0), f64::INFINITY);
+    for a in 0..=m {
+        for b in -m..=m {
+            if (a == 0 && b <= 0)
+                || gcd(a, b.abs()) != 1
+                || ((a * a + b * b) as f64) > l_max * l_max.max(1.0)
+            {
+                continue;
+            }
+            let ang = (b as f64).atan2(a as f64).rem_euclid(std::f64::consts::PI);
+            let diff = (ang - target).abs();
+            let diff = diff.min(std::f64::consts::PI - diff);
+            if diff < best.1 {
+                best = ((a, b), diff);
+            }
+        }
+    }
+    best.0
+}
+
+fn gcd(a: i64, b: i64) -> i64 {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+/// (u, v) with a·u + b·v = gcd(a, b) (extended Euclid).
+fn bezout(a: i64, b: i64) -> (i64, i64) {
+    if b == 0 {
+        (a.signum(), 0)
+    } else {
+        let (u, v) = bezout(b, a % b);
+        (v, u - (a / b) * v)
+    }
+}
+
+/// A primary furrow that closes on the torus: direction (a, b), offset `c` along its normal.
+struct TorusLine {
+    a: i64,
+    b: i64,
+    /// Bezout coefficients of (a, b), to find where on the closed line a point lies.
+    u: i64,
+    v: i64,
+    len: f64,
+    c: f64,
+    period: f64,
+    phase: f64,
+    depth: f64,
+}
+
+/// [`generate`] for a patch that tiles: the field on the `n × n` grid spanning `size_mm` is
+/// periodic with period `size_mm` in x and y (its last row and column repeat its first), so a
+/// periodic model's photons and geometry wrap without a seam. The same statistics as
+/// [`generate`], each feature made periodic: primary furrows along the closed torus direction
+/// nearest their jittered orientation (a line of direction (a, b) crosses the patch √(a² + b²)
+/// times, so a family gets lines until its furrows per mm reach 1/spacing), their depth
+/// modulation along the closed line a whole number of periods; the secondary network's sites,
+/// the pores and the roughness lattice on the torus (whole numbers of cells across the patch,
+/// distances by the minimum image). Orientations snap to within a few degrees on patches of a
+/// few spacings or more; on smaller ones the snap is coarse.
+pub fn generate_periodic(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> HeightField {
+    let mut hf = periodic_field(spec, size_mm, n, seed);
+    hf.make_seamless();
+    let mean = hf.cell_mean() as f32;
+    for v in &mut hf.z {
+        *v -= mean;
+    }
+    hf
+}
+
+/// The field of [`generate_periodic`] as evaluated, before its seams are made exact.
+fn periodic_field(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> HeightField {
+    let s = size_mm;
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x7111_eed0_f5a1_face);
+    let mut lines = Vec::new();
+    if spec.primary_depth_mm > 0.0 && spec.primary_spacing_mm > 0.0 {
+        let density = s / spec.primary_spacing_mm;
+        for &theta in &spec.primary_orientations_deg {
+            let mut crossings = 0.0;
+            loop {
+                let th = (theta + spec.orientation_jitter_deg * rng.random_range(-1.0..1.0))
+                    .to_radians();
+                let (a, b) = torus_direction(th, density.max(1.0) * 1.5);
+                let len = ((a * a + b * b) as f64).sqrt();
+                // Stop where one more line would overshoot the family's density by more than
+                // stopping undershoots it.
+                if crossings > 0.0
+                    && (crossings + len - density).abs() > (density - crossings).abs()
+                {
+                    break;
+                }
+                crossings += len;
+                let (u, v) = bezout(a, b);
+                let loop_len = s * len;
+                let period = spec.primary_spacing_mm * rng.random_range(2.0..6.0);
+                lines.push(TorusLine {
+                    a,
+                    b,
+                    u,
+                    v,
+                    len,
+                    c: rng.random_range(0.0..s / len),
+                    period: loop_len / (loop_len / period).round().max(1.0),
+                    phase: rng.random_range(0.0..std::f64::consts::TAU),
+                    depth: spec.primary_depth_mm * rng.random_range(0.6..1.2),
+                });
+                if crossings >= density {
+                    break;
+                }
+            }
+        }
+    }
+    let ncell = ((s / spec.secondary_spacing_mm.max(1e-3)).round() as i64).max(1);
+    let cell = s / ncell as f64;
+    let sites: Vec<(f64, f64)> = (0..ncell * ncell)
+        .map(|_| (rng.random_range(0.0..1.0), rng.random_range(0.0..1.0)))
+        .collect();
+    let origin = -0.5 * s;
+    let npores = if spec.pore_density_per_mm2 > 0.0 {
+        (spec.pore_density_per_mm2 * s * s).round() as usize
+    } else {
+        0
+    };
+    let pores: Vec<(f64, f64, f64)> = (0..npores)
+        .map(|_| {
+            (
+                origin + rng.random_range(0.0..s),
+                origin + rng.random_range(0.0..s),
+                spec.pore_depth_mm * rng.random_range(0.5..1.3),
+            )
+        })
+        .collect();
+    let nr = ((s / spec.roughness_length_mm.max(1e-3)).round() as i64).max(1);
+    let rl = s / nr as f64;
+    let lattice: Vec<f64> = (0..nr * nr)
+        .map(|_| rng.random_range(-1.0f64..1.0) * 3f64.sqrt())
+        .collect();
+
+    HeightField::centred(n, size_mm, |x, y| {
+        let mut z = 0.0;
+        for l in &lines {
+            let (nx, ny) = (-(l.b as f64) / l.len, l.a as f64 / l.len);
+            let strip = s / l.len;
+            let off = nx * x + ny * y - l.c;
+            let k = (off / strip).round();
+            let d = (off - k * strip) / spec.primary_width_mm;
+            if d.abs() < 4.0 {
+                // Where on the closed line the foot of the point lies: strip k is reached
+                // from the line's start after whole lattice steps (i, j) with j·a − i·b = k.
+                let k = k as i64;
+                let (i, j) = (-k * l.v, k * l.u);
+                let along = (l.a as f64 * x + l.b as f64 * y) / l.len
+                    - s * (i * l.a + j * l.b) as f64 / l.len;
+                let m = 0.65 + 0.35 * (std::f64::consts::TAU * along / l.period + l.phase).sin();
+                z -= l.depth * m * (-d * d).exp();
+            }
+        }
+        if spec.secondary_depth_mm > 0.0 {
+            let cx = ((x - origin) / cell).floor() as i64;
+            let cy = ((y - origin) / cell).floor() as i64;
+            let (mut f1, mut f2) = (f64::INFINITY, f64::INFINITY);
+            for j in (cy - 2)..=(cy + 2) {
+                for i in (cx - 2)..=(cx + 2) {
+                    let (sx, sy) =
+                        sites[(j.rem_euclid(ncell) * ncell + i.rem_euclid(ncell)) as usize];
+                    let px = origin + (i as f64 + sx) * cell;
+                    let py = origin + (j as f64 + sy) * cell;
+                    let d = ((x - px).powi(2) + (y - py).powi(2)).sqrt();
+                    if d < f1 {
+                        f2 = f1;
+                        f1 = d;
+                    } else if d < f2 {
+                        f2 = d;
+                    }
+                }
+            }
+            let d = 0.5 * (f2 - f1) / spec.secondary_width_mm;
+            z -= spec.secondary_depth_mm * (-d * d).exp();
+        }
+        for &(px, py, depth) in &pores {
+            let r2 =
+                (wrap(x - px, s).powi(2) + wrap(y - py, s).powi(2)) / spec.pore_radius_mm.powi(2);
+            if r2 < 16.0 {
+                z -= depth * (-r2).exp();
+            }
+        }
+        if spec.roughness_rms_mm > 0.0 {
+            let fx = (x - origin) / rl;
+            let fy = (y - origin) / rl;
+            let (i, j) = (fx.floor() as i64, fy.floor() as i64);
+            let (u, v) = (fx - i as f64, fy - j as f64);
+            let (u, v) = (u * u * (3.0 - 2.0 * u), v * v * (3.0 - 2.0 * v));
+            let g = |a: i64, b: i64| lattice[(b.rem_euclid(nr) * nr + a.rem_euclid(nr)) as usize];
+            let val = (1.0 - v) * ((1.0 - u) * g(i, j) + u * g(i + 1, j))
+                + v * ((1.0 - u) * g(i, j + 1) + u * g(i + 1, j + 1));
+            z += spec.roughness_rms_mm * val;
+        }
+        z
+    })
+}
+
 /// Half the gap between the nearest and second-nearest Voronoi sites' distances, which is zero
 /// on a cell edge and grows towards the cell centre (Worley's F2 − F1).
 fn voronoi_edge_distance(
@@ -214,5 +429,46 @@ mod tests {
         // Furrows are narrow: most of the surface is plateau above the mean.
         let above = a.z.iter().filter(|&&z| z > 0.0).count() as f64 / a.z.len() as f64;
         assert!(above > 0.5, "{above}");
+    }
+
+    /// The periodic relief tiles as evaluated (its opposite edges agree before they are made
+    /// equal), for both sites and an odd patch size, and keeps the relief's statistics: the
+    /// same depth range and plateau fraction as the free relief, to within their spread.
+    #[test]
+    fn periodic_relief_tiles_and_looks_alike() {
+        for site in [Site::Forearm, Site::Cheek] {
+            let spec = site.preset().relief;
+            for (size, n) in [(2.0, 161), (3.3, 265)] {
+                let raw = periodic_field(&spec, size, n, 5);
+                assert!(
+                    raw.seam_mismatch() < 1e-6,
+                    "{site:?} {size}: seam {}",
+                    raw.seam_mismatch()
+                );
+                let a = generate_periodic(&spec, size, n, 5);
+                assert_eq!(a.seam_mismatch(), 0.0);
+                assert_eq!(a, generate_periodic(&spec, size, n, 5));
+                let b = generate(&spec, size, n, 5);
+                let span = |h: &HeightField| {
+                    let (lo, hi) = h.range();
+                    (hi - lo) as f64
+                };
+                let above = |h: &HeightField| {
+                    h.z.iter().filter(|&&z| z > 0.0).count() as f64 / h.z.len() as f64
+                };
+                assert!(
+                    (span(&a) / span(&b) - 1.0).abs() < 0.5,
+                    "{site:?}: range {} vs {}",
+                    span(&a),
+                    span(&b)
+                );
+                assert!(
+                    (above(&a) - above(&b)).abs() < 0.15,
+                    "{} vs {}",
+                    above(&a),
+                    above(&b)
+                );
+            }
+        }
     }
 }
