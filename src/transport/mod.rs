@@ -557,15 +557,12 @@ impl Skin {
     }
 
     /// Whether a photon that crosses the skin surface upwards certainly leaves (and one
-    /// reflected off it from above): always in mesh mode, where the walk ends there; in voxel
-    /// mode when the surface is flat (over a relief the photon flies on through the air voxels
-    /// and may come back).
-    fn surface_is_exit(&self) -> bool {
-        self.mode == GeometryMode::Mesh
-            || self
-                .interface_bounds
-                .first()
-                .is_some_and(|b| b.is_some_and(|b| b.flat.is_some()))
+    /// reflected off it from above): when the surface is flat. Over a relief it flies on above
+    /// the skin (mesh mode) or through the air voxels (voxel mode) and may come back in.
+    pub(crate) fn surface_is_exit(&self) -> bool {
+        self.interface_bounds
+            .first()
+            .is_some_and(|b| b.is_some_and(|b| b.flat.is_some()))
     }
 
     /// A photon meets a boundary at `at` (as [`Skin::cross`]), `outer` saying whether one side

@@ -95,7 +95,17 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         let hit = g.accel.intersect(&ray(p), 0.0, f32::INFINITY);
         let t_hit = hit.map_or(f64::INFINITY, |h| h.t as f64);
         let Some(l) = layer else {
-            // Above the skin: the only way in is through the surface.
+            // Above the skin: the only way in is through the surface. Over a periodic relief
+            // a photon may meet the surface of the next tile (one that left a furrow, or comes
+            // in obliquely): below the top of the relief it wraps at the sides like inside.
+            if skin.periodic && skin.lateral_room(p.pos) >= 0.0 {
+                let (t_side, axis, sign) = skin.lateral_exit(p.pos, p.dir);
+                if t_side < t_hit && p.pos.z + p.dir.z * t_side <= skin.medium.grid.upper().z {
+                    p.pos += p.dir * t_side;
+                    skin.wrap_lateral(p, axis, sign);
+                    continue;
+                }
+            }
             match hit {
                 Some(h) if h.geom_id == 0 && p.dir.dot(h.ng.as_dvec3()) < 0.0 => {}
                 _ => return if touched { Fate::ExitTop } else { Fate::Missed },
@@ -122,7 +132,9 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
                 layer = Some(0);
             } else {
                 p.pos = hp + ng * SURFACE_EPS;
-                return Fate::ExitTop;
+                if skin.surface_is_exit() {
+                    return Fate::ExitTop;
+                }
             }
             continue;
         };
@@ -186,6 +198,8 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         }
         p.pos = hp + ng * (side * SURFACE_EPS);
         match to {
+            // Over a relief the photon flies on above the skin and may come back in.
+            None if !skin.surface_is_exit() => layer = None,
             None => return Fate::ExitTop,
             Some(t) if t >= skin.layers() => return Fate::ExitBottom,
             Some(t) => layer = Some(t),
