@@ -266,6 +266,7 @@ fn march(
     let acc = &skin.geometry.accel;
     let table = &skin.medium.table;
     let mut path = EyePath::new();
+    let mut rng = crate::rng::Sampler::seeded(s.branch_seed);
     // Distance to the next point, and what each point stands for [mm]: its stratum's length
     // over the density of its place in it (set for each straight piece).
     let (mut to_next, mut stratum);
@@ -318,7 +319,7 @@ fn march(
                 path.emit(visit, pos + dir * t, dir, id, k);
                 to_next = h;
             }
-            if !alive {
+            if !alive && !roulette(&mut rng, &mut boundary_w) {
                 return;
             }
         }
@@ -329,29 +330,53 @@ fn march(
         let ng = h.ng.as_dvec3();
         let up = dir.dot(ng) > 0.0;
         let k = h.geom_id as usize;
-        let Some(to) = (if up { k.checked_sub(1) } else { Some(k) }) else {
-            return;
-        };
+        let to = if up { k.checked_sub(1) } else { Some(k) };
         let n1 = table.n[id as usize] as f64;
-        let n2 = skin.layer_n[to];
+        let n2 = skin.n_of(to);
         let nsh = h.ns.as_dvec3();
         let mut nn = if nsh.dot(dir) < 0.0 { nsh } else { -nsh };
         if nn.dot(ng) * dir.dot(ng) > 0.0 {
             nn = if ng.dot(dir) < 0.0 { ng } else { -ng };
         }
-        let ci = (-dir.dot(nn)).max(0.0);
-        let (rf, ct) = fresnel(ci, n1, n2);
-        if rf >= 1.0 {
-            return;
-        }
-        boundary_w *= 1.0 - rf;
         let hp = pos + dir * h.t as f64;
-        dir = refract(dir, nn, n1 / n2, ci, ct);
         let side = if up { 1.0 } else { -1.0 };
+        if n1 != n2 {
+            // Reflected with probability R, refracted otherwise (as photons and the voxel
+            // march do): the reflected branch is light too, and total internal reflection
+            // sends the ray on.
+            let ci = (-dir.dot(nn)).max(0.0);
+            let (rf, ct) = fresnel(ci, n1, n2);
+            if rng.uniform() < rf {
+                dir = crate::optics::fresnel::reflect(dir, nn);
+                pos = hp - ng * (side * 2e-5);
+                continue;
+            }
+            dir = refract(dir, nn, n1 / n2, ci, ct);
+        }
+        let Some(to) = to else {
+            // Out through the surface.
+            return;
+        };
         pos = hp + ng * (side * 2e-5);
         layer = to;
     }
 }
+
+/// Russian roulette for an eye ray whose transmittance has fallen below the cut-off at every
+/// wavelength: it goes on with probability [`ROULETTE_SURVIVAL`] and its weight divided by it,
+/// so the march's estimate stays unbiased instead of losing what lies beyond the cut-off.
+#[inline]
+fn roulette(rng: &mut crate::rng::Sampler, w: &mut f64) -> bool {
+    if rng.uniform() < ROULETTE_SURVIVAL {
+        *w /= ROULETTE_SURVIVAL;
+        true
+    } else {
+        false
+    }
+}
+
+/// Survival chance of an eye ray at the cut-off's roulette.
+const ROULETTE_SURVIVAL: f64 = 0.25;
 
 /// Voxel mode: marches voxel by voxel. A run of voxels of one medium, of length L, is a straight
 /// piece like one between two interfaces in mesh mode: it gets ⌈L/Δx⌉ evenly spaced points
@@ -377,6 +402,7 @@ fn march_voxel(
     let mut path = EyePath::new();
     let offset = s.offset.clamp(1e-6, 1.0);
     let mut rng = crate::rng::Sampler::seeded(s.branch_seed);
+    let mut roulette_w = 1.0;
     let mut w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(cell));
     loop {
         if !w.inside() {
@@ -409,20 +435,23 @@ fn march_voxel(
             let tp = i as f64 * h + delta;
             path.attenuate(table, id, tp - t);
             t = tp;
-            path.emit(visit, pos + dir * tp, dir, id, k);
-            if !path.alive(boundary_w, s.cutoff) {
+            path.emit(visit, pos + dir * tp, dir, id, k * roulette_w);
+            if !path.alive(boundary_w * roulette_w, s.cutoff)
+                && !roulette(&mut rng, &mut roulette_w)
+            {
                 return;
             }
         }
         path.attenuate(table, id, len - t);
-        if !path.alive(boundary_w, s.cutoff) {
+        if !path.alive(boundary_w * roulette_w, s.cutoff) && !roulette(&mut rng, &mut roulette_w) {
             return;
         }
         let Some(next) = next else { return };
-        if next == AIR {
-            return;
-        }
-        let n2 = table.n[next as usize] as f64;
+        let n2 = if next == AIR {
+            skin.n_above
+        } else {
+            table.n[next as usize] as f64
+        };
         pos += dir * len;
         let mut into = w.cell;
         if n1 != n2 {
@@ -437,6 +466,10 @@ fn march_voxel(
             } else {
                 dir = refract(dir, nn, n1 / n2, ci, ct);
             }
+        }
+        if into != last && next == AIR {
+            // Out through the surface.
+            return;
         }
         w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(into));
     }

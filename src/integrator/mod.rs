@@ -4,3 +4,4 @@ pub mod eye;
 pub mod partial;
 pub mod pm;
 pub mod ppm;
+pub mod volume;

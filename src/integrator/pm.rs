@@ -5,6 +5,7 @@
 //! One spatial query serves all wavelengths: each photon adds to XYZ through its own bin's
 //! transmittance and colour matching, so the gather does not grow 81-fold.
 use super::eye::{pixel_ray, trace_eye};
+use super::volume::{in_layer_volume, GatherVolume};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::{Light, LightConfig};
@@ -41,6 +42,8 @@ pub struct PmSettings {
     /// Probability of storing a photon at each scattering event (1 = every event, as the
     /// original; lower values keep memory for more, less correlated photon paths).
     pub store_probability: f64,
+    /// The gather's volume: the sphere inside the true layer, or the two-plane closed form.
+    pub gather_volume: super::volume::GatherVolume,
 }
 
 impl Default for PmSettings {
@@ -55,6 +58,7 @@ impl Default for PmSettings {
             wavelength_sampling: WavelengthSampling::Importance,
             hero_wavelengths: crate::transport::MAX_HEROES,
             store_probability: 1.0,
+            gather_volume: super::volume::GatherVolume::Relief,
         }
     }
 }
@@ -196,7 +200,8 @@ pub fn hg_tables(skin: &Skin) -> Vec<HgTable<N_BINS>> {
 }
 
 /// Volume of the part of a gather sphere of radius `r` inside a locally flat layer whose top and
-/// bottom lie `up` and `down` from the centre: the sphere minus the two caps the planes cut off.
+/// bottom lie `up` and `down` from the centre: the sphere minus the two caps the planes cut off
+/// (the closed form [`super::volume`] corrects for curved interfaces).
 pub fn layer_volume(r: f64, up: f64, down: f64) -> f64 {
     let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
     let cap = |h: f64| {
@@ -288,12 +293,31 @@ pub fn render_with(
                         if r2 <= 0.0 {
                             return;
                         }
-                        let (up, down) = skin.layer_bounds(sp.pos, layer);
-                        let vol = layer_volume(r2.sqrt(), up, down);
+                        let r = r2.sqrt();
+                        let vol = match s.gather_volume {
+                            GatherVolume::Relief => in_layer_volume(skin, sp.pos, r, layer),
+                            GatherVolume::Planes => {
+                                let (up, down) = skin.layer_bounds(sp.pos, layer);
+                                layer_volume(r, up, down)
+                            }
+                        };
                         let wo = (-sp.dir).as_vec3().to_array();
                         let g = &hg[sp.medium as usize];
                         let scale = inv_emitted / vol;
-                        for n in &nn {
+                        // The photon at the radius is left out: the K − 1 inside over V_K is
+                        // the unbiased density of a Poisson process (K/V_K is K/(K − 1) high).
+                        let farthest = nn
+                            .iter()
+                            .enumerate()
+                            .fold((0, -1.0f32), |m, (i, n)| {
+                                if n.distance > m.1 {
+                                    (i, n.distance)
+                                } else {
+                                    m
+                                }
+                            })
+                            .0;
+                        for (_, n) in nn.iter().enumerate().filter(|(i, _)| *i != farthest) {
                             let ph = &lm.photons[n.item as usize];
                             let v = in_scatter(ph, wo, g);
                             for (&b, &v) in ph.bins.iter().zip(&v) {

@@ -21,6 +21,7 @@
 use super::eye::{pixel_ray, trace_eye, MAX_MEDIA};
 use super::partial::PassSums;
 use super::pm::{hg_tables, in_scatter, layer_volume, white_reference};
+use super::volume::{in_layer_ratio, GatherVolume};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
@@ -31,6 +32,7 @@ use crate::transport::Skin;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BinaryHeap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 /// How the gather radius shrinks from pass to pass.
@@ -75,6 +77,8 @@ pub struct PpmSettings {
     pub spp: u32,
     /// Radius schedule: `per_point` (the original rule) or `pass` (splittable).
     pub radius_schedule: RadiusSchedule,
+    /// The gather's volume: the sphere inside the true layer, or the two-plane closed form.
+    pub gather_volume: GatherVolume,
 }
 
 impl Default for PpmSettings {
@@ -92,6 +96,7 @@ impl Default for PpmSettings {
             store_probability: 1.0,
             spp: 1,
             radius_schedule: RadiusSchedule::PerPoint,
+            gather_volume: GatherVolume::Relief,
         }
     }
 }
@@ -156,7 +161,68 @@ pub struct Point {
     pub n: f64,
     /// Accumulated flux τ in XYZ.
     pub tau: [f64; 3],
+    /// The in-layer volume's ratio to the closed form, at the radius level last asked for.
+    pub vol: VolumeCache,
 }
+
+/// Radius levels per octave at which a point's in-layer volume ratio is computed: the ratio at
+/// a radius within ±3 % stands for it (it varies slowly with r and tends to 1 as r → 0, where
+/// the layer is locally flat, so the estimate stays consistent).
+const LEVELS_PER_OCTAVE: f64 = 6.0;
+
+/// A point's ([`in_layer_ratio`]) at one radius level, packed (level, f32 ratio) in one word:
+/// a pure function of the point and the level, so it needs no place in a checkpoint, and the
+/// gathers, which see points through shared references, can fill it in.
+#[derive(Debug)]
+pub struct VolumeCache(AtomicU64);
+
+impl VolumeCache {
+    const EMPTY: u64 = u64::MAX;
+    /// Ratio 1 at every level ([`GatherVolume::Planes`]).
+    const PLANES: u64 = u64::MAX - 1;
+
+    /// Nothing computed yet under `mode`.
+    pub fn new(mode: GatherVolume) -> Self {
+        VolumeCache(AtomicU64::new(match mode {
+            GatherVolume::Relief => Self::EMPTY,
+            GatherVolume::Planes => Self::PLANES,
+        }))
+    }
+}
+
+impl Clone for VolumeCache {
+    fn clone(&self) -> Self {
+        VolumeCache(AtomicU64::new(self.0.load(Ordering::Relaxed)))
+    }
+}
+
+impl Point {
+    /// Volume [mm³] of the gather sphere of radius `r` inside the point's layer: the closed
+    /// form at its bounds times the true-to-closed-form ratio at r's level
+    /// ([`LEVELS_PER_OCTAVE`]).
+    pub fn volume(&self, skin: &Skin, r: f64) -> f64 {
+        let level = (r.log2() * LEVELS_PER_OCTAVE).round() as i32;
+        let word = self.vol.0.load(Ordering::Relaxed);
+        let ratio = if word == VolumeCache::PLANES {
+            1.0
+        } else if word != VolumeCache::EMPTY && (word >> 32) as u32 as i32 == level {
+            f32::from_bits(word as u32)
+        } else {
+            let rq = (level as f64 / LEVELS_PER_OCTAVE).exp2();
+            let p = glam::Vec3::from_array(self.pos).as_dvec3();
+            let ratio = in_layer_ratio(skin, p, rq, self.layer as usize) as f32;
+            let word = ((level as u32 as u64) << 32) | ratio.to_bits() as u64;
+            self.vol.0.store(word, Ordering::Relaxed);
+            ratio
+        };
+        ratio as f64 * layer_volume(r, self.bounds[0] as f64, self.bounds[1] as f64)
+    }
+}
+
+/// The gather radius of the pass that set a point's first radius, relative to that radius: the
+/// photon at the first radius (the `initial_nearest`-th) is left out, so that pass estimates
+/// (K − 1)/V, the unbiased density of a Poisson process, instead of K/V.
+const FIRST_PASS_SHRINK: f32 = 1.0 - 1.0 / 1_048_576.0;
 
 /// One row of the convergence log.
 #[derive(Clone, Debug, Serialize)]
@@ -245,6 +311,7 @@ pub fn eye_pass(
                             r: 0.0,
                             n: 0.0,
                             tau: [0.0; 3],
+                            vol: VolumeCache::new(s.gather_volume),
                         });
                     });
                     if hit.hit {
@@ -426,9 +493,11 @@ pub fn gather_pass(
         let Some(lm) = map.layer(pt.layer as usize) else {
             return;
         };
-        // The first radius, at the first pass with photons in the point's layer.
-        if pt.r <= 0.0 {
-            pt.r = first_radius(pt, &lm, initial_nearest, scratch);
+        // The first radius, at the first pass with photons in the point's layer; that pass
+        // gathers just inside it.
+        let first = pt.r <= 0.0;
+        if first {
+            pt.r = first_radius(pt, &lm, initial_nearest, scratch) * FIRST_PASS_SHRINK;
         }
         let mut phi_s = [0.0f64; N_BINS];
         let m = weights.with(skin, i, pt, |w| {
@@ -445,8 +514,9 @@ pub fn gather_pass(
         }
         let r_old = pt.r as f64;
         let (n_new, r_new) = progressive_update(pt.n, r_old, m, alpha);
-        let (up, down) = (pt.bounds[0] as f64, pt.bounds[1] as f64);
-        let ratio = layer_volume(r_new, up, down) / layer_volume(r_old, up, down);
+        // The old radius first: the cache holds its level, and then keeps the new one.
+        let v_old = pt.volume(skin, r_old);
+        let ratio = pt.volume(skin, r_new) / v_old;
         pt.n = n_new;
         pt.r = r_new as f32;
         for ch in 0..3 {
@@ -512,7 +582,7 @@ pub fn gather_pass_sums(
                     if found == 0 {
                         continue;
                     }
-                    let inv_v = k / layer_volume(r, pt.bounds[0] as f64, pt.bounds[1] as f64);
+                    let inv_v = k / pt.volume(skin, r);
                     for (a, f) in v.iter_mut().zip(&phi) {
                         *a += f * inv_v;
                     }
@@ -530,6 +600,7 @@ pub fn gather_pass_sums(
 /// The image of the points after `emitted` photons, plus the specular film, scaled by `norm`
 /// (the per-point spectra too, when kept and the specular film is spectral).
 pub fn resolve(
+    skin: &Skin,
     points: &[Point],
     spectral: Option<&[[f32; N_BINS]]>,
     specular: &Film,
@@ -539,7 +610,7 @@ pub fn resolve(
     let mut film = specular.clone();
     film.scale(norm);
     for (i, pt) in points.iter().enumerate() {
-        let Some(k) = radiance_scale(pt, emitted, norm) else {
+        let Some(k) = radiance_scale(skin, pt, emitted, norm) else {
             continue;
         };
         if !film.add(pt.pixel as usize, pt.tau.map(|t| t * k)) {
@@ -557,9 +628,9 @@ pub fn resolve(
 /// What turns a point's accumulated flux τ into its pixel's radiance after `emitted` photons:
 /// norm / (emitted · V(R)); `None` for a point that has no radius yet.
 #[inline]
-fn radiance_scale(pt: &Point, emitted: u64, norm: f64) -> Option<f64> {
+fn radiance_scale(skin: &Skin, pt: &Point, emitted: u64, norm: f64) -> Option<f64> {
     (pt.r > 0.0).then(|| {
-        let v = layer_volume(pt.r as f64, pt.bounds[0] as f64, pt.bounds[1] as f64);
+        let v = pt.volume(skin, pt.r as f64);
         1.0 / emitted.max(1) as f64 / v * norm
     })
 }
@@ -719,7 +790,9 @@ impl<'a> Progressive<'a> {
         let s = self.settings;
         let layers = self.skin.layers();
         // The pass schedule's radii are R_0 (set once) × a factor of the pass index.
+        // Pass 0 gathers just inside the radii its own photons set ([`FIRST_PASS_SHRINK`]).
         let scale = match self.sums {
+            Some(_) if i == 0 => FIRST_PASS_SHRINK as f64,
             Some(_) => radius_scale(i, s.alpha),
             None => 1.0,
         };
@@ -809,6 +882,7 @@ impl<'a> Progressive<'a> {
         match &self.sums {
             Some(sums) => sums.image(&self.specular, self.norm(), self.settings.photons_per_pass),
             None => resolve(
+                self.skin,
                 &self.points,
                 self.tau_spectral.as_deref(),
                 &self.specular,
@@ -834,7 +908,7 @@ impl<'a> Progressive<'a> {
             .map(|c| {
                 c.iter()
                     .filter_map(|pt| {
-                        let k = radiance_scale(pt, emitted, norm)?;
+                        let k = radiance_scale(self.skin, pt, emitted, norm)?;
                         let xyz = pt.tau.map(|t| t * k);
                         xyz.iter().all(|v| v.is_finite()).then_some(xyz[1])
                     })

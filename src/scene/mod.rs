@@ -86,6 +86,10 @@ pub struct RenderConfig {
     pub exposure: f64,
     /// Refractive index of the medium above the skin.
     pub n_above: f64,
+    /// Refractive index below the model's bottom (default: the deepest layer's, so light
+    /// reaching the bottom leaves).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub n_below: Option<f64>,
     /// Interaction cap per photon.
     pub max_interactions: u32,
     /// Phase function: exact Henyey–Greenstein, or its delta–Eddington approximation.
@@ -116,6 +120,7 @@ impl Default for RenderConfig {
             seed: 1,
             exposure: 1.0,
             n_above: 1.0,
+            n_below: None,
             max_interactions: 1_000_000,
             phase: PhaseModel::Hg,
             surface_roughness: 0.0,
@@ -299,7 +304,7 @@ impl Scene {
             config.model.voxel_mm,
             config.model.lateral == crate::model::Lateral::Periodic,
             config.render.n_above,
-            None,
+            config.render.n_below,
         )?;
         skin.max_interactions = config.render.max_interactions;
         skin.surface_alpha = config.render.surface_roughness;

@@ -1,0 +1,249 @@
+//! The volume of a gather sphere inside its layer, on layers bounded by any height fields.
+//!
+//! A density estimate divides the power of the photons of its layer found within radius r by
+//! the volume of the sphere ∩ layer. Two planes at the point's distances to the layer's top and
+//! bottom (along their normals) give it in closed form ([`layer_volume`]), but inside a 0.3 mm
+//! sphere the 20 µm corneum and the papillae follow the relief, so the planes miss by ~2 % on
+//! average and up to 40 % on furrow walls. The true volume is the integral over the disc under
+//! the sphere of the vertical chord inside both the sphere and the layer,
+//! V = ∫∫ max(0, min(z_top, z_c + h) − max(z_bottom, z_c − h)) dA, h = √(r² − ρ²),
+//! computed here as the closed-form plane volume plus a quadrature of the difference between
+//! the true chord and the tangent planes' chord (a control variate: exactly 0 where the
+//! interfaces are planar across the disc, so flat stacks keep the closed form bit for bit).
+//! The quadrature points are a Vogel spiral (equal areas, no two on one radius) at about one
+//! point per height-field cell.
+use super::pm::layer_volume;
+use crate::transport::Skin;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// How a gather divides by its volume.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum GatherVolume {
+    /// The sphere ∩ layer between the true interfaces ([`in_layer_volume`]).
+    #[default]
+    Relief,
+    /// The closed form between two planes at the point's distances to its layer's bounds
+    /// (cheaper; biased where the interfaces curve within the sphere: kept to measure that).
+    Planes,
+}
+
+/// Quadrature points per height-field cell under the disc.
+const POINTS_PER_CELL: f64 = 1.5;
+/// Fewest and most quadrature points per disc.
+const MIN_POINTS: usize = 32;
+const MAX_POINTS: usize = 512;
+
+/// The golden angle [rad]: successive spiral points turn by it.
+const GOLDEN_ANGLE: f64 = 2.399_963_229_728_653;
+
+/// Volume [mm³] of the sphere of radius `r` about `p` inside `layer` (the part between its top
+/// and bottom interfaces, or the model's bottom).
+pub fn in_layer_volume(skin: &Skin, p: DVec3, r: f64, layer: usize) -> f64 {
+    let (up, down) = skin.layer_bounds(p, layer);
+    let flat = layer_volume(r, up, down);
+    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    match correction(skin, p, r, layer) {
+        Some(dv) => (flat + dv).max(1e-6 * sphere),
+        None => flat,
+    }
+}
+
+/// The true volume over the planes' ([`layer_volume`] at the point's `bounds`): what the closed
+/// form must be multiplied by.
+pub fn in_layer_ratio(skin: &Skin, p: DVec3, r: f64, layer: usize) -> f64 {
+    let (up, down) = skin.layer_bounds(p, layer);
+    let flat = layer_volume(r, up, down);
+    match correction(skin, p, r, layer) {
+        Some(dv) => ((flat + dv) / flat).max(1e-6),
+        None => 1.0,
+    }
+}
+
+/// ∫ (true chord − control chord) dA over the disc, the control being the slab the closed form
+/// measures: two parallel planes at the point's distances `up` and `down` along the top
+/// interface's normal (where the interfaces are parallel planes the difference is 0, and for
+/// tilted or non-parallel ones the quadrature corrects the closed form). `None` where it is
+/// exactly 0: horizontal flat interfaces, or interfaces that cannot reach the sphere.
+fn correction(skin: &Skin, p: DVec3, r: f64, layer: usize) -> Option<f64> {
+    let fields = &skin.interface_fields;
+    let top = fields.get(layer)?;
+    let bottom = fields.get(layer + 1);
+    // Per interface: None when flat and horizontal, else its slope bound (∞ when unknown).
+    let slope = |k: usize| -> Option<f64> {
+        match skin.interface_bounds.get(k).copied().flatten() {
+            Some(b) if b.flat.is_some() => None,
+            Some(b) => Some(b.slope),
+            None => Some(f64::INFINITY),
+        }
+    };
+    let (up, down) = skin.layer_bounds(p, layer);
+    // An interface is left out (its true and control chords both uncut) when its control
+    // plane lies beyond the sphere and its surface cannot come nearer than the sphere's top
+    // (bottom) over the disc.
+    let reaches = |k: usize, dist: f64, above: bool| -> bool {
+        let Some(l) = slope(k) else { return false };
+        let Some(f) = fields.get(k) else { return false };
+        let h = f.height(p.x, p.y) as f64;
+        let gap = if above { h - p.z } else { p.z - h };
+        dist < r || gap - l * r <= r
+    };
+    let top_on = reaches(layer, up, true);
+    let bottom_on = bottom.is_some() && reaches(layer + 1, down, false);
+    if !top_on && !bottom_on {
+        return None;
+    }
+    let dx = bottom.map_or(top.dx, |b| top.dx.min(b.dx));
+    let area = std::f64::consts::PI * r * r;
+    let m = ((POINTS_PER_CELL * area / (dx * dx)).ceil() as usize).clamp(MIN_POINTS, MAX_POINTS);
+    // A turn of the spiral that depends on the point, so neighbouring points do not share
+    // their quadrature's alignment with the relief.
+    let turn = {
+        let h = (p.x.to_bits() ^ p.y.to_bits().rotate_left(21) ^ p.z.to_bits().rotate_left(42))
+            .wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        (h >> 11) as f64 * (std::f64::consts::TAU / (1u64 << 53) as f64)
+    };
+    let height = |f: &crate::model::HeightField, x: f64, y: f64| {
+        let (x, y) = if skin.periodic {
+            f.wrap_point(x, y)
+        } else {
+            (x, y)
+        };
+        f.height(x, y) as f64
+    };
+    // The control planes n·(x − p) = up and = −down, as heights over the disc.
+    let n = top.normal(p.x, p.y).as_dvec3();
+    let nz = n.z.max(1e-6);
+    let (gx, gy) = (-n.x / nz, -n.y / nz);
+    let (top0, bottom0) = (p.z + up / nz, p.z - down / nz);
+    let chord = |lo: f64, hi: f64, h: f64| (hi.min(p.z + h) - lo.max(p.z - h)).max(0.0);
+    let mut sum = 0.0;
+    for k in 0..m {
+        let u = (k as f64 + 0.5) / m as f64;
+        let rho = r * u.sqrt();
+        let (s, c) = (k as f64 * GOLDEN_ANGLE + turn).sin_cos();
+        let (ox, oy) = (rho * c, rho * s);
+        let h = r * (1.0 - u).sqrt();
+        let tilt = gx * ox + gy * oy;
+        let (plane_top, plane_bottom) = (top0 + tilt, bottom0 + tilt);
+        let true_top = if top_on {
+            height(top, p.x + ox, p.y + oy)
+        } else {
+            plane_top
+        };
+        let true_bottom = match bottom {
+            Some(b) if bottom_on => height(b, p.x + ox, p.y + oy),
+            Some(_) => plane_bottom,
+            None => skin.bottom_z,
+        };
+        sum += chord(true_bottom, true_top, h) - chord(plane_bottom, plane_top, h);
+    }
+    Some(sum * area / m as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A brute-force volume of sphere ∩ layer by a fine Cartesian grid of columns, the oracle
+    /// of the quadrature.
+    fn brute(skin: &Skin, p: DVec3, r: f64, layer: usize, n: usize) -> f64 {
+        let f = &skin.interface_fields;
+        let mut v = 0.0;
+        let d = 2.0 * r / n as f64;
+        for j in 0..n {
+            for i in 0..n {
+                let ox = -r + (i as f64 + 0.5) * d;
+                let oy = -r + (j as f64 + 0.5) * d;
+                let rho2 = ox * ox + oy * oy;
+                if rho2 >= r * r {
+                    continue;
+                }
+                let h = (r * r - rho2).sqrt();
+                let top = f[layer].height(p.x + ox, p.y + oy) as f64;
+                let bot = f
+                    .get(layer + 1)
+                    .map_or(skin.bottom_z, |b| b.height(p.x + ox, p.y + oy) as f64);
+                v += (top.min(p.z + h) - bot.max(p.z - h)).max(0.0) * d * d;
+            }
+        }
+        v
+    }
+
+    fn skin(site: &str, flat: bool) -> Skin {
+        let text = format!(
+            "site = \"{site}\"\nsize_mm = 2.0\ndepth_mm = 3.0\nvoxel_mm = 0.05\nseed = 3\n{}",
+            if flat {
+                "surface = { source = \"flat\" }\njunction = { amplitude_mm = 0.0, period_mm = 0.1, jitter = 0.0 }\n"
+            } else {
+                ""
+            }
+        );
+        let cfg: crate::model::ModelConfig = toml::from_str(&text).unwrap();
+        let model = crate::model::SkinModel::build(&cfg, std::path::Path::new(".")).unwrap();
+        Skin::new(
+            &model,
+            crate::transport::GeometryMode::Mesh,
+            0.05,
+            false,
+            1.0,
+            None,
+        )
+        .unwrap()
+    }
+
+    /// On the relief of both sites, the quadrature agrees with a brute-force column integral
+    /// in the corneum, the epidermis and the papillary dermis, where the closed form is off.
+    #[test]
+    fn matches_a_brute_force_integral_on_relief() {
+        for site in ["forearm", "cheek"] {
+            let s = skin(site, false);
+            let f = &s.interface_fields;
+            let mut worst_flat: f64 = 0.0;
+            for (n, (x, y)) in [(0.1, -0.2), (-0.31, 0.27), (0.44, 0.05), (0.0, 0.0)]
+                .into_iter()
+                .enumerate()
+            {
+                for layer in 0..3 {
+                    let top = f[layer].height(x, y) as f64;
+                    let bot = f[layer + 1].height(x, y) as f64;
+                    let z = bot + (0.3 + 0.13 * n as f64) * (top - bot);
+                    let p = DVec3::new(x, y, z);
+                    for r in [0.15, 0.3] {
+                        let want = brute(&s, p, r, layer, 600);
+                        let got = in_layer_volume(&s, p, r, layer);
+                        let (up, down) = s.layer_bounds(p, layer);
+                        let flat = layer_volume(r, up, down);
+                        worst_flat = worst_flat.max((flat / want - 1.0).abs());
+                        eprintln!(
+                            "QERR {site} {layer} {r}: {:+.4} planes {:+.4}",
+                            got / want - 1.0,
+                            flat / want - 1.0
+                        );
+                        assert!(
+                            (got / want - 1.0).abs() < 0.015,
+                            "{site} layer {layer} r {r} at ({x}, {y}, {z:.4}): quadrature {got:.4e}, brute {want:.4e}, planes {flat:.4e}"
+                        );
+                    }
+                }
+            }
+            // The closed form is visibly wrong somewhere (else the test proves nothing).
+            assert!(worst_flat > 0.03, "{site}: planes within {worst_flat}");
+        }
+    }
+
+    /// Flat stacks keep the closed form exactly.
+    #[test]
+    fn flat_layers_keep_the_closed_form() {
+        let s = skin("forearm", true);
+        for layer in 0..4 {
+            let p = DVec3::new(0.1, 0.2, -0.005 - 0.05 * layer as f64);
+            let (up, down) = s.layer_bounds(p, layer);
+            assert_eq!(
+                in_layer_volume(&s, p, 0.2, layer),
+                layer_volume(0.2, up, down)
+            );
+        }
+    }
+}
