@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod integrator;
 pub mod light;
 pub mod medium;
+pub mod oracle;
 pub mod output;
 pub mod photon;
 pub mod plot;

@@ -21,6 +21,8 @@ pub mod domain {
     pub const PHOTON: u64 = 2;
     /// Eye rays of a pixel.
     pub const EYE: u64 = 3;
+    /// Photons of the transport-only oracle.
+    pub const ORACLE: u64 = 4;
 }
 
 /// The stream for item `index` of `domain` (e.g. photon number) under `seed`.

@@ -7,6 +7,7 @@ mod experiment;
 mod merge;
 mod model;
 mod optics;
+mod oracle;
 mod preview;
 mod render;
 mod slab;
@@ -104,6 +105,8 @@ enum Command {
     Model(model::Args),
     /// Trace a laterally infinite layered slab under a normal collimated beam (validation).
     Slab(slab::Args),
+    /// The transport-only ground truth of a periodic patch: radiance factor per view direction.
+    Oracle(oracle::Args),
     /// Render a scene (PNG, EXR, statistics).
     Render(render::Args),
     /// Measure transport throughput and render time.
@@ -161,6 +164,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Optics(a) => optics::run(&a),
         Command::Model(a) => model::run(&a),
         Command::Slab(a) => slab::run(&a),
+        Command::Oracle(a) => oracle::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Experiment(a) => experiment::run(&a),
