@@ -8,7 +8,7 @@ use crate::model::AIR;
 use crate::optics::fresnel::{fresnel, refract};
 use crate::optics::microfacet::{ggx_reflect, rough_transmission};
 use crate::spectrum::{Spectrum, N_BINS};
-use crate::transport::{GeometryMode, Skin};
+use crate::transport::{cross_boundary, GeometryMode, Skin};
 use glam::DVec3;
 
 /// Settings of the eye march.
@@ -333,33 +333,53 @@ fn march(
         let to = if up { k.checked_sub(1) } else { Some(k) };
         let n1 = table.n[id as usize] as f64;
         let n2 = skin.n_of(to);
-        let nsh = h.ns.as_dvec3();
-        let mut nn = if nsh.dot(dir) < 0.0 { nsh } else { -nsh };
-        if nn.dot(ng) * dir.dot(ng) > 0.0 {
-            nn = if ng.dot(dir) < 0.0 { ng } else { -ng };
-        }
         let hp = pos + dir * h.t as f64;
         let side = if up { 1.0 } else { -1.0 };
-        if n1 != n2 {
-            // Reflected with probability R, refracted otherwise (as photons and the voxel
-            // march do): the reflected branch is light too, and total internal reflection
-            // sends the ray on.
-            let ci = (-dir.dot(nn)).max(0.0);
-            let (rf, ct) = fresnel(ci, n1, n2);
-            if rng.uniform() < rf {
-                dir = crate::optics::fresnel::reflect(dir, nn);
-                pos = hp - ng * (side * 2e-5);
-                continue;
-            }
-            dir = refract(dir, nn, n1 / n2, ci, ct);
+        // Reflected with probability R, refracted otherwise, on the shading normal as photons
+        // cross (`transport::cross_boundary`): the reflected branch is light too, and total
+        // internal reflection sends the ray on.
+        let b = cross_boundary(dir, h.ns.as_dvec3(), ng, n1, n2, &mut rng);
+        dir = b.dir;
+        if !b.transmitted {
+            pos = hp - ng * (side * 2e-5);
+            continue;
         }
         let Some(to) = to else {
-            // Out through the surface.
-            return;
+            // Out through the surface: over a relief the ray may meet the skin again.
+            match reenter_mesh(skin, hp + ng * 2e-5, dir, &mut rng) {
+                Some((p, d)) => {
+                    (pos, dir, layer) = (p, d, 0);
+                    continue;
+                }
+                None => return,
+            }
         };
         pos = hp + ng * (side * 2e-5);
         layer = to;
     }
+}
+
+/// An eye ray that left through the surface at `pos` along `dir` (mesh mode): where it meets the
+/// surface again from above and is refracted in (position just inside, direction), or `None`
+/// when it flies off or is reflected there (that branch would be another facet's highlight).
+fn reenter_mesh(
+    skin: &Skin,
+    pos: DVec3,
+    dir: DVec3,
+    rng: &mut crate::rng::Sampler,
+) -> Option<(DVec3, DVec3)> {
+    let r = Ray {
+        o: pos.as_vec3(),
+        d: dir.as_vec3(),
+    };
+    let h = skin.geometry.accel.intersect(&r, 0.0, f32::INFINITY)?;
+    let ng = h.ng.as_dvec3();
+    if h.geom_id != 0 || dir.dot(ng) >= 0.0 {
+        return None;
+    }
+    let hp = pos + dir * h.t as f64;
+    let b = cross_boundary(dir, h.ns.as_dvec3(), ng, skin.n_above, skin.layer_n[0], rng);
+    b.transmitted.then(|| (hp - ng * 2e-5, b.dir))
 }
 
 /// Russian roulette for an eye ray whose transmittance has fallen below the cut-off at every
@@ -455,23 +475,77 @@ fn march_voxel(
         pos += dir * len;
         let mut into = w.cell;
         if n1 != n2 {
-            // The face's normal on the side the ray comes from.
-            let mut nn = DVec3::ZERO;
-            nn[crossing.axis] = -(crossing.sign as f64);
-            let ci = (-dir.dot(nn)).max(0.0);
-            let (rf, ct) = fresnel(ci, n1, n2);
-            if rng.uniform() < rf {
-                dir = crate::optics::fresnel::reflect(dir, nn);
-                into = last;
+            // At the skin surface the normal stored in the column, as photons cross it.
+            let face = face_normal(crossing.axis, crossing.sign);
+            let ns = if next == AIR {
+                column_normal(skin, last)
             } else {
-                dir = refract(dir, nn, n1 / n2, ci, ct);
+                face
+            };
+            let b = cross_boundary(dir, ns, face, n1, n2, &mut rng);
+            dir = b.dir;
+            if !b.transmitted {
+                into = last;
             }
         }
         if into != last && next == AIR {
-            // Out through the surface.
-            return;
+            // Out through the surface: through the air to where the ray meets the skin again.
+            let Some((p, d, c)) = reenter_voxel(skin, pos, dir, into, &mut rng) else {
+                return;
+            };
+            (pos, dir, into) = (p, d, c);
         }
         w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(into));
+    }
+}
+
+/// Unit normal of a voxel face crossed along `axis` in direction `sign` (pointing back).
+fn face_normal(axis: usize, sign: i64) -> DVec3 {
+    let mut n = DVec3::ZERO;
+    n[axis] = -(sign as f64);
+    n
+}
+
+/// The skin surface's normal stored for the column of voxel `cell`.
+fn column_normal(skin: &Skin, cell: [i64; 3]) -> DVec3 {
+    let grid = &skin.medium.grid;
+    let i = cell[0].rem_euclid(grid.n[0] as i64) as usize;
+    let j = cell[1].rem_euclid(grid.n[1] as i64) as usize;
+    skin.medium.surface_normal[j * grid.n[0] + i].as_dvec3()
+}
+
+/// Voxel mode: an eye ray that left the skin into air voxel `cell` at `pos` along `dir` flies
+/// through the air until it meets a skin voxel again, and is refracted in there (position,
+/// direction, the voxel) or reflected away (`None`, as when it leaves the grid).
+fn reenter_voxel(
+    skin: &Skin,
+    pos: DVec3,
+    dir: DVec3,
+    cell: [i64; 3],
+    rng: &mut crate::rng::Sampler,
+) -> Option<(DVec3, DVec3, [i64; 3])> {
+    let grid = &skin.medium.grid;
+    let mut w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(cell));
+    loop {
+        let c = w.advance();
+        if !w.inside() {
+            return None;
+        }
+        let id = grid.data[w.index(grid)];
+        if id != AIR {
+            let at = pos + dir * c.t;
+            let face = face_normal(c.axis, c.sign);
+            let n2 = skin.medium.table.n[id as usize] as f64;
+            let b = cross_boundary(
+                dir,
+                column_normal(skin, w.cell),
+                face,
+                skin.n_above,
+                n2,
+                rng,
+            );
+            return b.transmitted.then_some((at, b.dir, w.cell));
+        }
     }
 }
 

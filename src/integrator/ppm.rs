@@ -258,6 +258,9 @@ pub struct PpmStats {
     pub stored: u64,
     /// Eye pass [s].
     pub eye_seconds: f64,
+    /// The image's mean Y from the surface highlight alone (the next-event estimate of the
+    /// light's first-surface reflection), a part of the image's mean Y.
+    pub highlight_mean_y: f64,
     /// Per-pass log.
     pub passes: Vec<PassLog>,
     /// Non-finite film contributions dropped.
@@ -714,6 +717,7 @@ impl<'a> Progressive<'a> {
             bytes += (N_BINS * 4) as u64;
         }
         let stats = PpmStats {
+            highlight_mean_y: specular.mean_y() / white_reference(light, skin.extent),
             eye_seconds: t.elapsed().as_secs_f64(),
             sample_points: points.len() as u64,
             bytes_per_point: bytes,

@@ -42,11 +42,10 @@ const GOLDEN_ANGLE: f64 = 2.399_963_229_728_653;
 /// and bottom interfaces, or the model's bottom).
 pub fn in_layer_volume(skin: &Skin, p: DVec3, r: f64, layer: usize) -> f64 {
     let (up, down) = skin.layer_bounds(p, layer);
-    let flat = layer_volume(r, up, down);
     let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
     match correction(skin, p, r, layer) {
-        Some(dv) => (flat + dv).max(1e-6 * sphere),
-        None => flat,
+        Some(dv) => (slab_volume(r, up, down) + dv).max(1e-6 * sphere),
+        None => layer_volume(r, up, down),
     }
 }
 
@@ -55,10 +54,23 @@ pub fn in_layer_volume(skin: &Skin, p: DVec3, r: f64, layer: usize) -> f64 {
 pub fn in_layer_ratio(skin: &Skin, p: DVec3, r: f64, layer: usize) -> f64 {
     let (up, down) = skin.layer_bounds(p, layer);
     let flat = layer_volume(r, up, down);
-    match correction(skin, p, r, layer) {
-        Some(dv) => ((flat + dv) / flat).max(1e-6),
-        None => 1.0,
+    in_layer_volume(skin, p, r, layer) / flat
+}
+
+/// The sphere's volume between two parallel planes at signed distances `up` above and `down`
+/// below its centre: the control of [`correction`], exact also for a centre outside the slab
+/// (voxel mode labels a point by its voxel, which may lie a little outside the smooth layer).
+fn slab_volume(r: f64, up: f64, down: f64) -> f64 {
+    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    // The part beyond a plane at signed distance h, for h in [−r, r].
+    let cap = |h: f64| {
+        let h = h.clamp(-r, r);
+        std::f64::consts::PI * (r - h) * (r - h) * (2.0 * r + h) / 3.0
+    };
+    if up + down <= 0.0 {
+        return 0.0;
     }
+    (sphere - cap(up) - cap(down)).max(0.0)
 }
 
 /// ∫ (true chord − control chord) dA over the disc, the control being the slab the closed form
@@ -172,8 +184,12 @@ mod tests {
     }
 
     fn skin(site: &str, flat: bool) -> Skin {
+        skin_at(site, flat, 0.0625)
+    }
+
+    fn skin_at(site: &str, flat: bool, resolution_mm: f64) -> Skin {
         let text = format!(
-            "site = \"{site}\"\nsize_mm = 2.0\ndepth_mm = 3.0\nvoxel_mm = 0.05\nseed = 3\n{}",
+            "site = \"{site}\"\nsize_mm = 2.0\ndepth_mm = 3.0\nvoxel_mm = 0.05\nseed = 3\nmesh_resolution_mm = {resolution_mm}\n{}",
             if flat {
                 "surface = { source = \"flat\" }\njunction = { amplitude_mm = 0.0, period_mm = 0.1, jitter = 0.0 }\n"
             } else {
@@ -244,6 +260,87 @@ mod tests {
                 in_layer_volume(&s, p, 0.2, layer),
                 layer_volume(0.2, up, down)
             );
+        }
+    }
+
+    /// Photons spread uniformly through the model (density λ, every layer alike): a gather of
+    /// the photons of the point's layer within r over the sphere ∩ layer volume must read λ
+    /// everywhere, on the relief of both sites. The error is the spread over 8 independent
+    /// photon sets at the same points; the quadrature's own mean deviation from a brute-force
+    /// volume at those points is added. The closed form between planes fails the same check.
+    #[test]
+    fn a_uniform_photon_density_reads_true_on_relief() {
+        use rand::{Rng, SeedableRng};
+        for site in ["forearm", "cheek"] {
+            // The relief resolved (its furrows are 10–30 µm wide), in the corneum and the
+            // epidermis, where it bends most within a sphere.
+            let s = skin_at(site, false, 0.02);
+            let f = &s.interface_fields;
+            let layer_of = |x: f64, y: f64, z: f64| -> Option<usize> {
+                (0..2).find(|&l| z <= f[l].height(x, y) as f64 && z > f[l + 1].height(x, y) as f64)
+            };
+            let (z_hi, z_lo) = (f[0].range().1 as f64 + 0.01, f[2].range().0 as f64);
+            let (half, sets, per_set) = (0.9f64, 8, 150_000);
+            let lambda = per_set as f64 / ((2.0 * half).powi(2) * (z_hi - z_lo));
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(11);
+            let photons: Vec<Vec<(DVec3, usize)>> = (0..sets)
+                .map(|_| {
+                    (0..per_set)
+                        .filter_map(|_| {
+                            let p = DVec3::new(
+                                rng.random_range(-half..half),
+                                rng.random_range(-half..half),
+                                rng.random_range(z_lo..z_hi),
+                            );
+                            layer_of(p.x, p.y, p.z).map(|l| (p, l))
+                        })
+                        .collect()
+                })
+                .collect();
+            for r in [0.15, 0.3] {
+                let mut points = Vec::new();
+                while points.len() < 60 {
+                    let p = DVec3::new(
+                        rng.random_range(-0.5..0.5),
+                        rng.random_range(-0.5..0.5),
+                        rng.random_range(z_lo..z_hi),
+                    );
+                    if let Some(l) = layer_of(p.x, p.y, p.z) {
+                        points.push((p, l));
+                    }
+                }
+                let (mut relief, mut planes) = (vec![0.0; sets], vec![0.0; sets]);
+                let mut quad_dev = 0.0;
+                for &(p, l) in &points {
+                    let v = in_layer_volume(&s, p, r, l);
+                    let (up, down) = s.layer_bounds(p, l);
+                    let vp = layer_volume(r, up, down);
+                    quad_dev += (v / brute(&s, p, r, l, 300) - 1.0) / points.len() as f64;
+                    for (k, set) in photons.iter().enumerate() {
+                        let n = set
+                            .iter()
+                            .filter(|(q, ql)| *ql == l && q.distance_squared(p) <= r * r)
+                            .count() as f64;
+                        relief[k] += n / (v * lambda) / points.len() as f64;
+                        planes[k] += n / (vp * lambda) / points.len() as f64;
+                    }
+                }
+                let stats = |v: &[f64]| {
+                    let m = v.iter().sum::<f64>() / v.len() as f64;
+                    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+                    (m, (var / v.len() as f64).sqrt())
+                };
+                let ((mr, ser), (mp, sep)) = (stats(&relief), stats(&planes));
+                eprintln!("{site} r {r}: relief {mr:.4} ± {ser:.4}, planes {mp:.4} ± {sep:.4}, quadrature {quad_dev:+.4}");
+                assert!(
+                    (mr - 1.0).abs() <= 4.0 * ser + quad_dev.abs(),
+                    "{site} r {r}: uniform density reads {mr:.4} ± {ser:.4} of the truth"
+                );
+                assert!(
+                    (mp - 1.0).abs() > 4.0 * sep + quad_dev.abs(),
+                    "{site} r {r}: the closed form reads {mp:.4} ± {sep:.4}: the check cannot fail"
+                );
+            }
         }
     }
 }

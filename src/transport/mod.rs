@@ -695,7 +695,7 @@ impl Skin {
 }
 
 /// The outcome of a photon meeting a smooth boundary.
-pub(crate) struct Boundary {
+pub struct Boundary {
     /// New direction.
     pub dir: DVec3,
     /// Whether it was transmitted.
@@ -799,7 +799,7 @@ fn fresnel_split(dir: DVec3, ns: DVec3, ng: DVec3, n1: f64, n2: f64) -> Option<S
 /// Falls back to the geometric normal where the shading normal would send the photon to the
 /// wrong side of the surface.
 #[inline]
-pub(crate) fn cross_boundary(
+pub fn cross_boundary(
     dir: DVec3,
     ns: DVec3,
     ng: DVec3,
