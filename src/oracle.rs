@@ -59,6 +59,9 @@ pub struct Settings {
     pub cone_deg: f64,
     /// Equal-solid-angle bins of the exit cosine over the hemisphere (0 for none).
     pub angular_bins: usize,
+    /// How the photons' wavelength bins are drawn: by the light × colour matching functions
+    /// (least noise in XYZ) or uniformly (the same error in every bin).
+    pub wavelength_sampling: WavelengthSampling,
 }
 
 /// A value with its standard error.
@@ -236,7 +239,7 @@ impl Visitor for Exits<'_> {
 pub fn run(skin: &Skin, light: &Light, s: &Settings) -> crate::Result<Result> {
     let dir = check(skin, light, s)?;
     let t0 = std::time::Instant::now();
-    let bins = BinSampler::with_heroes(light, WavelengthSampling::Importance, MAX_HEROES);
+    let bins = BinSampler::with_heroes(light, s.wavelength_sampling, MAX_HEROES);
     let axes: Vec<DVec3> = s.views.iter().map(View::towards_viewer).collect();
     let cos_cone = s.cone_deg.to_radians().cos();
     let [x0, x1, y0, y1] = skin.extent;

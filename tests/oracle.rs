@@ -84,6 +84,8 @@ fn total_reflectance_matches_layered_adding_doubling() {
         &[
             "--photons",
             "160000",
+            "--wavelength-sampling",
+            "uniform",
             "--angular-bins",
             "1",
             "--set",

@@ -12,14 +12,18 @@ pub struct Args {
     pub scene: PathBuf,
     /// A view direction as polar angle θ and azimuth φ [degrees] (repeatable): the direction
     /// from the patch towards the viewer, θ from the surface normal, φ from +x.
-    #[arg(long = "view-deg", value_name = "THETA,PHI", value_parser = parse_view)]
-    pub views: Vec<View>,
+    #[arg(long = "view-deg", value_name = "THETA,PHI")]
+    pub views: Vec<String>,
     /// Half-angle of the cone about each view direction [degrees].
     #[arg(long, default_value_t = 10.0)]
     pub cone_deg: f64,
     /// Equal-solid-angle bins of the exit cosine over the hemisphere.
     #[arg(long, default_value_t = 0)]
     pub angular_bins: usize,
+    /// How photons' wavelengths are drawn: `importance` (light × colour matching, least noise
+    /// in XYZ) or `uniform` (the same error in every bin, for spectra).
+    #[arg(long, value_enum, default_value = "importance")]
+    pub wavelength_sampling: crate::photon::WavelengthSampling,
     /// Photons to trace.
     #[arg(long, default_value_t = 2_000_000)]
     pub photons: u64,
@@ -37,8 +41,9 @@ pub struct Args {
     pub json: bool,
 }
 
-fn parse_view(s: &str) -> Result<View, String> {
-    let bad = || format!("--view-deg {s:?}: expected THETA,PHI in degrees, e.g. 25.8,90");
+/// A `--view-deg` value (parsed here, not by clap, so a bad one is one error line).
+fn parse_view(s: &str) -> anyhow::Result<View> {
+    let bad = || anyhow::anyhow!("--view-deg {s:?}: expected THETA,PHI in degrees, e.g. 25.8,90");
     let (t, p) = s.split_once(',').ok_or_else(bad)?;
     let theta_deg: f64 = t.trim().parse().map_err(|_| bad())?;
     let phi_deg: f64 = p.trim().parse().map_err(|_| bad())?;
@@ -46,6 +51,11 @@ fn parse_view(s: &str) -> Result<View, String> {
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
+    let views = a
+        .views
+        .iter()
+        .map(|v| parse_view(v))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let mut cfg = SceneConfig::load_with(&a.scene, &a.set)?;
     if let Some(g) = a.geometry {
         cfg.render.geometry = g;
@@ -57,9 +67,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let s = Settings {
         photons: a.photons,
         seed,
-        views: a.views.clone(),
+        views,
         cone_deg: a.cone_deg,
         angular_bins: a.angular_bins,
+        wavelength_sampling: a.wavelength_sampling,
     };
     let r = crate::oracle::run(&scene.skin, &scene.light, &s)?;
     if a.json {

@@ -166,9 +166,9 @@ pub struct Point {
 }
 
 /// Radius levels per octave at which a point's in-layer volume ratio is computed: the ratio at
-/// a radius within ±3 % stands for it (it varies slowly with r and tends to 1 as r → 0, where
+/// a radius within ±12 % stands for it (it varies slowly with r and tends to 1 as r → 0, where
 /// the layer is locally flat, so the estimate stays consistent).
-const LEVELS_PER_OCTAVE: f64 = 6.0;
+const LEVELS_PER_OCTAVE: f64 = 3.0;
 
 /// A point's ([`in_layer_ratio`]) at one radius level, packed (level, f32 ratio) in one word:
 /// a pure function of the point and the level, so it needs no place in a checkpoint, and the

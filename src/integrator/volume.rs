@@ -30,7 +30,7 @@ pub enum GatherVolume {
 }
 
 /// Quadrature points per height-field cell under the disc.
-const POINTS_PER_CELL: f64 = 1.5;
+const POINTS_PER_CELL: f64 = 1.0;
 /// Fewest and most quadrature points per disc.
 const MIN_POINTS: usize = 32;
 const MAX_POINTS: usize = 512;
