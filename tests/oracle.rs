@@ -21,29 +21,7 @@ fn oracle(scene: &std::path::Path, args: &[&str]) -> Value {
 }
 
 fn flat_scene(dir: &std::path::Path, name: &str, extra: &str) -> std::path::PathBuf {
-    let text = format!(
-        r#"
-[model]
-site = "forearm"
-size_mm = 2.0
-depth_mm = 8.0
-voxel_mm = 0.01
-mesh_resolution_mm = 0.5
-surface = {{ source = "flat" }}
-junction = {{ amplitude_mm = 0.0, period_mm = 0.1, jitter = 0.0 }}
-lateral = "periodic"
-[light]
-type = "directional"
-direction = [0.0, 0.0, -1.0]
-[camera]
-projection = "orthographic"
-position_mm = [0.0, 0.0, 10.0]
-look_at_mm = [0.0, 0.0, 0.0]
-height_mm = 0.5
-width = 8
-height = 8
-{extra}"#
-    );
+    let text = common::flat_periodic_forearm(0.0, extra);
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
     p
@@ -66,15 +44,7 @@ fn total_reflectance_matches_layered_adding_doubling() {
         .map(|l| l["thickness_mm"].as_f64().unwrap())
         .sum();
     let mut extra = String::from("[render]\nphase = \"hg\"\nn_below = 1.0\n");
-    for l in [
-        "stratum_corneum",
-        "living_epidermis",
-        "papillary_dermis",
-        "upper_blood_net_dermis",
-        "reticular_dermis",
-        "deep_blood_net_dermis",
-        "subcutaneous_fat",
-    ] {
+    for l in derma::model::site::LAYER_NAMES {
         extra += &format!("[model.layer.{l}]\nn = 1.4\n");
     }
     let dir = tmp("ad");
@@ -126,23 +96,7 @@ fn total_reflectance_matches_layered_adding_doubling() {
 fn exit_cosine_bins_match_the_slab_instrument() {
     let dir = tmp("ang");
     let scene = flat_scene(&dir, "ang.toml", "[render]\nphase = \"delta_eddington\"\n");
-    let slab = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
-        .args(["slab", "--scene"])
-        .arg(&scene)
-        .args([
-            "--spectrum",
-            "--angular-bins",
-            "5",
-            "--phase",
-            "delta-eddington",
-            "--photons",
-            "30000",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(slab.status.success());
-    let s: Value = serde_json::from_slice(&slab.stdout).unwrap();
+    let s = common::slab_angular_bins(&scene);
     let j = oracle(&scene, &["--photons", "400000", "--angular-bins", "5"]);
     for k in 0..5 {
         let a = &s["angular_reflectance_factor_y"][k];

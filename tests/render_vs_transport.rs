@@ -16,27 +16,10 @@ use common::derma;
 
 fn scene(dir: &std::path::Path, cos: f64, geometry: &str) -> std::path::PathBuf {
     let tan = (1.0 - cos * cos).sqrt() / cos;
-    let text = format!(
-        r#"
-[model]
-site = "forearm"
-size_mm = 2.0
-depth_mm = 8.0
-voxel_mm = 0.01
-mesh_resolution_mm = 0.5
-surface = {{ source = "flat" }}
-junction = {{ amplitude_mm = 0.0, period_mm = 0.1, jitter = 0.0 }}
-lateral = "periodic"
-[light]
-type = "directional"
-direction = [0.0, 0.0, -1.0]
-[camera]
-projection = "orthographic"
-position_mm = [0.0, {y}, 10.0]
-look_at_mm = [0.0, 0.0, 0.0]
-height_mm = 0.5
-width = 8
-height = 8
+    let text = common::flat_periodic_forearm(
+        -10.0 * tan,
+        &format!(
+            r#"
 [render]
 method = "pm"
 phase = "delta_eddington"
@@ -47,8 +30,8 @@ nearest = 400
 step_mm = 0.02
 cutoff = 0.001
 roughness = 0.001
-"#,
-        y = -10.0 * tan
+"#
+        ),
     );
     let p = dir.join(format!("flat-{cos}-{geometry}.toml"));
     std::fs::write(&p, text).unwrap();
@@ -59,27 +42,7 @@ roughness = 0.001
 fn rendered_radiance_matches_slab_angular_bins() {
     let dir = std::env::temp_dir().join(format!("derma-rvt-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let slab = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
-        .args(["slab", "--scene"])
-        .arg(scene(&dir, 0.9, "mesh"))
-        .args([
-            "--spectrum",
-            "--angular-bins",
-            "5",
-            "--phase",
-            "delta-eddington",
-            "--photons",
-            "30000",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        slab.status.success(),
-        "{}",
-        String::from_utf8_lossy(&slab.stderr)
-    );
-    let j: serde_json::Value = serde_json::from_slice(&slab.stdout).unwrap();
+    let j = common::slab_angular_bins(&scene(&dir, 0.9, "mesh"));
     let bins = j["angular_reflectance_factor_y"].as_array().unwrap();
     assert_eq!(bins.len(), 5);
     for geometry in ["mesh", "voxel"] {

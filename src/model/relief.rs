@@ -127,7 +127,7 @@ pub fn generate(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> HeightF
             }
         }
         if spec.secondary_depth_mm > 0.0 {
-            let e = voronoi_edge_distance(x, y, origin, cell, ncell, &sites);
+            let e = voronoi_edge_distance(x, y, origin, cell, ncell, &sites, false);
             let d = e / spec.secondary_width_mm;
             z -= spec.secondary_depth_mm * (-d * d).exp();
         }
@@ -140,13 +140,9 @@ pub fn generate(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> HeightF
         if spec.roughness_rms_mm > 0.0 {
             let fx = (x - origin) / rl;
             let fy = (y - origin) / rl;
-            let (i, j) = (fx.floor() as usize, fy.floor() as usize);
-            let (u, v) = (fx - i as f64, fy - j as f64);
-            let (u, v) = (u * u * (3.0 - 2.0 * u), v * v * (3.0 - 2.0 * v));
-            let g = |a: usize, b: usize| lattice[(b.min(nr - 1)) * nr + a.min(nr - 1)];
-            let val = (1.0 - v) * ((1.0 - u) * g(i, j) + u * g(i + 1, j))
-                + v * ((1.0 - u) * g(i, j + 1) + u * g(i + 1, j + 1));
-            z += spec.roughness_rms_mm * val;
+            let g =
+                |a: i64, b: i64| lattice[(b as usize).min(nr - 1) * nr + (a as usize).min(nr - 1)];
+            z += spec.roughness_rms_mm * value_noise(fx, fy, g);
         }
         z
     });
@@ -155,6 +151,16 @@ pub fn generate(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> HeightF
         *v -= mean;
     }
     hf
+}
+
+/// Value noise at lattice coordinates (fx, fy) ≥ 0: the lattice values `g(i, j)` blended with
+/// smoothstep weights.
+fn value_noise(fx: f64, fy: f64, g: impl Fn(i64, i64) -> f64) -> f64 {
+    let (i, j) = (fx.floor() as i64, fy.floor() as i64);
+    let (u, v) = (fx - i as f64, fy - j as f64);
+    let (u, v) = (u * u * (3.0 - 2.0 * u), v * v * (3.0 - 2.0 * v));
+    (1.0 - v) * ((1.0 - u) * g(i, j) + u * g(i + 1, j))
+        + v * ((1.0 - u) * g(i, j + 1) + u * g(i + 1, j + 1))
 }
 
 /// `d` moved by whole periods `s` into [−s/2, s/2) (the minimum image on a torus).
@@ -329,25 +335,8 @@ fn periodic_field(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> Heigh
             }
         }
         if spec.secondary_depth_mm > 0.0 {
-            let cx = ((x - origin) / cell).floor() as i64;
-            let cy = ((y - origin) / cell).floor() as i64;
-            let (mut f1, mut f2) = (f64::INFINITY, f64::INFINITY);
-            for j in (cy - 2)..=(cy + 2) {
-                for i in (cx - 2)..=(cx + 2) {
-                    let (sx, sy) =
-                        sites[(j.rem_euclid(ncell) * ncell + i.rem_euclid(ncell)) as usize];
-                    let px = origin + (i as f64 + sx) * cell;
-                    let py = origin + (j as f64 + sy) * cell;
-                    let d = ((x - px).powi(2) + (y - py).powi(2)).sqrt();
-                    if d < f1 {
-                        f2 = f1;
-                        f1 = d;
-                    } else if d < f2 {
-                        f2 = d;
-                    }
-                }
-            }
-            let d = 0.5 * (f2 - f1) / spec.secondary_width_mm;
+            let e = voronoi_edge_distance(x, y, origin, cell, ncell, &sites, true);
+            let d = e / spec.secondary_width_mm;
             z -= spec.secondary_depth_mm * (-d * d).exp();
         }
         for &(px, py, depth) in &pores {
@@ -360,20 +349,16 @@ fn periodic_field(spec: &ReliefSpec, size_mm: f64, n: usize, seed: u64) -> Heigh
         if spec.roughness_rms_mm > 0.0 {
             let fx = (x - origin) / rl;
             let fy = (y - origin) / rl;
-            let (i, j) = (fx.floor() as i64, fy.floor() as i64);
-            let (u, v) = (fx - i as f64, fy - j as f64);
-            let (u, v) = (u * u * (3.0 - 2.0 * u), v * v * (3.0 - 2.0 * v));
             let g = |a: i64, b: i64| lattice[(b.rem_euclid(nr) * nr + a.rem_euclid(nr)) as usize];
-            let val = (1.0 - v) * ((1.0 - u) * g(i, j) + u * g(i + 1, j))
-                + v * ((1.0 - u) * g(i, j + 1) + u * g(i + 1, j + 1));
-            z += spec.roughness_rms_mm * val;
+            z += spec.roughness_rms_mm * value_noise(fx, fy, g);
         }
         z
     })
 }
 
 /// Half the gap between the nearest and second-nearest Voronoi sites' distances, which is zero
-/// on a cell edge and grows towards the cell centre (Worley's F2 − F1).
+/// on a cell edge and grows towards the cell centre (Worley's F2 − F1). With `periodic` the
+/// `ncell × ncell` sites repeat (cells outside are their images), else cells outside have none.
 fn voronoi_edge_distance(
     x: f64,
     y: f64,
@@ -381,16 +366,21 @@ fn voronoi_edge_distance(
     cell: f64,
     ncell: i64,
     sites: &[(f64, f64)],
+    periodic: bool,
 ) -> f64 {
     let cx = ((x - origin) / cell).floor() as i64;
     let cy = ((y - origin) / cell).floor() as i64;
     let (mut f1, mut f2) = (f64::INFINITY, f64::INFINITY);
     for j in (cy - 2)..=(cy + 2) {
         for i in (cx - 2)..=(cx + 2) {
-            if i < 0 || j < 0 || i >= ncell || j >= ncell {
+            let (si, sj) = if periodic {
+                (i.rem_euclid(ncell), j.rem_euclid(ncell))
+            } else if i < 0 || j < 0 || i >= ncell || j >= ncell {
                 continue;
-            }
-            let (sx, sy) = sites[(j * ncell + i) as usize];
+            } else {
+                (i, j)
+            };
+            let (sx, sy) = sites[(sj * ncell + si) as usize];
             let px = origin + (i as f64 + sx) * cell;
             let py = origin + (j as f64 + sy) * cell;
             let d = ((x - px).powi(2) + (y - py).powi(2)).sqrt();

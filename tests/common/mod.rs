@@ -37,3 +37,58 @@ pub fn derma(args: &[&str]) -> (bool, String) {
         String::from_utf8_lossy(&o.stderr).into_owned(),
     )
 }
+
+/// The forearm stack made laterally uniform (flat surface and junction, periodic sides, 8 mm
+/// deep) under a directional light straight down, seen by an 8 × 8 orthographic camera from
+/// `camera_y_mm` along −y at 10 mm height, followed by `extra` TOML.
+pub fn flat_periodic_forearm(camera_y_mm: f64, extra: &str) -> String {
+    format!(
+        r#"
+[model]
+site = "forearm"
+size_mm = 2.0
+depth_mm = 8.0
+voxel_mm = 0.01
+mesh_resolution_mm = 0.5
+surface = {{ source = "flat" }}
+junction = {{ amplitude_mm = 0.0, period_mm = 0.1, jitter = 0.0 }}
+lateral = "periodic"
+[light]
+type = "directional"
+direction = [0.0, 0.0, -1.0]
+[camera]
+projection = "orthographic"
+position_mm = [0.0, {camera_y_mm}, 10.0]
+look_at_mm = [0.0, 0.0, 0.0]
+height_mm = 0.5
+width = 8
+height = 8
+{extra}"#
+    )
+}
+
+/// `derma slab --scene SCENE --spectrum --angular-bins 5 --phase delta-eddington --photons 30000
+/// --json`: the slab instrument's exit-cosine bins of a scene's stack made laterally uniform.
+pub fn slab_angular_bins(scene: &std::path::Path) -> serde_json::Value {
+    let slab = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args(["slab", "--scene"])
+        .arg(scene)
+        .args([
+            "--spectrum",
+            "--angular-bins",
+            "5",
+            "--phase",
+            "delta-eddington",
+            "--photons",
+            "30000",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        slab.status.success(),
+        "{}",
+        String::from_utf8_lossy(&slab.stderr)
+    );
+    serde_json::from_slice(&slab.stdout).unwrap()
+}
