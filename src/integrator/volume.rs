@@ -41,20 +41,25 @@ const GOLDEN_ANGLE: f64 = 2.399_963_229_728_653;
 /// Volume [mm³] of the sphere of radius `r` about `p` inside `layer` (the part between its top
 /// and bottom interfaces, or the model's bottom).
 pub fn in_layer_volume(skin: &Skin, p: DVec3, r: f64, layer: usize) -> f64 {
-    let (up, down) = skin.layer_bounds(p, layer);
-    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
-    match correction(skin, p, r, layer) {
-        Some(dv) => (slab_volume(r, up, down) + dv).max(1e-6 * sphere),
-        None => layer_volume(r, up, down),
-    }
+    volume_and_closed_form(skin, p, r, layer).0
 }
 
 /// The true volume over the planes' ([`layer_volume`] at the point's `bounds`): what the closed
 /// form must be multiplied by.
 pub fn in_layer_ratio(skin: &Skin, p: DVec3, r: f64, layer: usize) -> f64 {
+    let (v, flat) = volume_and_closed_form(skin, p, r, layer);
+    v / flat
+}
+
+/// ([`in_layer_volume`], [`layer_volume`]) from one look-up of the layer's bounds.
+fn volume_and_closed_form(skin: &Skin, p: DVec3, r: f64, layer: usize) -> (f64, f64) {
     let (up, down) = skin.layer_bounds(p, layer);
     let flat = layer_volume(r, up, down);
-    in_layer_volume(skin, p, r, layer) / flat
+    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    match correction(skin, p, r, (up, down), layer) {
+        Some(dv) => ((slab_volume(r, up, down) + dv).max(1e-6 * sphere), flat),
+        None => (flat, flat),
+    }
 }
 
 /// The sphere's volume between two parallel planes at signed distances `up` above and `down`
@@ -78,7 +83,7 @@ fn slab_volume(r: f64, up: f64, down: f64) -> f64 {
 /// interface's normal (where the interfaces are parallel planes the difference is 0, and for
 /// tilted or non-parallel ones the quadrature corrects the closed form). `None` where it is
 /// exactly 0: horizontal flat interfaces, or interfaces that cannot reach the sphere.
-fn correction(skin: &Skin, p: DVec3, r: f64, layer: usize) -> Option<f64> {
+fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usize) -> Option<f64> {
     let fields = &skin.interface_fields;
     let top = fields.get(layer)?;
     let bottom = fields.get(layer + 1);
@@ -90,7 +95,6 @@ fn correction(skin: &Skin, p: DVec3, r: f64, layer: usize) -> Option<f64> {
             None => Some(f64::INFINITY),
         }
     };
-    let (up, down) = skin.layer_bounds(p, layer);
     // An interface is left out (its true and control chords both uncut) when its control
     // plane lies beyond the sphere and its surface cannot come nearer than the sphere's top
     // (bottom) over the disc.
