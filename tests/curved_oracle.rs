@@ -20,13 +20,10 @@ use serde_json::Value;
 /// Relative spread of the rendered mean Y (less the highlight) between seeds at the test's
 /// settings: 0.2 % (forearm, seeds 1–3) and 0.7 % (cheek, seeds 1–3), the larger taken.
 const RENDER_SE: f64 = 0.008;
-/// Relative bias of the oracle's 20° cone against the radiance on its axis: the radiance
-/// factor changes by less than 1 % between exit-cosine bins [0.6, 0.8] and [0.8, 1] here, and a
-/// cone's average departs from its axis only at second order, so it is taken as 0.
-const CONE_BIAS: f64 = 0.0;
-/// Relative kernel bias of the renders at R ≈ 0.05 mm: not resolved by the oracle (renders
-/// 0.9 % and 1.5 % low on the forearm and the cheek, each within 2 standard errors), so 0.
-const KERNEL_BIAS: f64 = 0.0;
+// No bias term: the oracle's 20° cone departs from its axis only at second order (the
+// radiance factor changes by < 1 % between exit-cosine bins [0.6, 0.8] and [0.8, 1] here), and
+// the renders' kernel bias at R ≈ 0.05 mm is not resolved by the oracle (0.9 % and 1.5 % low
+// on the forearm and the cheek, each within 2 standard errors).
 
 struct Case {
     site: &'static str,
@@ -134,7 +131,7 @@ fn check(c: Case) {
         v["y"]["se"].as_f64().unwrap(),
     );
     let se_all = (se * se + (RENDER_SE * want).powi(2)).sqrt();
-    let tol = 4.0 * se_all + (CONE_BIAS + KERNEL_BIAS) * want;
+    let tol = 4.0 * se_all;
     eprintln!(
         "{} {} light {}° view cos {}: rendered Y {got:.4}, oracle {want:.4} ± {se:.4} ({:+.2} %, tolerance {:.2} %)",
         c.site,
