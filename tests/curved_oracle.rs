@@ -9,10 +9,8 @@
 //! is, heavily.
 //!
 //! Tolerance: 4 × the combined standard error of the oracle's cone (its block spread) and of
-//! the render's mean (RENDER_SE, the spread of the image mean over seeds), plus the measured
-//! bias of each side: the oracle's cone averaging (CONE_BIAS, the radiance's change over the
-//! cone) and the render's kernel bias at the test's radii (KERNEL_BIAS, R ≈ 0.05 mm). How those
-//! were measured is in docs/PHYSICS.md ("Ground truth on curved skin").
+//! the render's mean (RENDER_SE, the spread of the image mean over seeds); each side's bias was
+//! measured and found below the errors (docs/PHYSICS.md, "Ground truth on curved skin").
 mod common;
 use common::derma;
 use serde_json::Value;
