@@ -9,6 +9,7 @@ mod model;
 mod optics;
 mod oracle;
 mod preview;
+mod reference;
 mod render;
 mod slab;
 mod study;
@@ -120,7 +121,7 @@ enum Command {
     /// Merge partial renders (pass ranges) into one image, exactly.
     Merge(merge::Args),
     /// Make a converged reference image (two independent long PPM renders, averaged).
-    Reference(study::RefArgs),
+    Reference(reference::RefArgs),
     /// Measure error against a reference versus wall time for voxel sizes, Δx, cut-off, photon
     /// and pass counts, and the grid-shift spread; writes a report.
     Study(study::StudyArgs),
@@ -171,7 +172,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Compare(a) => compare::run(&a),
         Command::Batch(a) => batch::run(&a),
         Command::Merge(a) => merge::run(&a),
-        Command::Reference(a) => study::run_reference(&a),
+        Command::Reference(a) => reference::run_reference(&a),
         Command::Study(a) => study::run_study(&a),
     }
 }

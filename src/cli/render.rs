@@ -381,11 +381,16 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let scene = Scene::build(cfg.clone(), &Scene::base_of(&a.scene))?;
     let build_s = t0.elapsed().as_secs_f64();
-    if cfg.render.phase == crate::scene::PhaseModel::DeltaEddington {
-        eprintln!(
+    match cfg.render.phase {
+        crate::scene::PhaseModel::DeltaEddington => eprintln!(
             "derma: approximate: render.phase = delta_eddington (forward scattering peak treated as \
              unscattered; see docs/SCENE.md); render.phase = \"hg\" is exact"
-        );
+        ),
+        crate::scene::PhaseModel::Layered => eprintln!(
+            "derma: approximate: render.phase = layered (delta_eddington below the epidermis; see \
+             docs/SCENE.md); render.phase = \"hg\" is exact"
+        ),
+        crate::scene::PhaseModel::Hg => {}
     }
     eprintln!(
         "derma: {} patch {:.1} mm, {} mode, {}×{} px, {}, {} threads",
@@ -428,6 +433,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 photon_seconds: s.passes.iter().map(|p| p.seconds).sum(),
                 sample_points: s.sample_points,
                 rejected: s.rejected,
+                highlight_mean_y: s.highlight_mean_y,
                 ..Default::default()
             };
             (signalled, finished, part) = (r.signalled, r.finished, r.part);
@@ -471,6 +477,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "peak_rss_bytes": peak_rss(),
         "mean_linear_srgb": mean_rgb,
         "mean_y": film.mean_y(),
+        "highlight_mean_y": stats.highlight_mean_y,
         "rejected_contributions": stats.rejected,
         "ppm": ppm_stats,
         "interrupted": signalled,

@@ -110,8 +110,24 @@ fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Sk
         anyhow::bail!("--surface-roughness {alpha} must be 0 (smooth) or in [1e-3, 1]");
     }
     skin.surface_alpha = alpha;
-    if a.phase == crate::scene::PhaseModel::DeltaEddington {
-        skin.medium.table.apply_delta_eddington();
+    match a.phase {
+        crate::scene::PhaseModel::Layered => {
+            // The slab's layers are the site's (basal band as its own layer) or a file's: the
+            // epidermis is found by name.
+            let epidermal = |name: &str| {
+                name.starts_with("stratum_corneum") || name.starts_with("living_epidermis")
+            };
+            let keep: Vec<bool> = setup.layers.iter().map(|l| epidermal(&l.0)).collect();
+            if !keep.iter().any(|&k| k) {
+                anyhow::bail!(
+                    "--phase layered needs layers named stratum_corneum or living_epidermis (the site's)"
+                );
+            }
+            skin.medium
+                .table
+                .apply_delta_eddington_where(|l| !keep.get(l).copied().unwrap_or(false));
+        }
+        p => p.apply(&mut skin.medium.table),
     }
     Ok((skin, notes))
 }

@@ -1,592 +1,686 @@
-//! `derma reference SCENE` and `derma study SCENE`: what each setting costs and buys.
+//! `derma study SCENE`: what each setting costs and buys, against the transport-only ground truth.
 //!
-//! The reference is two independent PPM renders (mesh boundaries, pass schedule, half the
-//! scene's Δx, many passes, two seeds) averaged; the RMS difference of the halves / 2 estimates
-//! its remaining noise (it cannot see a bias both halves share; the study's Δx and pass curves
-//! bound that). The study renders variants of the scene as child `derma render` processes with
-//! `--set` overrides, measures wall time and error against the reference, and writes
-//! `report.md`, `runs.csv` and PNG plots.
-use crate::compare::{compare, luminance};
-use crate::film::Film;
-use crate::output::{self, read_exr, ExrImage};
+//! The study turns the scene into a periodic patch of 3 × 3 tiles (the same site, relief, layers
+//! and render settings; photon counts scaled with the area so the gather radii stay the
+//! scene's) under a directional light along the scene light's direction at its look-at point,
+//! seen by an orthographic camera at the scene camera's polar angle whose footprint is exactly
+//! the central tile. The image mean (less the highlight) is then what `derma oracle` measures
+//! without any density estimate. The ground truth is the oracle with the exact phase function
+//! on the finest mesh; every setting is measured against it as
+//! - its transport's own bias (the oracle of that setting: geometry, mesh, phase),
+//! - its render's bias (two seeds), split into the transport's part and the estimator's part,
+//! - its pixel noise (the RMS difference of the two seeds' images / √2), and
+//! - its RMS pixel error √(noise² + bias²) against its wall time.
+//!
+//! A bias that changes across the tile but averages out over it is not seen by the mean; the
+//! pixel noise sees it only where the two seeds differ.
+use super::reference::child;
+use crate::compare::luminance;
+use crate::light::LightConfig;
+use crate::model::{Lateral, SurfaceSource};
+use crate::oracle::{Estimate, Settings, View};
+use crate::output::{self, read_exr};
 use crate::plot::{plot_png, Panel, Series};
+use crate::scene::{Scene, SceneConfig};
+use crate::spectrum::cie;
+use glam::DVec3;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-
-/// Arguments of `derma reference`.
-#[derive(clap::Args, Debug)]
-pub struct RefArgs {
-    /// Scene file (TOML).
-    pub scene: PathBuf,
-    /// Output directory (reference.exr, reference.png, reference.json, the halves).
-    #[arg(long, default_value = "out/reference")]
-    pub out: PathBuf,
-    /// Photon passes of each half.
-    #[arg(long, default_value_t = 64)]
-    pub passes: u32,
-    /// Sample spacing Δx [mm] (default: half the scene's).
-    #[arg(long)]
-    pub step_mm: Option<f64>,
-    /// Override any scene field (as for render).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
-}
 
 /// Arguments of `derma study`.
 #[derive(clap::Args, Debug)]
 pub struct StudyArgs {
     /// Scene file (TOML).
     pub scene: PathBuf,
-    /// Output directory (report.md, runs.csv, plots, renders).
+    /// Output directory (report.md, runs.csv, oracle.csv, plots, the study scene, renders).
     #[arg(long, default_value = "out/study")]
     pub out: PathBuf,
-    /// Image width of every render (the height keeps the scene's aspect).
-    #[arg(long, default_value_t = 160)]
-    pub width: u32,
-    /// A reference image made by `derma reference` at the same size (default: make one).
+    /// Side of the periodic tile the study renders [mm]; the patch is 3 × 3 tiles.
+    #[arg(long, default_value_t = 1.0)]
+    pub tile_mm: f64,
+    /// Pixels across the tile (default: the scene camera's pixel footprint at its look-at point).
     #[arg(long)]
-    pub reference: Option<PathBuf>,
-    /// Passes of each half of the reference when the study makes it.
-    #[arg(long, default_value_t = 64)]
-    pub reference_passes: u32,
-    /// Passes of the PPM convergence run.
-    #[arg(long, default_value_t = 48)]
-    pub ppm_passes: u32,
-    /// Override any scene field, for every render (as for render).
+    pub width: Option<u32>,
+    /// Photons of each setting's oracle.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub oracle_photons: u64,
+    /// Photons of the ground truth (exact phase function on the finest mesh).
+    #[arg(long, default_value_t = 3_000_000)]
+    pub truth_photons: u64,
+    /// Mesh resolution of the ground truth [mm]; the mesh-resolution experiment runs down to it.
+    #[arg(long, default_value_t = 0.005)]
+    pub truth_mesh_mm: f64,
+    /// Half-angle of the oracles' view cones [degrees].
+    #[arg(long, default_value_t = 20.0)]
+    pub cone_deg: f64,
+    /// Override any scene field, for every render and oracle (as for render).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
 }
 
-/// One child render's result.
+/// The oracle's figures for one setting: Y and XYZ per view.
 #[derive(Clone)]
-struct Run {
-    experiment: &'static str,
-    setting: String,
+struct OracleFig {
+    y: Vec<Estimate>,
+    xyz: Vec<[f64; 3]>,
     seconds: f64,
-    mean_y: f64,
-    rmse_y: f64,
-    rel_l2_y: f64,
+}
+
+/// One setting's two-seed render.
+#[derive(Clone)]
+struct RenderFig {
+    /// Wall time of one render (mean of the seeds) [s].
+    seconds: f64,
+    /// Image mean Y less the highlight, mean of the seeds, and its standard error.
+    y: Estimate,
+    /// RMS pixel noise of one render (RMS of the seeds' difference / √2).
+    noise: f64,
     peak_rss: f64,
 }
 
-fn child(
-    scene: &Path,
-    sets: &[String],
-    extra: &[String],
-    out: &Path,
-    name: &str,
-) -> anyhow::Result<(serde_json::Value, PathBuf)> {
-    let exe = std::env::current_exe()?;
-    let exr = out.join(format!("{name}.exr"));
-    let json = out.join(format!("{name}.json"));
-    let mut cmd = Command::new(exe);
-    cmd.arg("render").arg(scene);
-    for s in sets {
-        cmd.arg("--set").arg(s);
-    }
-    cmd.args(extra)
-        .arg("--out")
-        .arg(out.join(format!("{name}.png")))
-        .arg("--exr")
-        .arg(&exr)
-        .arg("--stats")
-        .arg(&json)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    let o = cmd.output()?;
-    if !o.status.success() {
-        let err = String::from_utf8_lossy(&o.stderr);
-        let line = err
-            .lines()
-            .rev()
-            .find(|l| l.starts_with("error:"))
-            .unwrap_or("no error line");
-        anyhow::bail!("render {name} failed: {line}");
-    }
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json)?)?;
-    Ok((v, exr))
+struct Row {
+    experiment: &'static str,
+    setting: String,
+    oracle: Option<OracleFig>,
+    render: Option<RenderFig>,
 }
 
-fn film_of(img: &ExrImage) -> anyhow::Result<Film> {
-    let mut f = Film::new(img.width, img.height);
-    let ch = |n: &str| {
-        img.channel(n)
-            .ok_or_else(|| anyhow::anyhow!("EXR without {n} channel"))
+/// The scene made into the study's periodic patch; returns it, the view's polar angle [degrees]
+/// and the default width.
+fn study_scene(
+    cfg: &SceneConfig,
+    base: &Path,
+    tile_mm: f64,
+) -> anyhow::Result<(SceneConfig, f64, u32)> {
+    let mut c = cfg.clone();
+    let look = DVec3::from_array(cfg.camera.look_at_mm);
+    let dir = match &cfg.light {
+        LightConfig::Point { position_mm, .. } => {
+            (look - DVec3::from_array(*position_mm)).normalize()
+        }
+        LightConfig::Directional { direction, .. } => DVec3::from_array(*direction).normalize(),
+        LightConfig::Collimated { direction, .. } => DVec3::from_array(*direction).normalize(),
+        #[allow(unreachable_patterns)]
+        _ => anyhow::bail!("derma study needs a point, directional or collimated light"),
     };
-    let (x, y, z) = (ch("X")?, ch("Y")?, ch("Z")?);
-    for i in 0..x.len() {
-        f.add(i, [x[i] as f64, y[i] as f64, z[i] as f64]);
+    if !(dir.is_finite() && dir.z < -1e-3) {
+        anyhow::bail!("derma study: the scene's light does not shine down onto its look-at point");
     }
-    Ok(f)
-}
-
-fn mean(v: &[f32]) -> f64 {
-    v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64
-}
-
-/// The reference recipe; returns (reference EXR path, estimated luminance RMSE, seconds).
-fn make_reference(
-    scene: &Path,
-    sets: &[String],
-    out: &Path,
-    passes: u32,
-    step_mm: Option<f64>,
-) -> anyhow::Result<(PathBuf, f64, f64)> {
-    std::fs::create_dir_all(out)?;
-    let cfg = crate::scene::SceneConfig::load_with(scene, sets)?;
-    let step = step_mm.unwrap_or(cfg.ppm.step_mm * 0.5);
-    let seed = cfg.render.seed;
-    let mut halves = Vec::new();
-    let mut seconds = 0.0;
-    for (k, s) in [seed, seed.wrapping_add(7919)].iter().enumerate() {
-        let mut all = sets.to_vec();
-        all.extend([
-            "render.method=\"ppm\"".to_string(),
-            "render.geometry=\"mesh\"".to_string(),
-            "ppm.radius_schedule=\"pass\"".to_string(),
-            format!("ppm.step_mm={step}"),
-            format!("ppm.passes={passes}"),
-            format!("render.seed={s}"),
-        ]);
-        eprintln!(
-            "derma reference: half {} of 2 ({passes} passes, Δx {step} mm) …",
-            k + 1
-        );
-        let (v, exr) = child(scene, &all, &[], out, &format!("half-{}", k + 1))?;
-        seconds += v["seconds"]["total"].as_f64().unwrap_or(0.0);
-        halves.push(read_exr(&exr)?);
+    let eye = DVec3::from_array(cfg.camera.position_mm) - look;
+    let v = eye.normalize();
+    if !(v.is_finite() && v.z > 0.2) {
+        anyhow::bail!("derma study: the scene's camera must look down at the skin (θ < 78°)");
     }
-    let c = compare(&halves[0], &halves[1], None)?;
-    let est = c.channel("Y").map_or(f64::NAN, |e| e.rmse) / 2.0;
-    let (a, b) = (film_of(&halves[0])?, film_of(&halves[1])?);
-    let mut r = a.clone();
-    r.merge(&b);
-    r.scale(0.5);
-    let path = out.join("reference.exr");
-    output::write_exr(&path, &r, true)?;
-    output::write_png(&out.join("reference.png"), &r, cfg.render.exposure)?;
-    let j = serde_json::json!({
-        "version": env!("CARGO_PKG_VERSION"),
-        "scene": scene.display().to_string(),
-        "overrides": sets,
-        "recipe": "mean of two PPM renders (mesh boundaries, pass schedule) with seeds render.seed and render.seed + 7919",
-        "passes_per_half": passes,
-        "step_mm": step,
-        "seconds": seconds,
-        "estimated_rmse_y": est,
-        "estimate": "RMS difference of the halves / 2 (noise only: a bias shared by both halves is not seen)",
-        "mean_y": r.mean_y(),
-        "halves_rmse_y": c.channel("Y").map(|e| e.rmse),
-    });
-    output::write_atomic(
-        &out.join("reference.json"),
-        serde_json::to_string_pretty(&j)?.as_bytes(),
-    )?;
-    eprintln!(
-        "derma reference: {} (mean Y {:.4}, estimated remaining RMSE {est:.2e}, {seconds:.0} s)",
-        path.display(),
-        r.mean_y()
-    );
-    Ok((path, est, seconds))
+    let theta = v.z.acos();
+    let pixel_mm = if cfg.camera.projection == "orthographic" {
+        cfg.camera.height_mm / cfg.camera.height as f64
+    } else {
+        2.0 * eye.length() * (0.5 * cfg.camera.vfov_deg.to_radians()).tan()
+            / cfg.camera.height as f64
+    };
+    let width = ((tile_mm / pixel_mm).round() as u32).clamp(8, 256);
+    let ratio = (3.0 * tile_mm / cfg.model.size_mm).powi(2);
+    c.model.size_mm = 3.0 * tile_mm;
+    c.model.tiles = 3;
+    c.model.lateral = Lateral::Periodic;
+    // The derived scene lives in the output folder: height maps by absolute path.
+    match &mut c.model.surface {
+        SurfaceSource::Heightmap { path, .. } | SurfaceSource::Text { path, .. } => {
+            *path = std::fs::canonicalize(base.join(&*path))?;
+        }
+        SurfaceSource::Obj { .. } => {
+            anyhow::bail!(
+                "derma study: an OBJ surface cannot be made periodic; use a tileable height map"
+            )
+        }
+        SurfaceSource::Synthetic | SurfaceSource::Flat => {}
+    }
+    c.light = LightConfig::Directional {
+        direction: dir.to_array(),
+        irradiance_w_per_mm2: 1.0,
+    };
+    c.camera.projection = "orthographic".into();
+    c.camera.look_at_mm = [0.0; 3];
+    c.camera.position_mm = [0.0, -10.0 * theta.sin(), 10.0 * theta.cos()];
+    c.camera.up = [0.0, 1.0, 0.0];
+    c.camera.width = width;
+    c.camera.height = ((width as f64 * theta.cos()).round() as u32).max(1);
+    // Width exactly one tile; along y the footprint is height_mm / cos θ, one tile to rounding.
+    c.camera.height_mm = tile_mm * c.camera.height as f64 / width as f64;
+    let scale = |n: u64| ((n as f64 * ratio).round() as u64).max(1000);
+    c.ppm.photons_per_pass = scale(c.ppm.photons_per_pass);
+    c.pm.photons = scale(c.pm.photons);
+    c.validate()?;
+    Ok((c, theta.to_degrees(), width))
 }
 
-pub fn run_reference(a: &RefArgs) -> anyhow::Result<()> {
-    make_reference(&a.scene, &a.set, &a.out, a.passes, a.step_mm)?;
-    Ok(())
+fn est(value: f64, se: f64) -> Estimate {
+    Estimate { value, se }
 }
 
-/// Least-squares slope of log y over log x.
-fn log_slope(pts: &[(f64, f64)]) -> f64 {
-    let p: Vec<(f64, f64)> = pts
-        .iter()
-        .filter(|(x, y)| *x > 0.0 && *y > 0.0)
-        .map(|(x, y)| (x.ln(), y.ln()))
-        .collect();
-    let n = p.len() as f64;
-    let (mx, my) = (
-        p.iter().map(|q| q.0).sum::<f64>() / n,
-        p.iter().map(|q| q.1).sum::<f64>() / n,
-    );
-    let sxy: f64 = p.iter().map(|q| (q.0 - mx) * (q.1 - my)).sum();
-    let sxx: f64 = p.iter().map(|q| (q.0 - mx).powi(2)).sum();
-    sxy / sxx
+/// (a / b − 1) with its standard error, from independent estimates.
+fn ratio(a: Estimate, b: Estimate) -> Estimate {
+    let r = a.value / b.value;
+    est(
+        r - 1.0,
+        r * ((a.se / a.value).powi(2) + (b.se / b.value).powi(2)).sqrt(),
+    )
+}
+
+/// A relative figure in percent with its standard error ("–" for what was not measured).
+fn pct(e: Estimate) -> String {
+    match (e.value.is_finite(), e.se.is_finite()) {
+        (true, true) => format!("{:+.2} ± {:.2} %", 100.0 * e.value, 100.0 * e.se),
+        (true, false) => format!("{:+.2} %", 100.0 * e.value),
+        _ => "–".into(),
+    }
+}
+
+/// A figure in exponent notation, "–" when not measured.
+fn sci(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.2e}")
+    } else {
+        "–".into()
+    }
 }
 
 pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
-    let out = &a.out;
-    std::fs::create_dir_all(out.join("renders"))?;
-    let cfg0 = crate::scene::SceneConfig::load_with(&a.scene, &a.set)?;
-    cfg0.validate()?;
-    let height = ((a.width as f64 * cfg0.camera.height as f64 / cfg0.camera.width as f64).round()
-        as u32)
-        .max(1);
-    let mut base = a.set.clone();
-    base.push(format!("camera.width={}", a.width));
-    base.push(format!("camera.height={height}"));
     let t_all = std::time::Instant::now();
-    let (ref_path, ref_err, ref_s) = match &a.reference {
-        Some(p) => {
-            // The reference's own figures, when it was made by `derma reference` (reference.json beside it).
-            let j: serde_json::Value = std::fs::read_to_string(p.with_extension("json"))
-                .ok()
-                .and_then(|t| serde_json::from_str(&t).ok())
-                .unwrap_or_default();
-            let f = |k: &str| j[k].as_f64().unwrap_or(f64::NAN);
-            (p.clone(), f("estimated_rmse_y"), f("seconds"))
+    let out = &a.out;
+    let rd = out.join("renders");
+    std::fs::create_dir_all(&rd)?;
+    if !(a.tile_mm.is_finite() && (0.1..=5.0).contains(&a.tile_mm)) {
+        anyhow::bail!("--tile-mm {} must be in [0.1, 5] mm", a.tile_mm);
+    }
+    if a.oracle_photons < 65_536 || a.truth_photons < 65_536 {
+        anyhow::bail!("--oracle-photons and --truth-photons must be at least 65536 (16 blocks of 4096 for the error)");
+    }
+    let cfg0 = SceneConfig::load_with(&a.scene, &a.set)?;
+    let base = Scene::base_of(&a.scene);
+    let (mut study, theta0, auto_width) = study_scene(&cfg0, &base, a.tile_mm)?;
+    if let Some(w) = a.width {
+        if !(4..=1024).contains(&w) {
+            anyhow::bail!("--width {w} must be in 4..=1024");
         }
-        None => make_reference(
-            &a.scene,
-            &base,
-            &out.join("reference"),
-            a.reference_passes,
-            None,
-        )?,
+        let th = theta0.to_radians();
+        study.camera.width = w;
+        study.camera.height = ((w as f64 * th.cos()).round() as u32).max(1);
+        study.camera.height_mm = a.tile_mm * study.camera.height as f64 / w as f64;
+    }
+    let _ = auto_width;
+    let scene_path = out.join("study.toml");
+    output::write_atomic(&scene_path, toml::to_string(&study)?.as_bytes())?;
+    let light_deg = match study.light {
+        LightConfig::Directional { direction, .. } => (-direction[2]).acos().to_degrees(),
+        _ => 0.0,
     };
-    let reference = read_exr(&ref_path)?;
-    if (reference.width, reference.height) != (a.width, height) {
-        anyhow::bail!(
-            "{}: reference is {}×{}, the study renders {}×{height}",
-            ref_path.display(),
-            reference.width,
-            reference.height,
-            a.width
+    let mut views = vec![View {
+        theta_deg: theta0,
+        phi_deg: -90.0,
+    }];
+    for t in [26.0, 46.0] {
+        if (t - theta0).abs() > 3.0 {
+            views.push(View {
+                theta_deg: t,
+                phi_deg: -90.0,
+            });
+        }
+    }
+    let white = cie::d65_white();
+    let seed = study.render.seed;
+    let s = |k: &str, v: &str| format!("{k}={v}");
+    let truth_sets = vec![
+        s("render.phase", "\"hg\""),
+        s("render.geometry", "\"mesh\""),
+        s("model.mesh_resolution_mm", &a.truth_mesh_mm.to_string()),
+    ];
+
+    // Oracles, by resolved scene (identical settings run once).
+    let mut oracles: Vec<(String, OracleFig)> = Vec::new();
+    let mut oracle = |sets: &[String], photons: u64| -> anyhow::Result<OracleFig> {
+        let cfg = SceneConfig::load_with(&scene_path, sets)?;
+        let key = format!("{}|{photons}", serde_json::to_string(&cfg)?);
+        if let Some((_, f)) = oracles.iter().find(|(k, _)| *k == key) {
+            return Ok(f.clone());
+        }
+        eprintln!(
+            "derma study: oracle {} ({photons} photons) …",
+            sets.join(" ")
+        );
+        let mut scene = Scene::build(cfg, &base)?;
+        scene.skin.implicit_capture = true;
+        let r = crate::oracle::run(
+            &scene.skin,
+            &scene.light,
+            &Settings {
+                photons,
+                seed: seed ^ 0x5354_5544,
+                views: views.clone(),
+                cone_deg: a.cone_deg,
+                angular_bins: 0,
+                wavelength_sampling: crate::photon::WavelengthSampling::Importance,
+            },
+        )?;
+        let f = OracleFig {
+            y: r.views.iter().map(|v| v.y).collect(),
+            xyz: r.views.iter().map(|v| v.xyz.map(|e| e.value)).collect(),
+            seconds: photons as f64 / r.photons_per_second.max(1e-9),
+        };
+        oracles.push((key, f.clone()));
+        Ok(f)
+    };
+    let truth = oracle(&truth_sets, a.truth_photons)?;
+
+    // Renders (two seeds), by resolved scene.
+    let mut renders: Vec<(String, RenderFig)> = Vec::new();
+    let mut render = |name: &str, sets: &[String], seeds: usize| -> anyhow::Result<RenderFig> {
+        let key = format!(
+            "{}|{seeds}",
+            serde_json::to_string(&SceneConfig::load_with(&scene_path, sets)?)?
+        );
+        if let Some((_, f)) = renders.iter().find(|(k, _)| *k == key) {
+            return Ok(f.clone());
+        }
+        let mut ys = Vec::new();
+        let mut imgs = Vec::new();
+        let (mut secs, mut rss) = (0.0, 0.0f64);
+        for k in 0..seeds {
+            let mut all = sets.to_vec();
+            all.push(format!(
+                "render.seed={}",
+                seed.wrapping_add(7919 * k as u64)
+            ));
+            let n = format!("{name}-seed{}", k + 1);
+            eprintln!("derma study: render {n} …");
+            let (v, exr) = child(&scene_path, &all, &[], &rd, &n)?;
+            let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+            ys.push(f("mean_y") - f("highlight_mean_y"));
+            secs += v["seconds"]["total"].as_f64().unwrap_or(f64::NAN);
+            rss = rss.max(f("peak_rss_bytes"));
+            imgs.push(luminance(&read_exr(&exr)?).unwrap_or_default());
+        }
+        let n = ys.len() as f64;
+        let m = ys.iter().sum::<f64>() / n;
+        let se = if ys.len() > 1 {
+            (ys.iter().map(|y| (y - m).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+        } else {
+            f64::NAN
+        };
+        let noise = if imgs.len() > 1 && !imgs[0].is_empty() {
+            let d: f64 = imgs[0]
+                .iter()
+                .zip(&imgs[1])
+                .map(|(p, q)| (*p as f64 - *q as f64).powi(2))
+                .sum::<f64>()
+                / imgs[0].len() as f64;
+            (d / 2.0).sqrt()
+        } else {
+            f64::NAN
+        };
+        let f = RenderFig {
+            seconds: secs / n,
+            y: est(m, se),
+            noise,
+            peak_rss: rss,
+        };
+        renders.push((key, f.clone()));
+        Ok(f)
+    };
+
+    // What to run: (experiment, setting, the oracle's overrides and photons, the render's
+    // overrides, seeds).
+    struct Case {
+        experiment: &'static str,
+        setting: String,
+        oracle: Option<(Vec<String>, u64)>,
+        render: Vec<String>,
+        seeds: usize,
+    }
+    let mut cases: Vec<Case> = Vec::new();
+    let mut case = |experiment, setting: String, sets: Vec<String>, with_oracle: bool, seeds| {
+        cases.push(Case {
+            experiment,
+            setting,
+            oracle: with_oracle.then(|| (sets.clone(), a.oracle_photons)),
+            render: sets,
+            seeds,
+        })
+    };
+    let scene_phase = serde_json::to_value(study.render.phase)?
+        .as_str()
+        .unwrap_or("")
+        .to_string();
+    let mesh_mm = study.model.mesh_resolution_mm;
+    // Geometry: mesh boundaries and voxel-only at several voxel sizes.
+    let mesh = s("render.geometry", "\"mesh\"");
+    case(
+        "geometry",
+        format!("mesh {} µm", mesh_mm * 1000.0),
+        vec![mesh.clone()],
+        true,
+        2,
+    );
+    for um in [80, 40, 20, 10] {
+        let sets = vec![
+            s("render.geometry", "\"voxel\""),
+            s("model.voxel_mm", &(um as f64 / 1000.0).to_string()),
+        ];
+        case("geometry", format!("voxel {um} µm"), sets, true, 2);
+    }
+    // Mesh resolution, down to the truth's; renders at the scene's, 20 µm and the truth's.
+    let mut res: Vec<f64> = vec![0.125, 0.0625, 0.04, 0.02, 0.01, a.truth_mesh_mm, mesh_mm];
+    res.retain(|r| *r >= a.truth_mesh_mm - 1e-12);
+    res.sort_by(|p, q| q.total_cmp(p));
+    res.dedup_by(|p, q| (*p - *q).abs() < 1e-9);
+    for r in &res {
+        let sets = vec![mesh.clone(), s("model.mesh_resolution_mm", &r.to_string())];
+        let rendered = [mesh_mm, 0.02, a.truth_mesh_mm]
+            .iter()
+            .any(|m| (r - m).abs() < 1e-9);
+        case(
+            "mesh",
+            format!("{} µm", r * 1000.0),
+            sets,
+            true,
+            if rendered { 2 } else { 0 },
         );
     }
-    let ref_mean = mean(&luminance(&reference).unwrap_or_default());
-    let rd = out.join("renders");
-    let mut runs: Vec<Run> = Vec::new();
-    // Settings already rendered (resolved scene as JSON → index in `runs`): a variant that
-    // equals an earlier one (e.g. the scene's own Δx or the mesh baseline) is not rendered again.
-    let mut done: Vec<(String, usize)> = Vec::new();
-    let mut measure =
-        |experiment: &'static str, setting: String, sets: Vec<String>| -> anyhow::Result<()> {
-            let mut all = base.clone();
-            all.extend(sets);
-            let key =
-                serde_json::to_string(&crate::scene::SceneConfig::load_with(&a.scene, &all)?)?;
-            if let Some(&(_, k)) = done.iter().find(|(c, _)| *c == key) {
-                let mut r = runs[k].clone();
-                eprintln!(
-                    "derma study: {experiment} {setting}: same render as {} {}",
-                    r.experiment, r.setting
-                );
-                (r.experiment, r.setting) = (experiment, setting);
-                runs.push(r);
-                return Ok(());
-            }
-            let name = format!("{experiment}-{}", setting.replace([' ', '/', '='], "_"));
-            eprintln!("derma study: {name} …");
-            let (v, exr) = child(&a.scene, &all, &[], &rd, &name)?;
-            let img = read_exr(&exr)?;
-            let c = compare(&img, &reference, None)?;
-            let y = c.channel("Y").cloned().unwrap_or_default();
-            done.push((key, runs.len()));
-            runs.push(Run {
-                experiment,
-                setting,
-                seconds: v["seconds"]["total"].as_f64().unwrap_or(f64::NAN),
-                mean_y: y.mean_a,
-                rmse_y: y.rmse,
-                rel_l2_y: y.relative_l2,
-                peak_rss: v["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN),
-            });
-            Ok(())
-        };
-    let s = |k: &str, v: String| format!("{k}={v}");
-    // Geometry: voxel-only at several voxel sizes, and mesh boundaries.
-    measure(
-        "geometry",
-        "mesh".into(),
-        vec![s("render.geometry", "\"mesh\"".into())],
-    )?;
-    for um in [80, 40, 20, 10] {
-        measure(
-            "geometry",
-            format!("voxel {um} um"),
-            vec![
-                s("render.geometry", "\"voxel\"".into()),
-                s("model.voxel_mm", format!("{}", um as f64 / 1000.0)),
-            ],
-        )?;
+    // Phase function, on the scene's mesh.
+    for ph in ["hg", "layered", "delta_eddington"] {
+        let sets = vec![mesh.clone(), s("render.phase", &format!("\"{ph}\""))];
+        case("phase", ph.into(), sets, true, 2);
     }
-    let ppm = cfg0.render.method == crate::scene::Method::Ppm;
-    let key = if ppm { "ppm" } else { "pm" };
-    for dx in [0.16, 0.08, 0.04, 0.02] {
-        measure(
-            "step",
-            format!("{dx} mm"),
-            vec![s(&format!("{key}.step_mm"), format!("{dx}"))],
-        )?;
-    }
-    for c in [0.1, 0.03, 0.01, 0.001] {
-        measure(
-            "cutoff",
-            format!("{c}"),
-            vec![s(&format!("{key}.cutoff"), format!("{c}"))],
-        )?;
-    }
-    for k in [0.1, 0.3, 1.0, 3.0] {
-        let n = (cfg0.pm.photons as f64 * k).round() as u64;
-        measure(
-            "pm",
-            format!("{n:.1e} photons"),
-            vec![
-                s("render.method", "\"pm\"".into()),
-                s("pm.photons", n.to_string()),
-            ],
-        )?;
-    }
-    // Grid shift: voxel sampling points moved by sub-voxel offsets, voxel-only and mesh mode.
-    for mode in ["voxel", "mesh"] {
-        for d in [-0.375, -0.125, 0.125, 0.375] {
-            measure(
-                "gridshift",
-                format!("{mode} {d:+}"),
-                vec![
-                    s("render.geometry", format!("\"{mode}\"")),
-                    s("model.voxel_mm", "0.02".into()),
-                    s("model.voxel_offset", format!("[{d}, {d}, {d}]")),
-                ],
-            )?;
-        }
-    }
-    // PPM: one long run logged against the reference after every pass.
-    let log = rd.join("ppm-passes.csv");
-    {
-        let mut all = base.clone();
-        all.push(s("render.method", "\"ppm\"".into()));
-        all.push(s("ppm.passes", a.ppm_passes.to_string()));
-        eprintln!("derma study: ppm convergence ({} passes) …", a.ppm_passes);
-        child(
-            &a.scene,
-            &all,
-            &[
-                "--reference".into(),
-                ref_path.display().to_string(),
-                "--log".into(),
-                log.display().to_string(),
-            ],
-            &rd,
-            "ppm-convergence",
-        )?;
-    }
-    let text = std::fs::read_to_string(&log)?;
-    let mut curve: Vec<(f64, f64, f64)> = Vec::new(); // (pass, cumulative seconds, rmse)
-    let mut t = 0.0;
-    let head: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
-    let col = |name: &str| {
-        head.iter()
-            .position(|h| *h == name)
-            .ok_or_else(|| anyhow::anyhow!("{}: no column {name}", log.display()))
+    let mut case = |experiment, setting: String, sets: Vec<String>, seeds| {
+        cases.push(Case {
+            experiment,
+            setting,
+            oracle: None,
+            render: sets,
+            seeds,
+        })
     };
-    let (c_sec, c_rmse) = (col("seconds")?, col("rmse_vs_reference")?);
-    for l in text.lines().skip(1) {
-        let f: Vec<&str> = l.split(',').collect();
-        if f.len() < head.len() {
-            continue;
-        }
-        t += f[c_sec].parse::<f64>().unwrap_or(0.0);
-        if let (Ok(p), Ok(e)) = (f[0].parse::<f64>(), f[c_rmse].parse::<f64>()) {
-            curve.push((p, t, e));
+    // The estimator's own knobs (mesh mode, the scene's phase): passes, PM photons, Δx.
+    let ppm_passes = study.ppm.passes;
+    for p in [ppm_passes / 4, ppm_passes, ppm_passes * 4] {
+        if p > 0 {
+            let sets = vec![
+                s("render.method", "\"ppm\""),
+                s("ppm.passes", &p.to_string()),
+            ];
+            case("passes", format!("PPM {p} passes"), sets, 2);
         }
     }
-    let tail: Vec<(f64, f64)> = curve
-        .iter()
-        .filter(|c| c.0 >= 4.0)
-        .map(|c| (c.0, c.2))
-        .collect();
-    let slope = log_slope(&tail);
+    for k in [1u64, 4] {
+        let n = study.pm.photons * k;
+        let sets = vec![
+            s("render.method", "\"pm\""),
+            s("pm.photons", &n.to_string()),
+        ];
+        case("pm", format!("PM {n:.1e} photons"), sets, 2);
+    }
+    let (key, dx0) = if study.render.method == crate::scene::Method::Ppm {
+        ("ppm", study.ppm.step_mm)
+    } else {
+        ("pm", study.pm.step_mm)
+    };
+    for f in [2.0, 1.0, 0.5] {
+        let dx = dx0 * f;
+        let sets = vec![s(&format!("{key}.step_mm"), &dx.to_string())];
+        case("step", format!("{dx} mm"), sets, 2);
+    }
+    // Grid shift: the voxels' sampling points moved by sub-voxel offsets (voxel-only, 20 µm).
+    for d in [-0.375, -0.125, 0.125, 0.375] {
+        let sets = vec![
+            s("render.geometry", "\"voxel\""),
+            s("model.voxel_mm", "0.02"),
+            s("model.voxel_offset", &format!("[{d}, {d}, {d}]")),
+        ];
+        case("gridshift", format!("voxel {d:+}"), sets, 1);
+    }
+    let mut rows: Vec<Row> = Vec::new();
+    for c in cases {
+        let o = match &c.oracle {
+            Some((sets, photons)) => Some(oracle(sets, *photons)?),
+            None => None,
+        };
+        let name = format!(
+            "{}-{}",
+            c.experiment,
+            c.setting
+                .replace([' ', '/', '=', ','], "_")
+                .replace('µ', "u")
+        );
+        let r = if c.seeds > 0 {
+            Some(render(&name, &c.render, c.seeds)?)
+        } else {
+            None
+        };
+        rows.push(Row {
+            experiment: c.experiment,
+            setting: c.setting,
+            oracle: o,
+            render: r,
+        });
+    }
 
-    // CSV.
+    // Figures of a row against the truth at the main view.
+    let t0 = truth.y[0];
+    let render_bias = |r: &RenderFig| ratio(r.y, t0);
+    let rms_error = |r: &RenderFig| (r.noise.powi(2) + (r.y.value - t0.value).powi(2)).sqrt();
+
+    // CSV: one line per row, the main view.
     let mut csv = String::from(
-        "experiment,setting,seconds,mean_y,mean_y_bias,rmse_y,rel_l2_y,peak_rss_bytes\n",
+        "experiment,setting,oracle_y,oracle_se,transport_bias,render_seconds,render_y,render_se,render_bias,estimator_bias,pixel_noise,rms_error,peak_rss_bytes\n",
     );
-    for r in &runs {
+    for r in &rows {
+        let o = r.oracle.as_ref().map(|o| o.y[0]);
+        let ob = o.map(|o| ratio(o, t0));
+        let rf = r.render.as_ref();
+        let eb = match (rf, o) {
+            (Some(rf), Some(o)) => Some(ratio(rf.y, o)),
+            _ => None,
+        };
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
         let _ = writeln!(
             csv,
-            "{},{},{:.2},{:.6},{:.6},{:.6e},{:.5},{:.0}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.experiment,
             r.setting,
-            r.seconds,
-            r.mean_y,
-            r.mean_y / ref_mean - 1.0,
-            r.rmse_y,
-            r.rel_l2_y,
-            r.peak_rss
+            opt(o.map(|o| o.value)),
+            opt(o.map(|o| o.se)),
+            opt(ob.map(|b| b.value)),
+            opt(rf.map(|f| f.seconds)),
+            opt(rf.map(|f| f.y.value)),
+            opt(rf.map(|f| f.y.se)),
+            opt(rf.map(|f| render_bias(f).value)),
+            opt(eb.map(|b| b.value)),
+            opt(rf.map(|f| f.noise)),
+            opt(rf.map(rms_error)),
+            opt(rf.map(|f| f.peak_rss)),
         );
-    }
-    for c in &curve {
-        let _ = writeln!(csv, "ppm,{} passes,{:.2},,,{:.6e},,", c.0, c.1, c.2);
     }
     output::write_atomic(&out.join("runs.csv"), csv.as_bytes())?;
 
-    // Plots: error against time per experiment; PPM error against passes (log–log).
-    // Each experiment's runs in order of wall time, so its line reads left to right.
-    let series = |exp: &str| -> Vec<(f64, f64)> {
-        let mut v: Vec<(f64, f64)> = runs
-            .iter()
-            .filter(|r| r.experiment == exp)
-            .map(|r| (r.seconds, r.rmse_y))
-            .collect();
-        v.sort_by(|a, b| a.0.total_cmp(&b.0));
-        v
+    // Plots: RMS pixel error and bias against wall time, one line per experiment.
+    let exps = [
+        ("geometry", "mesh and voxel-only"),
+        ("mesh", "mesh resolution"),
+        ("phase", "phase function"),
+        ("passes", "PPM passes"),
+        ("pm", "PM photons"),
+        ("step", "Δx"),
+    ];
+    let series = |f: &dyn Fn(&RenderFig) -> f64| -> Vec<Series> {
+        exps.iter()
+            .map(|(e, name)| {
+                let mut p: Vec<(f64, f64)> = rows
+                    .iter()
+                    .filter(|r| r.experiment == *e)
+                    .filter_map(|r| r.render.as_ref().map(|x| (x.seconds, f(x))))
+                    .collect();
+                p.sort_by(|a, b| a.0.total_cmp(&b.0));
+                Series {
+                    name: (*name).into(),
+                    points: p,
+                    thin: false,
+                }
+            })
+            .filter(|s| !s.points.is_empty())
+            .collect()
     };
-    let mut panels = Vec::new();
-    for (exp, title) in [
-        ("geometry", "voxel sizes (80, 40, 20, 10 µm) and mesh"),
-        ("step", "sample spacing Δx"),
-        ("cutoff", "transmittance cut-off"),
-        ("pm", "PM photon counts"),
-    ] {
-        let mut ss = vec![Series {
-            name: exp.into(),
-            points: series(exp),
-            thin: false,
-        }];
-        if exp == "pm" {
-            ss.push(Series {
-                name: "PPM passes".into(),
-                points: curve.iter().map(|c| (c.1, c.2)).collect(),
-                thin: true,
-            });
-        }
-        panels.push(Panel {
-            title: format!("luminance RMSE vs wall time: {title}"),
-            x_label: "seconds".into(),
-            y_label: "RMSE (Y)".into(),
-            log_y: true,
-            series: ss,
-        });
-    }
-    plot_png(&out.join("error-vs-time.png"), 900, 1200, &panels)?;
     plot_png(
-        &out.join("ppm-convergence.png"),
-        800,
-        380,
-        &[Panel {
-            title: format!("PPM: luminance RMSE against the reference (slope {slope:.2} in log–log over passes ≥ 4)"),
-            x_label: "log10(pass)".into(),
-            y_label: "RMSE (Y)".into(),
-            log_y: true,
-            series: vec![Series {
-                name: "RMSE".into(),
-                points: curve.iter().map(|c| (c.0.log10(), c.2)).collect(),
-                thin: false,
-            }],
-        }],
+        &out.join("error-vs-time.png"),
+        900,
+        900,
+        &[
+            Panel {
+                title: "RMS pixel error (noise and bias against the oracle) vs wall time".into(),
+                x_label: "seconds".into(),
+                y_label: "RMS error (Y)".into(),
+                log_y: true,
+                series: series(&rms_error),
+            },
+            Panel {
+                title: "bias of the image mean against the oracle's ground truth vs wall time"
+                    .into(),
+                x_label: "seconds".into(),
+                y_label: "bias (%)".into(),
+                log_y: false,
+                series: series(&|f| 100.0 * render_bias(f).value),
+            },
+        ],
     )?;
-
-    // Grid shift spread.
-    let spread = |mode: &str| {
-        let v: Vec<&Run> = runs
-            .iter()
-            .filter(|r| r.experiment == "gridshift" && r.setting.starts_with(mode))
-            .collect();
-        let ys: Vec<f64> = v.iter().map(|r| r.mean_y).collect();
-        let m = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
-        let sd = (ys.iter().map(|y| (y - m).powi(2)).sum::<f64>() / (ys.len() as f64 - 1.0)).sqrt();
-        let lo = ys.iter().cloned().fold(f64::INFINITY, f64::min);
-        let hi = ys.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        let e: Vec<f64> = v.iter().map(|r| r.rmse_y).collect();
-        (m, sd, hi - lo, e.iter().cloned().fold(0.0, f64::max))
-    };
 
     // Report.
     let mut md = String::new();
-    let _ = writeln!(md, "# Accuracy against speed: {}\n", a.scene.display());
     let _ = writeln!(
         md,
-        "Made by `derma study {} --width {}{}` (derma {}, {} threads, {:.0} min in all). Every render is \
-         {}×{height} px; error = luminance RMSE against the reference (linear, white = 1), bias = \
-         mean Y / reference mean Y − 1, excess RMSE = √(RMSE² − reference RMSE²) (the setting's own error once the \
-         reference's noise is taken out). Times are whole-process wall times of the child render \
-         (model build included).\n",
+        "# Accuracy against speed, against the transport-only ground truth: {}\n",
+        a.scene.display()
+    );
+    let _ = writeln!(
+        md,
+        "Made by `derma study {}{}` (derma {}, {} threads, {:.0} min in all).\n\n\
+         **Setup** ([study.toml](study.toml)): the scene as a periodic patch of 3 × 3 tiles of {} mm, \
+         directional light at {light_deg:.1}° from the normal, orthographic camera at θ = {theta0:.1}° framing \
+         the central tile ({}×{} px); photon counts scaled by the area so the gather radii stay the scene's. \
+         The image mean (less the highlight) is the patch's radiance factor π·L/E in the view direction.\n\n\
+         **Ground truth**: `derma oracle` with the exact phase function (`hg`) on a {} µm mesh, {} photons, \
+         cone {}°: Y = {:.4} ± {:.4} at θ = {theta0:.1}°. Transport bias = a setting's oracle against it; \
+         render bias = its image mean (2 seeds) against it; estimator bias = its image mean against its own \
+         oracle; pixel noise = RMS of the two seeds' difference / √2; RMS error = √(noise² + (mean − truth)²). \
+         ± are one standard error (the render's from two seeds: rough).\n",
         a.scene.display(),
-        a.width,
-        a.set.iter().map(|s| format!(" --set {s}")).collect::<String>(),
+        std::env::args().skip(3).map(|s| format!(" {s}")).collect::<String>(),
         env!("CARGO_PKG_VERSION"),
         rayon::current_num_threads(),
         t_all.elapsed().as_secs_f64() / 60.0,
-        a.width,
+        a.tile_mm,
+        study.camera.width,
+        study.camera.height,
+        a.truth_mesh_mm * 1000.0,
+        a.truth_photons,
+        a.cone_deg,
+        t0.value,
+        t0.se,
     );
-    let _ = writeln!(
-        md,
-        "**Reference**: {} — mean of two independent PPM renders (mesh boundaries, pass schedule, Δx = half the \
-         scene's, {} passes each, two seeds); estimated remaining RMSE {:.2e} (RMS difference of the halves / 2; \
-         noise only), {:.0} s. Reference mean Y {:.4}.\n",
-        ref_path.display(),
-        a.reference_passes,
-        ref_err,
-        ref_s,
-        ref_mean
-    );
-    // The reference's own noise adds in quadrature to every measured RMSE; what is left is the
-    // setting's error (its own noise and bias).
-    let excess = |e: f64| {
-        if ref_err.is_finite() {
-            (e * e - ref_err * ref_err).max(0.0).sqrt()
-        } else {
-            f64::NAN
-        }
-    };
     let table = |md: &mut String, exp: &str, head: &str| {
-        let _ = writeln!(md, "| {head} | seconds | RMSE (Y) | excess RMSE | rel. L2 | bias | peak RSS |\n|---|---|---|---|---|---|---|");
-        for r in runs.iter().filter(|r| r.experiment == exp) {
+        let _ = writeln!(
+            md,
+            "| {head} | oracle Y | transport bias | seconds | render Y | render bias | estimator bias | pixel noise | RMS error | peak RSS |\n|---|---|---|---|---|---|---|---|---|---|"
+        );
+        for r in rows.iter().filter(|r| r.experiment == exp) {
+            let o = r.oracle.as_ref().map(|o| o.y[0]);
+            let dash = || "–".to_string();
+            let (oy, ob) = o.map_or((dash(), dash()), |o| {
+                (format!("{:.4} ± {:.4}", o.value, o.se), pct(ratio(o, t0)))
+            });
+            let (sec, ry, rb, eb, nz, er, mb) = match &r.render {
+                Some(f) => (
+                    format!("{:.1}", f.seconds),
+                    format!("{:.4}", f.y.value),
+                    pct(render_bias(f)),
+                    o.map_or(dash(), |o| pct(ratio(f.y, o))),
+                    sci(f.noise),
+                    sci(rms_error(f)),
+                    format!("{:.0} MB", f.peak_rss / 1e6),
+                ),
+                None => (dash(), dash(), dash(), dash(), dash(), dash(), dash()),
+            };
             let _ = writeln!(
                 md,
-                "| {} | {:.1} | {:.3e} | {:.3e} | {:.4} | {:+.2} % | {:.0} MB |",
-                r.setting,
-                r.seconds,
-                r.rmse_y,
-                excess(r.rmse_y),
-                r.rel_l2_y,
-                100.0 * (r.mean_y / ref_mean - 1.0),
-                r.peak_rss / 1e6
+                "| {} | {oy} | {ob} | {sec} | {ry} | {rb} | {eb} | {nz} | {er} | {mb} |",
+                r.setting
             );
         }
         md.push('\n');
     };
-    md.push_str("## Geometry: voxel-only at several voxel sizes against mesh boundaries\n\n");
-    md.push_str("5 µm voxels are not run: the 10 × 10 × 8 mm patch would need 6.4e9 voxels, over the 2e9 limit.\n\n");
+    let _ = writeln!(
+        md,
+        "## Geometry: mesh boundaries and voxel-only ({scene_phase})\n"
+    );
     table(&mut md, "geometry", "geometry");
-    md.push_str("## Sample spacing Δx\n\n");
-    table(&mut md, "step", "Δx");
-    md.push_str("## Transmittance cut-off\n\n");
-    table(&mut md, "cutoff", "cut-off");
-    md.push_str("## PM photon counts\n\n");
-    table(&mut md, "pm", "stored photons");
     let _ = writeln!(
         md,
-        "## PPM passes\n\nOne run of {} passes logged against the reference after every pass; \
-         log–log slope of the RMSE over passes ≥ 4: **{slope:.2}** (pure noise falling as 1/√passes \
-         would give −0.5; the fixed eye-sample placement noise and the reference's own error \
-         flatten it).\n\n| pass | seconds | RMSE (Y) |\n|---|---|---|",
-        a.ppm_passes
+        "## Mesh resolution ({scene_phase}; renders at the scene's, 20 µm and the truth's)\n"
     );
-    for c in curve.iter().filter(|c| {
-        let p = c.0 as u32;
-        p.is_power_of_two() || p == a.ppm_passes
-    }) {
-        let _ = writeln!(md, "| {} | {:.1} | {:.3e} |", c.0, c.1, c.2);
+    table(&mut md, "mesh", "mesh");
+    let _ = writeln!(md, "## Phase function (mesh {} µm)\n", mesh_mm * 1000.0);
+    table(&mut md, "phase", "phase");
+    md.push_str("Per view (transport only, against the exact phase function on the same mesh):\n\n| phase | θ | oracle Y | bias | ΔE*ab |\n|---|---|---|---|---|\n");
+    let exact = rows
+        .iter()
+        .find(|r| r.experiment == "phase" && r.setting == "hg")
+        .and_then(|r| r.oracle.clone());
+    for r in rows.iter().filter(|r| r.experiment == "phase") {
+        if let (Some(o), Some(truth)) = (&r.oracle, &exact) {
+            for (i, v) in views.iter().enumerate() {
+                let _ = writeln!(
+                    md,
+                    "| {} | {:.1}° | {:.4} ± {:.4} | {} | {:.2} |",
+                    r.setting,
+                    v.theta_deg,
+                    o.y[i].value,
+                    o.y[i].se,
+                    pct(ratio(o.y[i], truth.y[i])),
+                    cie::delta_e_ab(o.xyz[i], truth.xyz[i], white)
+                );
+            }
+        }
     }
-    md.push_str(
-        "\n![error against time](error-vs-time.png)\n\n![PPM convergence](ppm-convergence.png)\n\n",
-    );
-    let (vm, vsd, vr, ve) = spread("voxel");
-    let (mm, msd, mr, me) = spread("mesh");
+    md.push('\n');
+    let _ = writeln!(md, "## Estimator settings (mesh, {scene_phase})\n");
+    table(&mut md, "passes", "PPM passes");
+    table(&mut md, "pm", "PM photons");
+    table(&mut md, "step", "Δx");
+    let gs: Vec<&RenderFig> = rows
+        .iter()
+        .filter(|r| r.experiment == "gridshift")
+        .filter_map(|r| r.render.as_ref())
+        .collect();
+    let ys: Vec<f64> = gs.iter().map(|f| f.y.value).collect();
+    let (lo, hi) = ys.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |m, y| {
+        (m.0.min(*y), m.1.max(*y))
+    });
     let _ = writeln!(
         md,
-        "## Grid shift\n\nThe voxels' sampling points moved by (d, d, d) voxels, d = ±0.125, ±0.375, \
-         20 µm voxels:\n\n| mode | mean Y | sd of mean Y | range | largest RMSE |\n|---|---|---|---|---|\n\
-         | voxel-only | {vm:.4} | {vsd:.2e} | {vr:.2e} | {ve:.3e} |\n| mesh | {mm:.4} | {msd:.2e} | {mr:.2e} | {me:.3e} |\n"
+        "## Grid shift\n\nVoxel-only, 20 µm voxels, sampling points moved by (d, d, d) voxels (one seed each); \
+         mesh mode uses no voxels. Range of the image means: {:.4} … {:.4} ({:.1} % of the truth).\n",
+        lo,
+        hi,
+        100.0 * (hi - lo) / t0.value
     );
-    table(&mut md, "gridshift", "mode, d");
+    table(&mut md, "gridshift", "d");
+    let _ = writeln!(
+        md,
+        "![error against time](error-vs-time.png)\n\nOracle time in all: {:.0} s.",
+        oracles.iter().map(|(_, o)| o.seconds).sum::<f64>()
+    );
     output::write_atomic(&out.join("report.md"), md.as_bytes())?;
     eprintln!(
-        "derma study: wrote {} ({} renders, {:.1} min)",
+        "derma study: wrote {} ({:.1} min)",
         out.join("report.md").display(),
-        runs.len() + 1,
         t_all.elapsed().as_secs_f64() / 60.0
     );
     Ok(())

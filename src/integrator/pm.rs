@@ -150,6 +150,9 @@ pub struct PmStats {
     pub photon_map_bytes: u64,
     /// Non-finite film contributions dropped.
     pub rejected: u64,
+    /// The image's mean Y from the surface highlight alone (the next-event estimate of the
+    /// first-surface reflection), which a transport oracle counts apart from the scattered light.
+    pub highlight_mean_y: f64,
 }
 
 /// Y of a white Lambertian reflector at the patch centre under `light`: images are scaled so
@@ -259,13 +262,15 @@ pub fn render_with(
     let inv_emitted = 1.0 / map.emitted.max(1) as f64;
     let hg = hg_tables(skin);
     let w = camera.width as usize;
-    let rows: Vec<(Film, u64)> = (0..camera.height as usize)
+    let rows: Vec<(Film, Film, u64)> = (0..camera.height as usize)
         .into_par_iter()
         .map(|y| {
             let mut row = Film::with_spectrum(w as u32, 1, spectral);
+            let mut highlight = Film::new(w as u32, 1);
             let mut points = 0u64;
             for x in 0..w {
                 let mut px = [0.0f64; N_BINS];
+                let mut spec = [0.0f64; N_BINS];
                 for sidx in 0..s.spp {
                     let (ray, ms) = pixel_ray(
                         camera,
@@ -325,23 +330,28 @@ pub fn render_with(
                             }
                         }
                     });
+                    let k = norm / s.spp as f64;
                     if hit.hit {
-                        for (a, v) in acc.iter_mut().zip(hit.specular.0.iter()) {
+                        for ((a, h), v) in acc.iter_mut().zip(&mut spec).zip(hit.specular.0.iter())
+                        {
                             *a += v;
+                            *h += v * k;
                         }
                     }
-                    let k = norm / s.spp as f64;
                     for (p, a) in px.iter_mut().zip(&acc) {
                         *p += a * k;
                     }
                 }
                 row.add_spectral(x, &px);
+                highlight.add_spectral(x, &spec);
             }
-            (row, points)
+            (row, highlight, points)
         })
         .collect();
-    stats.sample_points = rows.iter().map(|r| r.1).sum();
-    let film = Film::from_rows(rows.into_iter().map(|r| r.0).collect());
+    stats.sample_points = rows.iter().map(|r| r.2).sum();
+    let (films, highlights): (Vec<Film>, Vec<Film>) = rows.into_iter().map(|r| (r.0, r.1)).unzip();
+    stats.highlight_mean_y = Film::from_rows(highlights).mean_y();
+    let film = Film::from_rows(films);
     stats.eye_seconds = t.elapsed().as_secs_f64();
     stats.rejected = film.rejected;
     (film, stats)

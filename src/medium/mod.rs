@@ -68,7 +68,16 @@ impl MediaTable {
     /// about one transport mean free path of where it entered: an approximation, reported as one.
     /// Media with g ≤ 0 are left exact.
     pub fn apply_delta_eddington(&mut self) {
+        self.apply_delta_eddington_where(|_| true);
+    }
+
+    /// [`Self::apply_delta_eddington`] for the media of the layers `approximate` selects (by
+    /// layer index); the others keep their exact phase function.
+    pub fn apply_delta_eddington_where(&mut self, approximate: impl Fn(usize) -> bool) {
         for i in 0..self.len() {
+            if self.layer[i] == usize::MAX || !approximate(self.layer[i]) {
+                continue;
+            }
             for b in 0..N_BINS {
                 let g = self.g[i][b] as f64;
                 if g <= 0.0 {
@@ -325,6 +334,32 @@ mod tests {
         assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, -0.01)), Some(0));
         assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, -0.2)), Some(2));
         assert_eq!(med.medium_at(DVec3::new(0.0, 0.0, -0.095)) as usize, basal);
+    }
+
+    /// The layered phase model keeps the epidermis (basal band included) exact and changes
+    /// every medium below the junction to its delta–Eddington form; air is never touched.
+    #[test]
+    fn layered_phase_keeps_the_epidermis_exact() {
+        let m = flat_model();
+        let exact = MediaTable::from_model(&m);
+        let mut t = exact.clone();
+        crate::scene::PhaseModel::Layered.apply(&mut t);
+        let bin = 40;
+        for i in 0..t.len() {
+            let g = exact.g[i][bin];
+            let changed = t.g[i][bin] != g || t.sigma_t[i][bin] != exact.sigma_t[i][bin];
+            let dermal = t.layer[i] != usize::MAX && t.layer[i] > crate::model::site::EPIDERMIS;
+            assert_eq!(
+                changed,
+                dermal && g > 0.0,
+                "medium {i} (layer {})",
+                t.layer[i]
+            );
+            if dermal {
+                assert!((t.g[i][bin] - g / (1.0 + g)).abs() < 1e-6);
+            }
+        }
+        assert!(m.basal_medium[1].is_some());
     }
 
     #[test]

@@ -110,6 +110,23 @@ pub enum PhaseModel {
     /// Delta–Eddington: forward fraction g² unscattered, g* = g/(1+g) (approximate, much less
     /// noise and fewer scattering events).
     DeltaEddington,
+    /// Exact Henyey–Greenstein in the stratum corneum and the living epidermis (basal band
+    /// included), where most of the light the camera sees scattered last, and delta–Eddington
+    /// in every layer below the epidermis–dermis junction.
+    Layered,
+}
+
+impl PhaseModel {
+    /// Applies the model to a scene's media table (layers indexed as in `model::site`).
+    pub fn apply(self, table: &mut crate::medium::MediaTable) {
+        match self {
+            PhaseModel::Hg => {}
+            PhaseModel::DeltaEddington => table.apply_delta_eddington(),
+            PhaseModel::Layered => {
+                table.apply_delta_eddington_where(|l| l > crate::model::site::EPIDERMIS)
+            }
+        }
+    }
 }
 
 impl Default for RenderConfig {
@@ -308,9 +325,7 @@ impl Scene {
         )?;
         skin.max_interactions = config.render.max_interactions;
         skin.surface_alpha = config.render.surface_roughness;
-        if config.render.phase == PhaseModel::DeltaEddington {
-            skin.medium.table.apply_delta_eddington();
-        }
+        config.render.phase.apply(&mut skin.medium.table);
         let light = Light::new(config.light.clone())?;
         let camera = config.camera();
         Ok(Scene {

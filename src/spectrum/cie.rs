@@ -85,6 +85,32 @@ pub fn chromaticity(xyz: [f64; 3]) -> (f64, f64) {
     (xyz[0] / s, xyz[1] / s)
 }
 
+/// CIE 1976 L*a*b* of `xyz` against the reference white `white` (CIE 15:2004, §8.2.1).
+pub fn xyz_to_lab(xyz: [f64; 3], white: [f64; 3]) -> [f64; 3] {
+    let f = |t: f64| {
+        let d: f64 = 6.0 / 29.0;
+        if t > d * d * d {
+            t.cbrt()
+        } else {
+            t / (3.0 * d * d) + 4.0 / 29.0
+        }
+    };
+    let [fx, fy, fz] = [0, 1, 2].map(|c| f(xyz[c] / white[c]));
+    [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
+}
+
+/// ΔE*ab (CIE 1976) between two XYZ colours under the same reference white.
+pub fn delta_e_ab(a: [f64; 3], b: [f64; 3], white: [f64; 3]) -> f64 {
+    let (la, lb) = (xyz_to_lab(a, white), xyz_to_lab(b, white));
+    (0..3).map(|c| (la[c] - lb[c]).powi(2)).sum::<f64>().sqrt()
+}
+
+/// XYZ of a perfect white under D65 on the 81-bin grid (Y = 1): the reference white of images,
+/// which are scaled so that a white Lambertian reflector has Y = 1.
+pub fn d65_white() -> [f64; 3] {
+    reflectance_to_xyz(&Spectrum::constant(1.0), d65())
+}
+
 /// XYZ → linear sRGB (D65 white), IEC 61966-2-1.
 pub const XYZ_TO_SRGB: [[f64; 3]; 3] = [
     [3.2406, -1.5372, -0.4986],
@@ -127,6 +153,27 @@ pub fn srgb_decode(v: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::spectrum::{bin_of, lambda_nm};
+
+    /// sRGB red under the standard D65 white: L*a*b* (53.24, 80.09, 67.20), the published
+    /// value (e.g. Lindbloom's calculator); white itself is (100, 0, 0).
+    #[test]
+    fn lab_of_srgb_red() {
+        let w = [0.95047, 1.0, 1.08883];
+        let lab = xyz_to_lab([0.4124, 0.2126, 0.0193], w);
+        for (g, e) in lab.iter().zip([53.24, 80.09, 67.20]) {
+            assert!((g - e).abs() < 0.05, "{lab:?}");
+        }
+        let white = xyz_to_lab(w, w);
+        assert!((white[0] - 100.0).abs() < 1e-9 && white[1].abs() < 1e-9 && white[2].abs() < 1e-9);
+        assert!((delta_e_ab([0.4124, 0.2126, 0.0193], w, w) - 114.53).abs() < 0.1);
+        let d = d65_white();
+        assert!(
+            (d[1] - 1.0).abs() < 1e-12
+                && (d[0] - 0.9505).abs() < 2e-3
+                && (d[2] - 1.089).abs() < 3e-3,
+            "{d:?}"
+        );
+    }
 
     #[test]
     fn d65_white_point() {
