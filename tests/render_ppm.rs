@@ -3,9 +3,11 @@
 //! photon mapping with a comparable gather (catches normalisation mistakes: N_emitted, R³, Δx).
 mod common;
 
+use derma::integrator::session::{Control, Session, SessionOptions};
 use derma::integrator::{pm, ppm};
 use derma::scene::{Scene, SceneConfig};
 use std::path::Path;
+use std::sync::atomic::AtomicBool;
 
 fn scene_text() -> String {
     common::small_scene(
@@ -26,25 +28,19 @@ store_probability = 0.5
     )
 }
 
-/// Renders `cfg`'s PPM settings on `threads` worker threads.
-fn render_on(
-    scene: &Scene,
-    cfg: &SceneConfig,
-    threads: usize,
-) -> (derma::film::Film, ppm::PpmStats) {
+/// Renders `cfg` (the scene's model with these settings) in a render session on `threads`
+/// worker threads.
+fn render_on(cfg: &SceneConfig, threads: usize) -> (derma::film::Film, ppm::PpmStats) {
+    let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
     pool.install(|| {
-        ppm::render(
-            &scene.skin,
-            &scene.light,
-            &scene.camera,
-            &cfg.ppm,
-            1,
-            |_| {},
-        )
+        let mut s = Session::new(&scene, SessionOptions::default()).unwrap();
+        s.run(&AtomicBool::new(false), |_, _| Ok(Control::Continue))
+            .unwrap();
+        (s.film().unwrap(), s.ppm_stats().unwrap().clone())
     })
 }
 
@@ -56,8 +52,8 @@ fn scene() -> (Scene, SceneConfig) {
 #[test]
 fn ppm_is_deterministic_and_matches_pm() {
     let (scene, cfg) = scene();
-    let (a, sa) = render_on(&scene, &cfg, 1);
-    let (b, _) = render_on(&scene, &cfg, 2);
+    let (a, sa) = render_on(&cfg, 1);
+    let (b, _) = render_on(&cfg, 2);
     assert_eq!(a.xyz, b.xyz, "1 and 2 threads differ");
     assert_eq!(a.rejected, 0);
     assert!(a.xyz.iter().flatten().all(|v| v.is_finite() && *v >= 0.0));
@@ -97,11 +93,11 @@ fn ppm_settings_are_validated() {
 /// keeps its brightness, stays deterministic across thread counts, and holds spp× the points.
 #[test]
 fn several_eye_rays_per_pixel_keep_the_image() {
-    let (scene, mut cfg) = scene();
-    let (one, s1) = render_on(&scene, &cfg, 2);
+    let (_, mut cfg) = scene();
+    let (one, s1) = render_on(&cfg, 2);
     cfg.ppm.spp = 3;
-    let (a, s3) = render_on(&scene, &cfg, 1);
-    let (b, _) = render_on(&scene, &cfg, 2);
+    let (a, s3) = render_on(&cfg, 1);
+    let (b, _) = render_on(&cfg, 2);
     assert_eq!(a.xyz, b.xyz);
     assert!(s3.sample_points > 2 * s1.sample_points);
     let (y1, y3) = (one.mean_y(), a.mean_y());

@@ -7,10 +7,12 @@
 //! surface as α → 0.
 mod common;
 
+use derma::integrator::session::{Control, Session, SessionOptions};
 use derma::scene::{Scene, SceneConfig};
 use derma::transport::slab::{self, SlabLayer, SlabSetup};
 use derma::transport::GeometryMode;
 use std::path::Path;
+use std::sync::atomic::AtomicBool;
 
 /// The fixture's quadrature error: its values change by less than this between its grid and
 /// one half as fine (and derma's own quadrature in `optics::microfacet` agrees to 1e-5).
@@ -172,14 +174,11 @@ fn scene(extra_render: &str, highlight: f64) -> SceneConfig {
 
 fn mean_y(cfg: SceneConfig) -> (f64, bool) {
     let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
-    let (film, _) = derma::integrator::ppm::render(
-        &scene.skin,
-        &scene.light,
-        &scene.camera,
-        &cfg.ppm,
-        cfg.render.seed,
-        |_| {},
-    );
+    let mut session = Session::new(&scene, SessionOptions::default()).unwrap();
+    session
+        .run(&AtomicBool::new(false), |_, _| Ok(Control::Continue))
+        .unwrap();
+    let film = session.film().unwrap();
     let finite = film.rejected == 0 && film.xyz.iter().all(|p| p.iter().all(|v| v.is_finite()));
     let y = film.xyz.iter().map(|p| p[1]).sum::<f64>() / film.xyz.len() as f64;
     (y, finite)

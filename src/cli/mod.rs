@@ -122,8 +122,9 @@ enum Command {
     Merge(merge::Args),
     /// Make a converged reference image (two independent long PPM renders, averaged).
     Reference(reference::RefArgs),
-    /// Measure error against a reference versus wall time for voxel sizes, Δx, cut-off, photon
-    /// and pass counts, and the grid-shift spread; writes a report.
+    /// Measure bias and error against the transport-only ground truth versus wall time for
+    /// geometry modes, voxel sizes, mesh resolutions, phase models, Δx, photon and pass counts,
+    /// and the grid-shift spread, on the scene made periodic; writes a report.
     Study(study::StudyArgs),
 }
 

@@ -107,13 +107,6 @@ fn parse_passes(s: &str) -> Result<Passes, String> {
     }
 }
 
-/// A hash of everything that determines a PPM render except the pass count.
-fn scene_hash(cfg: &SceneConfig) -> u64 {
-    let mut c = cfg.clone();
-    c.ppm.passes = 0;
-    crate::integrator::checkpoint::fnv1a(&serde_json::to_vec(&c).unwrap_or_default())
-}
-
 /// Peak resident memory of this process [bytes] (Linux VmHWM), if known.
 pub fn peak_rss() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -122,10 +115,11 @@ pub fn peak_rss() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// What the PPM loop leaves.
-struct PpmRun {
+/// What the render loop leaves.
+struct RenderRun {
     film: crate::film::Film,
-    stats: crate::integrator::ppm::PpmStats,
+    stats: pm::PmStats,
+    ppm: Option<crate::integrator::ppm::PpmStats>,
     /// Stopped by a signal.
     signalled: bool,
     /// Every pass asked for was rendered.
@@ -134,78 +128,50 @@ struct PpmRun {
     part: Option<crate::integrator::partial::Partial>,
 }
 
-/// The PPM loop: passes with a progress bar, periodic images, and on a signal (or
-/// `--stop-after`) a checkpoint after the current pass.
-fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun> {
-    use crate::integrator::{checkpoint, partial, ppm::Progressive};
+/// The render session with what the command line asks for around it: for PPM a progress bar,
+/// the per-pass log, periodic images and checkpoints, and on a signal (or `--stop-after`) a
+/// checkpoint after the current pass.
+fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
+    use crate::integrator::session::{Control, Outcome, Session, SessionOptions};
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
+    let cfg = &scene.config;
+    let mut session = Session::new(
+        scene,
+        SessionOptions {
+            first_pass: Passes::first(a.passes),
+            spectral: a.img.spectral.is_some(),
+        },
+    )?;
     let stop = Arc::new(AtomicBool::new(false));
+    if cfg.render.method == Method::Pm {
+        session.run(&stop, |_, _| Ok(Control::Continue))?;
+        return finish(session, false);
+    }
     {
         let stop = stop.clone();
         // Only the first handler can be installed per process; a failure just means no signals.
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
-    let hash = scene_hash(cfg);
-    let first = Passes::first(a.passes);
-    let end = cfg.ppm.passes;
-    let mut p = Progressive::with_options(
-        &scene.skin,
-        &scene.light,
-        &scene.camera,
-        &cfg.ppm,
-        cfg.render.seed,
-        crate::integrator::ppm::Options {
-            first_pass: first,
-            spectral: a.img.spectral.is_some(),
-        },
-    );
-    let settings_json = serde_json::to_string(cfg)?;
     if let Some(r) = &a.resume {
-        if p.sums.is_some() {
-            let part = partial::read(r)?;
-            if part.scene_hash != hash {
-                anyhow::bail!(
-                    "{}: not a usable checkpoint: it belongs to another scene or other settings",
-                    r.display()
-                );
-            }
-            if part.sums.ranges.len() != 1 || part.sums.ranges[0][0] != first {
-                anyhow::bail!(
-                    "{}: not a usable checkpoint: it holds passes {}, this render starts at pass {}",
-                    r.display(),
-                    part.sums.ranges_label(),
-                    first + 1
-                );
-            }
-            p.restore_sums(part.sums);
-        } else {
-            let st = checkpoint::load(r, hash, &mut p.points)?;
-            p.restore(st.passes_done, st.emitted);
-        }
+        session.resume(r)?;
         eprintln!(
             "derma: resumed from {} after {} passes",
             r.display(),
-            first + p.passes_done
+            session.passes_done()
         );
     }
     let ckpt = a
         .checkpoint
         .clone()
         .unwrap_or_else(|| a.img.out.with_extension("ckpt"));
-    let save_ckpt = |p: &Progressive| -> anyhow::Result<()> {
-        match p.partial(hash, settings_json.clone()) {
-            Some(part) => partial::write(&ckpt, &part)?,
-            None => checkpoint::save(&ckpt, hash, p.passes_done, p.stats.emitted, &p.points)?,
-        }
-        Ok(())
-    };
+    let (first, end) = (session.first_pass(), session.end_pass());
     let bar = indicatif::ProgressBar::new((end - first) as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} pass {pos}/{len} {msg} ETA {eta}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    bar.set_position(p.passes_done as u64);
+    bar.set_position((session.passes_done() - first) as u64);
     let reference = match &a.reference {
         Some(r) => {
             let img = output::read_exr(r)?;
@@ -237,13 +203,17 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
     );
     let mut curve: Vec<(f64, f64, f64)> = Vec::new();
     let t = Instant::now();
-    let start_emitted = p.stats.emitted;
-    let mut interrupted = false;
-    while first + p.passes_done < end {
-        let row = p.run_pass();
-        // The image only when something needs it: making it every pass costs ~2 % of a pass.
-        let img = reference.is_some().then(|| p.image());
-        let mean_y = img.as_ref().map_or_else(|| p.mean_y(), |i| i.mean_y());
+    let start_emitted = session.stats().emitted;
+    let outcome = session.run(&stop, |s, row| {
+        // The image only when something needs it: making it every pass costs a little.
+        let img = match reference {
+            Some(_) => Some(s.film()?),
+            None => None,
+        };
+        let mean_y = match &img {
+            Some(i) => i.mean_y(),
+            None => s.mean_y()?,
+        };
         let rmse = reference.as_ref().zip(img.as_ref()).map(|(r, img)| {
             let rgb = img.linear_srgb();
             let mut s2 = 0.0;
@@ -269,7 +239,7 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
         );
         curve.push((row.pass as f64, mean_y, rmse.unwrap_or(f64::NAN)));
         output::write_atomic(&log_path, csv.as_bytes())?;
-        bar.set_position(p.passes_done as u64);
+        bar.set_position((s.passes_done() - first) as u64);
         bar.set_message(format!(
             "{:.2e} photons/s, R {:.4} mm",
             (row.emitted - start_emitted) as f64 / t.elapsed().as_secs_f64().max(1e-9),
@@ -277,30 +247,39 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
         ));
         let unfinished = row.pass < end;
         if a.write_every > 0 && row.pass % a.write_every == 0 && unfinished && a.partial.is_none() {
-            let img = img.unwrap_or_else(|| p.image());
+            let img = match img {
+                Some(i) => i,
+                None => s.film()?,
+            };
             output::write_png(&a.img.out, &img, cfg.render.exposure)?;
         }
         if a.checkpoint_every > 0 && row.pass % a.checkpoint_every == 0 && unfinished {
-            save_ckpt(&p)?;
+            s.save_checkpoint(&ckpt)?;
         }
         let asked = a.stop_after.is_some_and(|n| row.pass >= n);
-        let signalled = stop.load(Ordering::SeqCst);
-        if (signalled || asked) && unfinished {
-            save_ckpt(&p)?;
-            bar.suspend(|| {
-                eprintln!(
-                    "derma: {} after {} passes; checkpoint written to {}",
-                    if signalled { "interrupted" } else { "stopped" },
-                    first + p.passes_done,
-                    ckpt.display()
-                )
-            });
-            interrupted = signalled;
-            break;
-        }
+        Ok(if asked {
+            Control::Stop
+        } else {
+            Control::Continue
+        })
+    })?;
+    if outcome != Outcome::Finished {
+        session.save_checkpoint(&ckpt)?;
+        bar.suspend(|| {
+            eprintln!(
+                "derma: {} after {} passes; checkpoint written to {}",
+                if outcome == Outcome::Cancelled {
+                    "interrupted"
+                } else {
+                    "stopped"
+                },
+                session.passes_done(),
+                ckpt.display()
+            )
+        });
     }
     bar.finish_and_clear();
-    if first + p.passes_done >= end && a.checkpoint_every > 0 {
+    if session.finished() && a.checkpoint_every > 0 {
         // The periodic checkpoint of a finished render is stale.
         let _ = std::fs::remove_file(&ckpt);
     }
@@ -332,17 +311,28 @@ fn run_ppm(a: &Args, cfg: &SceneConfig, scene: &Scene) -> anyhow::Result<PpmRun>
         }
         plot_png(pp, 800, 360, &panels)?;
     }
-    let film = p.image();
-    let part = p.partial(hash, settings_json.clone());
-    let finished = first + p.passes_done >= end;
-    let mut stats = p.stats;
+    finish(session, outcome == Outcome::Cancelled)
+}
+
+/// The session's film and figures.
+fn finish(
+    session: crate::integrator::session::Session,
+    signalled: bool,
+) -> anyhow::Result<RenderRun> {
+    let film = session.film()?;
+    let mut stats = session.stats();
     stats.rejected = film.rejected;
-    Ok(PpmRun {
+    let ppm = session.ppm_stats().cloned().map(|mut s| {
+        s.rejected = film.rejected;
+        s
+    });
+    Ok(RenderRun {
+        part: session.partial(),
+        finished: session.finished(),
         film,
         stats,
-        signalled: interrupted,
-        finished,
-        part,
+        ppm,
+        signalled,
     })
 }
 
@@ -408,38 +398,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         },
         rayon::current_num_threads()
     );
-    let mut signalled = false;
-    let mut finished = true;
-    let mut part = None;
-    let (film, stats, ppm_stats) = match cfg.render.method {
-        Method::Pm => {
-            let (f, s) = pm::render_with(
-                &scene.skin,
-                &scene.light,
-                &scene.camera,
-                &cfg.pm,
-                cfg.render.seed,
-                a.img.spectral.is_some(),
-            );
-            (f, s, None)
-        }
-        Method::Ppm => {
-            let r = run_ppm(a, &cfg, &scene)?;
-            let s = r.stats;
-            let pm_like = pm::PmStats {
-                emitted: s.emitted,
-                stored: s.stored,
-                eye_seconds: s.eye_seconds,
-                photon_seconds: s.passes.iter().map(|p| p.seconds).sum(),
-                sample_points: s.sample_points,
-                rejected: s.rejected,
-                highlight_mean_y: s.highlight_mean_y,
-                ..Default::default()
-            };
-            (signalled, finished, part) = (r.signalled, r.finished, r.part);
-            (r.film, pm_like, Some(s))
-        }
-    };
+    let RenderRun {
+        film,
+        stats,
+        ppm: ppm_stats,
+        signalled,
+        finished,
+        part,
+    } = run_session(a, &scene)?;
     // A partial render writes its sums, and only once all its passes are in: an unfinished
     // part leaves just its checkpoint.
     let partial_out = a.partial.as_deref();

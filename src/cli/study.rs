@@ -35,8 +35,10 @@ pub struct StudyArgs {
     /// Output directory (report.md, runs.csv, oracle.csv, plots, the study scene, renders).
     #[arg(long, default_value = "out/study")]
     pub out: PathBuf,
-    /// Side of the periodic tile the study renders [mm]; the patch is 3 × 3 tiles.
-    #[arg(long, default_value_t = 1.0)]
+    /// Side of the periodic tile the study renders [mm]; the patch is 3 × 3 tiles. Voxel sizes
+    /// that do not divide the patch are not run (the default's patch, 2.88 mm, is 36 voxels of
+    /// 80 µm).
+    #[arg(long, default_value_t = 0.96)]
     pub tile_mm: f64,
     /// Pixels across the tile (default: the scene camera's pixel footprint at its look-at point).
     #[arg(long)]
@@ -361,10 +363,20 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
         true,
         2,
     );
+    let divides = |v: f64| {
+        let k = study.model.size_mm / v;
+        (k - k.round()).abs() < 1e-6 * k
+    };
+    let mut skipped = Vec::new();
     for um in [80, 40, 20, 10] {
+        let v = um as f64 / 1000.0;
+        if !divides(v) {
+            skipped.push(format!("{um} µm"));
+            continue;
+        }
         let sets = vec![
             s("render.geometry", "\"voxel\""),
-            s("model.voxel_mm", &(um as f64 / 1000.0).to_string()),
+            s("model.voxel_mm", &v.to_string()),
         ];
         case("geometry", format!("voxel {um} µm"), sets, true, 2);
     }
@@ -430,7 +442,10 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
         case("step", format!("{dx} mm"), sets, 2);
     }
     // Grid shift: the voxels' sampling points moved by sub-voxel offsets (voxel-only, 20 µm).
-    for d in [-0.375, -0.125, 0.125, 0.375] {
+    for d in [-0.375, -0.125, 0.125, 0.375]
+        .into_iter()
+        .filter(|_| divides(0.02))
+    {
         let sets = vec![
             s("render.geometry", "\"voxel\""),
             s("model.voxel_mm", "0.02"),
@@ -620,6 +635,14 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
         md,
         "## Geometry: mesh boundaries and voxel-only ({scene_phase})\n"
     );
+    if !skipped.is_empty() {
+        let _ = writeln!(
+            md,
+            "Not run: voxels of {} (they do not divide the {} mm patch, so a periodic grid cannot tile).\n",
+            skipped.join(", "),
+            study.model.size_mm
+        );
+    }
     table(&mut md, "geometry", "geometry");
     let _ = writeln!(
         md,
@@ -663,14 +686,19 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
     let (lo, hi) = ys.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |m, y| {
         (m.0.min(*y), m.1.max(*y))
     });
-    let _ = writeln!(
-        md,
-        "## Grid shift\n\nVoxel-only, 20 µm voxels, sampling points moved by (d, d, d) voxels (one seed each); \
-         mesh mode uses no voxels. Range of the image means: {:.4} … {:.4} ({:.1} % of the truth).\n",
-        lo,
-        hi,
-        100.0 * (hi - lo) / t0.value
+    md.push_str(
+        "## Grid shift\n\nVoxel-only, 20 µm voxels, sampling points moved by (d, d, d) voxels (one seed \
+         each); mesh mode uses no voxels. ",
     );
+    if ys.is_empty() {
+        md.push_str("Not run: 20 µm voxels do not divide the patch.\n\n");
+    } else {
+        let _ = writeln!(
+            md,
+            "Range of the image means: {lo:.4} … {hi:.4} ({:.1} % of the truth).\n",
+            100.0 * (hi - lo) / t0.value
+        );
+    }
     table(&mut md, "gridshift", "d");
     let _ = writeln!(
         md,

@@ -4,4 +4,5 @@ pub mod eye;
 pub mod partial;
 pub mod pm;
 pub mod ppm;
+pub mod session;
 pub mod volume;

@@ -923,26 +923,6 @@ impl<'a> Progressive<'a> {
     }
 }
 
-/// Renders with progressive photon mapping; `on_pass` sees each pass's log row (progress).
-pub fn render(
-    skin: &Skin,
-    light: &Light,
-    camera: &Camera,
-    s: &PpmSettings,
-    seed: u64,
-    mut on_pass: impl FnMut(&PassLog),
-) -> (Film, PpmStats) {
-    let mut p = Progressive::new(skin, light, camera, s, seed);
-    while p.passes_done < s.passes {
-        let row = p.run_pass();
-        on_pass(&row);
-    }
-    let film = p.image();
-    let mut stats = p.stats;
-    stats.rejected = film.rejected;
-    (film, stats)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

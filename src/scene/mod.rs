@@ -208,6 +208,14 @@ impl SceneConfig {
         Ok(cfg)
     }
 
+    /// A hash of everything that determines a render except the PPM pass count: what a
+    /// checkpoint or a partial render must match to be resumed or merged.
+    pub fn render_hash(&self) -> u64 {
+        let mut c = self.clone();
+        c.ppm.passes = 0;
+        crate::integrator::checkpoint::fnv1a(&serde_json::to_vec(&c).unwrap_or_default())
+    }
+
     /// Checks every section.
     pub fn validate(&self) -> Result<()> {
         self.model.validate()?;

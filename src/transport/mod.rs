@@ -346,6 +346,19 @@ impl Skin {
         n_above: f64,
         n_below: Option<f64>,
     ) -> Result<Skin> {
+        if periodic && mode == GeometryMode::Voxel {
+            // A periodic voxel grid must close on itself: a column overhanging the patch would
+            // make the voxel period differ from the relief's.
+            let [x0, x1, y0, y1] = model.extent;
+            for side in [x1 - x0, y1 - y0] {
+                let k = side / voxel_mm;
+                if (k - k.round()).abs() > 1e-6 * k.max(1.0) {
+                    return Err(Error::Invalid(format!(
+                        "model.voxel_mm = {voxel_mm} does not divide the periodic patch ({side} mm = {k:.3} voxels): a periodic voxel grid must tile; choose a voxel size that divides model.size_mm"
+                    )));
+                }
+            }
+        }
         let medium = match mode {
             GeometryMode::Mesh => SkinMedium::bounds_only(model, voxel_mm, periodic),
             GeometryMode::Voxel => SkinMedium::build(model, voxel_mm, periodic),

@@ -1,0 +1,281 @@
+//! A render session: the whole of one render — PM's single pass or PPM's pass loop — as the
+//! library runs it for the CLI, batch jobs, tests and bindings. Start it from a scene, run passes
+//! with a progress callback, stop it cooperatively (a cancel flag or the callback), write a
+//! checkpoint, resume from one, and take the film at any pass. A resumed session's image equals
+//! an uninterrupted one bit for bit.
+use super::{checkpoint, partial, pm, ppm};
+use crate::error::{Error, Result};
+use crate::film::Film;
+use crate::scene::{Method, Scene};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// What a session is asked to produce besides the image.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SessionOptions {
+    /// 0-based index of the first PPM pass (a part of a split render; pass schedule only).
+    pub first_pass: u32,
+    /// Keep each pixel's spectrum (for the spectral EXR).
+    pub spectral: bool,
+}
+
+/// What the progress callback asks for after a pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    /// Run the next pass.
+    Continue,
+    /// Stop after this pass (the session can be checkpointed and resumed).
+    Stop,
+}
+
+/// How [`Session::run`] ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// Every pass asked for is done.
+    Finished,
+    /// The cancel flag was raised; the passes done so far are kept.
+    Cancelled,
+    /// The callback returned [`Control::Stop`].
+    Stopped,
+}
+
+enum Engine<'a> {
+    Pm(Option<(Film, pm::PmStats)>),
+    Ppm(Box<ppm::Progressive<'a>>),
+}
+
+/// One render of a scene in progress.
+pub struct Session<'a> {
+    scene: &'a Scene,
+    engine: Engine<'a>,
+    hash: u64,
+    settings_json: String,
+    first: u32,
+    spectral: bool,
+}
+
+impl<'a> Session<'a> {
+    /// Starts a render of `scene` (PPM: runs the eye pass).
+    pub fn new(scene: &'a Scene, o: SessionOptions) -> Result<Session<'a>> {
+        let cfg = &scene.config;
+        let engine = match cfg.render.method {
+            Method::Pm => {
+                if o.first_pass != 0 {
+                    return Err(Error::Invalid(
+                        "a PM render has one pass; it cannot start at a later one".into(),
+                    ));
+                }
+                Engine::Pm(None)
+            }
+            Method::Ppm => {
+                if o.first_pass != 0 && cfg.ppm.radius_schedule != ppm::RadiusSchedule::Pass {
+                    return Err(Error::Invalid(
+                        "a PPM render starts at a later pass only with ppm.radius_schedule = \"pass\""
+                            .into(),
+                    ));
+                }
+                Engine::Ppm(Box::new(ppm::Progressive::with_options(
+                    &scene.skin,
+                    &scene.light,
+                    &scene.camera,
+                    &cfg.ppm,
+                    cfg.render.seed,
+                    ppm::Options {
+                        first_pass: o.first_pass,
+                        spectral: o.spectral,
+                    },
+                )))
+            }
+        };
+        Ok(Session {
+            scene,
+            engine,
+            hash: cfg.render_hash(),
+            settings_json: serde_json::to_string(cfg).unwrap_or_default(),
+            first: o.first_pass,
+            spectral: o.spectral,
+        })
+    }
+
+    /// The scene being rendered.
+    pub fn scene(&self) -> &Scene {
+        self.scene
+    }
+
+    /// 0-based index of the first pass of this session.
+    pub fn first_pass(&self) -> u32 {
+        self.first
+    }
+
+    /// Index one past the last pass to render (PM: 1).
+    pub fn end_pass(&self) -> u32 {
+        match self.engine {
+            Engine::Pm(_) => 1,
+            Engine::Ppm(_) => self.scene.config.ppm.passes,
+        }
+    }
+
+    /// Passes done, counted from pass 0 (a part that starts later counts the passes before it).
+    pub fn passes_done(&self) -> u32 {
+        match &self.engine {
+            Engine::Pm(done) => u32::from(done.is_some()),
+            Engine::Ppm(p) => self.first + p.passes_done,
+        }
+    }
+
+    /// Whether every pass asked for is done.
+    pub fn finished(&self) -> bool {
+        self.passes_done() >= self.end_pass()
+    }
+
+    /// Continues from a checkpoint or a partial render written by [`Session::save_checkpoint`]
+    /// of the same scene and settings (any pass count); refuses anything else.
+    pub fn resume(&mut self, path: &Path) -> Result<()> {
+        let first = self.first;
+        let hash = self.hash;
+        let Engine::Ppm(p) = &mut self.engine else {
+            return Err(Error::Invalid(
+                "a PM render has one pass and no checkpoint to resume from".into(),
+            ));
+        };
+        if p.sums.is_some() {
+            let part = partial::read(path)?;
+            if part.scene_hash != hash {
+                return Err(Error::Invalid(format!(
+                    "{}: not a usable checkpoint: it belongs to another scene or other settings",
+                    path.display()
+                )));
+            }
+            if part.sums.ranges.len() != 1 || part.sums.ranges[0][0] != first {
+                return Err(Error::Invalid(format!(
+                    "{}: not a usable checkpoint: it holds passes {}, this render starts at pass {}",
+                    path.display(),
+                    part.sums.ranges_label(),
+                    first + 1
+                )));
+            }
+            p.restore_sums(part.sums);
+        } else {
+            let st = checkpoint::load(path, hash, &mut p.points)?;
+            p.restore(st.passes_done, st.emitted);
+        }
+        Ok(())
+    }
+
+    /// Writes what is needed to resume this session (atomically).
+    pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
+        match &self.engine {
+            Engine::Pm(_) => Err(Error::Invalid(
+                "a PM render has one pass and no checkpoint".into(),
+            )),
+            Engine::Ppm(p) => match p.partial(self.hash, self.settings_json.clone()) {
+                Some(part) => partial::write(path, &part),
+                None => {
+                    checkpoint::save(path, self.hash, p.passes_done, p.stats.emitted, &p.points)
+                }
+            },
+        }
+    }
+
+    /// Runs passes until all are done, `cancel` is raised (checked after each pass) or
+    /// `on_pass` returns [`Control::Stop`]. `on_pass` sees the session and each pass's log row;
+    /// an error from it ends the run with that error.
+    pub fn run(
+        &mut self,
+        cancel: &AtomicBool,
+        mut on_pass: impl FnMut(&Session<'a>, &ppm::PassLog) -> Result<Control>,
+    ) -> Result<Outcome> {
+        while !self.finished() {
+            let row = match &mut self.engine {
+                Engine::Pm(done) => {
+                    let cfg = &self.scene.config;
+                    let (film, s) = pm::render_with(
+                        &self.scene.skin,
+                        &self.scene.light,
+                        &self.scene.camera,
+                        &cfg.pm,
+                        cfg.render.seed,
+                        self.spectral,
+                    );
+                    let row = ppm::PassLog {
+                        pass: 1,
+                        emitted: s.emitted,
+                        stored: s.stored,
+                        seconds: s.photon_seconds + s.build_seconds + s.eye_seconds,
+                        trace_seconds: s.photon_seconds,
+                        map_seconds: s.build_seconds,
+                        gather_seconds: s.eye_seconds,
+                        mean_radius_mm: f64::NAN,
+                    };
+                    *done = Some((film, s));
+                    row
+                }
+                Engine::Ppm(p) => p.run_pass(),
+            };
+            let control = on_pass(self, &row)?;
+            if self.finished() {
+                break;
+            }
+            if cancel.load(Ordering::SeqCst) {
+                return Ok(Outcome::Cancelled);
+            }
+            if control == Control::Stop {
+                return Ok(Outcome::Stopped);
+            }
+        }
+        Ok(Outcome::Finished)
+    }
+
+    /// The image after the passes so far (PM: an error before its pass is run).
+    pub fn film(&self) -> Result<Film> {
+        match &self.engine {
+            Engine::Pm(Some((film, _))) => Ok(film.clone()),
+            Engine::Pm(None) => Err(Error::Invalid("the PM pass has not run yet".into())),
+            Engine::Ppm(p) => Ok(p.image()),
+        }
+    }
+
+    /// The mean Y of [`Session::film`], cheaper than making the film (PPM, per-point schedule).
+    pub fn mean_y(&self) -> Result<f64> {
+        match &self.engine {
+            Engine::Ppm(p) => Ok(p.mean_y()),
+            Engine::Pm(_) => self.film().map(|f| f.mean_y()),
+        }
+    }
+
+    /// The exact pass sums so far as a partial render, for `derma merge` (pass schedule only).
+    pub fn partial(&self) -> Option<partial::Partial> {
+        match &self.engine {
+            Engine::Ppm(p) => p.partial(self.hash, self.settings_json.clone()),
+            Engine::Pm(_) => None,
+        }
+    }
+
+    /// The figures both methods report (PPM: summed over the passes so far).
+    pub fn stats(&self) -> pm::PmStats {
+        match &self.engine {
+            Engine::Pm(done) => done.as_ref().map(|d| d.1.clone()).unwrap_or_default(),
+            Engine::Ppm(p) => {
+                let s = &p.stats;
+                pm::PmStats {
+                    emitted: s.emitted,
+                    stored: s.stored,
+                    eye_seconds: s.eye_seconds,
+                    photon_seconds: s.passes.iter().map(|p| p.seconds).sum(),
+                    sample_points: s.sample_points,
+                    rejected: s.rejected,
+                    highlight_mean_y: s.highlight_mean_y,
+                    ..Default::default()
+                }
+            }
+        }
+    }
+
+    /// PPM's own figures (per-pass log, memory per point), `None` for PM.
+    pub fn ppm_stats(&self) -> Option<&ppm::PpmStats> {
+        match &self.engine {
+            Engine::Ppm(p) => Some(&p.stats),
+            Engine::Pm(_) => None,
+        }
+    }
+}
