@@ -146,7 +146,7 @@ fn error_against_a_long_reference_falls_with_passes() {
         .next()
         .unwrap()
         .split(',')
-        .position(|h| h == "rmse_vs_reference")
+        .position(|h| h == "rmse_rgb_vs_reference")
         .unwrap();
     let rmse: Vec<f64> = csv
         .lines()

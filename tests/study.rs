@@ -36,7 +36,7 @@ fn study_reports_every_experiment_against_the_oracle() {
         common::small_scene(
             32,
             24,
-            "[render]\nmethod = \"ppm\"\n[pm]\nphotons = 20000\nnearest = 30\n[ppm]\npasses = 4\n\
+            "[render]\nmethod = \"ppm\"\nphase = \"delta_eddington\"\n[pm]\nphotons = 20000\nnearest = 30\n[ppm]\npasses = 4\n\
              photons_per_pass = 5000\ninitial_nearest = 30\n",
         ),
     )

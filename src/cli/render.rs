@@ -199,7 +199,7 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
         .clone()
         .unwrap_or_else(|| a.img.out.with_extension("passes.csv"));
     let mut csv = String::from(
-        "pass,photons_emitted,photons_stored,seconds,trace_seconds,map_seconds,gather_seconds,mean_radius_mm,mean_y,rmse_vs_reference\n",
+        "pass,photons_emitted,photons_stored,seconds,trace_seconds,map_seconds,gather_seconds,mean_radius_mm,mean_y,rmse_rgb_vs_reference\n",
     );
     let mut curve: Vec<(f64, f64, f64)> = Vec::new();
     let t = Instant::now();
@@ -381,6 +381,19 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
              docs/SCENE.md); render.phase = \"hg\" is exact"
         ),
         crate::scene::PhaseModel::Hg => {}
+    }
+    let unresolved = cfg.model.unresolved_relief();
+    if !unresolved.is_empty() && cfg.render.geometry == GeometryMode::Mesh {
+        let list: Vec<String> = unresolved
+            .iter()
+            .map(|(n, w)| format!("{n} ({:.0} µm)", w * 1000.0))
+            .collect();
+        eprintln!(
+            "derma: approximate: the relief's {} are narrower than its {:.1} µm mesh \
+             (model.mesh_resolution_mm), which smooths them; see docs/study/README.md for the bias",
+            list.join(" and "),
+            cfg.model.mesh_resolution_mm * 1000.0
+        );
     }
     eprintln!(
         "derma: {} patch {:.1} mm, {} mode, {}×{} px, {}, {} threads",

@@ -31,6 +31,9 @@ pub enum GatherVolume {
 
 /// Quadrature points per height-field cell under the disc.
 const POINTS_PER_CELL: f64 = 1.0;
+/// Quadrature points per voxel column under the disc (voxel mode: the chord jumps by whole
+/// voxels from column to column, so it needs more points than a smooth height field).
+const VOXEL_POINTS_PER_COLUMN: f64 = 8.0;
 /// Fewest and most quadrature points per disc.
 const MIN_POINTS: usize = 32;
 const MAX_POINTS: usize = 512;
@@ -83,10 +86,24 @@ fn slab_volume(r: f64, up: f64, down: f64) -> f64 {
 /// interface's normal (where the interfaces are parallel planes the difference is 0, and for
 /// tilted or non-parallel ones the quadrature corrects the closed form). `None` where it is
 /// exactly 0: horizontal flat interfaces, or interfaces that cannot reach the sphere.
+/// In voxel mode the layer is its voxels (photons are binned by the voxel they are in), so the
+/// true chord is the column's length inside the layer's voxels: the staircase, not the smooth
+/// interfaces, whose thickness can differ from the voxels' by up to a voxel.
 fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usize) -> Option<f64> {
     let fields = &skin.interface_fields;
     let top = fields.get(layer)?;
     let bottom = fields.get(layer + 1);
+    if skin.mode == crate::transport::GeometryMode::Voxel {
+        let g = &skin.medium.grid;
+        let v = g.size.x.min(g.size.y);
+        let m = ((VOXEL_POINTS_PER_COLUMN * std::f64::consts::PI * r * r / (v * v)).ceil()
+            as usize)
+            .clamp(MIN_POINTS, MAX_POINTS);
+        return Some(spiral(p, r, (up, down), top, m, |ox, oy, lo, hi| {
+            skin.medium
+                .column_length_in_layer(p.x + ox, p.y + oy, lo, hi, layer)
+        }));
+    }
     // Per interface: None when flat and horizontal, else its slope bound (∞ when unknown).
     let slope = |k: usize| -> Option<f64> {
         match skin.interface_bounds.get(k).copied().flatten() {
@@ -113,13 +130,6 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
     let dx = bottom.map_or(top.dx, |b| top.dx.min(b.dx));
     let area = std::f64::consts::PI * r * r;
     let m = ((POINTS_PER_CELL * area / (dx * dx)).ceil() as usize).clamp(MIN_POINTS, MAX_POINTS);
-    // A turn of the spiral that depends on the point, so neighbouring points do not share
-    // their quadrature's alignment with the relief.
-    let turn = {
-        let h = (p.x.to_bits() ^ p.y.to_bits().rotate_left(21) ^ p.z.to_bits().rotate_left(42))
-            .wrapping_mul(0x9e37_79b9_7f4a_7c15);
-        (h >> 11) as f64 * (std::f64::consts::TAU / (1u64 << 53) as f64)
-    };
     let height = |f: &crate::model::HeightField, x: f64, y: f64| {
         let (x, y) = if skin.periodic {
             f.wrap_point(x, y)
@@ -127,6 +137,46 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
             (x, y)
         };
         f.height(x, y) as f64
+    };
+    let n = top.normal(p.x, p.y).as_dvec3();
+    let nz = n.z.max(1e-6);
+    let (gx, gy) = (-n.x / nz, -n.y / nz);
+    let (top0, bottom0) = (p.z + up / nz, p.z - down / nz);
+    Some(spiral(p, r, (up, down), top, m, |ox, oy, lo, hi| {
+        // Interfaces that cannot reach the sphere stay at their control planes.
+        let tilt = gx * ox + gy * oy;
+        let true_top = if top_on {
+            height(top, p.x + ox, p.y + oy)
+        } else {
+            top0 + tilt
+        };
+        let true_bottom = match bottom {
+            Some(b) if bottom_on => height(b, p.x + ox, p.y + oy),
+            Some(_) => bottom0 + tilt,
+            None => skin.bottom_z,
+        };
+        (hi.min(true_top) - lo.max(true_bottom)).max(0.0)
+    }))
+}
+
+/// ∫ (chord_in_layer(ox, oy, z_c − h, z_c + h) − control chord) dA over the disc of radius `r`
+/// under `p` (offsets ox, oy from it), by `m` points of a Vogel spiral; the control is the slab
+/// between the planes at `up` and `down` along the top interface's normal.
+fn spiral(
+    p: DVec3,
+    r: f64,
+    (up, down): (f64, f64),
+    top: &crate::model::HeightField,
+    m: usize,
+    chord_in_layer: impl Fn(f64, f64, f64, f64) -> f64,
+) -> f64 {
+    let area = std::f64::consts::PI * r * r;
+    // A turn of the spiral that depends on the point, so neighbouring points do not share
+    // their quadrature's alignment with the relief.
+    let turn = {
+        let h = (p.x.to_bits() ^ p.y.to_bits().rotate_left(21) ^ p.z.to_bits().rotate_left(42))
+            .wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        (h >> 11) as f64 * (std::f64::consts::TAU / (1u64 << 53) as f64)
     };
     // The control planes n·(x − p) = up and = −down, as heights over the disc.
     let n = top.normal(p.x, p.y).as_dvec3();
@@ -143,19 +193,9 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
         let h = r * (1.0 - u).sqrt();
         let tilt = gx * ox + gy * oy;
         let (plane_top, plane_bottom) = (top0 + tilt, bottom0 + tilt);
-        let true_top = if top_on {
-            height(top, p.x + ox, p.y + oy)
-        } else {
-            plane_top
-        };
-        let true_bottom = match bottom {
-            Some(b) if bottom_on => height(b, p.x + ox, p.y + oy),
-            Some(_) => plane_bottom,
-            None => skin.bottom_z,
-        };
-        sum += chord(true_bottom, true_top, h) - chord(plane_bottom, plane_top, h);
+        sum += chord_in_layer(ox, oy, p.z - h, p.z + h) - chord(plane_bottom, plane_top, h);
     }
-    Some(sum * area / m as f64)
+    sum * area / m as f64
 }
 
 #[cfg(test)]
@@ -250,6 +290,94 @@ mod tests {
             }
             // The closed form is visibly wrong somewhere (else the test proves nothing).
             assert!(worst_flat > 0.03, "{site}: planes within {worst_flat}");
+        }
+    }
+
+    /// In voxel mode the layer is its voxels: the quadrature agrees with a brute-force sum of
+    /// sub-voxel cells of the layer's voxels inside the sphere, on a flat forearm stack with
+    /// 40 µm voxels (the 20 µm corneum is one voxel thick, so the smooth layers' volume is off
+    /// by up to 2×) and on the relief.
+    #[test]
+    fn voxel_mode_integrates_the_voxels() {
+        for flat in [true, false] {
+            let text = format!(
+                "site = \"forearm\"\nsize_mm = 1.2\ndepth_mm = 1.0\nvoxel_mm = 0.04\nseed = 3\n{}",
+                if flat {
+                    "surface = { source = \"flat\" }\njunction = { amplitude_mm = 0.0, period_mm = 0.1, jitter = 0.0 }\n"
+                } else {
+                    ""
+                }
+            );
+            let cfg: crate::model::ModelConfig = toml::from_str(&text).unwrap();
+            let model = crate::model::SkinModel::build(&cfg, std::path::Path::new(".")).unwrap();
+            let s = Skin::new(
+                &model,
+                crate::transport::GeometryMode::Voxel,
+                0.04,
+                false,
+                1.0,
+                None,
+            )
+            .unwrap();
+            let g = &s.medium.grid;
+            let mut worst_smooth: f64 = 0.0;
+            let mut checked = 0;
+            for (x, y) in [(0.05, -0.1), (-0.13, 0.17)] {
+                for layer in 0..3 {
+                    let k = g.locate(DVec3::new(x, y, 0.0)).unwrap();
+                    // A point in the layer's voxels of this column (40 µm voxels may leave the
+                    // 20 µm corneum out altogether).
+                    let Some(c) = (0..g.n[2])
+                        .rev()
+                        .map(|kz| g.center(k[0], k[1], kz))
+                        .find(|c| s.medium.table.layer[s.medium.medium_at(*c) as usize] == layer)
+                    else {
+                        continue;
+                    };
+                    checked += 1;
+                    let z = c.z;
+                    let p = DVec3::new(x, y, z);
+                    let r = 0.15;
+                    // Brute force: the fraction of cells of (v/4)³ with their centre in the
+                    // sphere that lie in the layer's voxels, times the sphere's volume (the
+                    // cell count itself is 1.35 % over the sphere at this resolution).
+                    let d = g.size.x / 4.0;
+                    let n = (2.0 * r / d).ceil() as i64;
+                    let (mut inside, mut all) = (0u64, 0u64);
+                    for i in -n..n {
+                        for j in -n..n {
+                            for kk in -n..n {
+                                let o = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, kk as f64 + 0.5);
+                                let c = p + o * d;
+                                if (c - p).length() < r {
+                                    all += 1;
+                                    let id = s.medium.medium_at(c) as usize;
+                                    inside += u64::from(s.medium.table.layer[id] == layer);
+                                }
+                            }
+                        }
+                    }
+                    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+                    let want = sphere * inside as f64 / all as f64;
+                    let got = in_layer_volume(&s, p, r, layer);
+                    let (up, down) = s.layer_bounds(p, layer);
+                    worst_smooth = worst_smooth.max((layer_volume(r, up, down) / want - 1.0).abs());
+                    eprintln!(
+                        "VOX flat {flat} layer {layer}: {:+.4} smooth {:+.4}",
+                        got / want - 1.0,
+                        layer_volume(r, up, down) / want - 1.0
+                    );
+                    assert!(
+                        (got / want - 1.0).abs() < 0.01,
+                        "flat {flat} layer {layer} at ({x}, {y}, {z:.3}): {got:.4e} vs voxels {want:.4e}"
+                    );
+                }
+            }
+            assert!(checked >= 4, "flat {flat}: {checked} cases");
+            assert!(
+                worst_smooth > 0.1,
+                "flat {flat}: smooth layers within {worst_smooth}"
+            );
         }
     }
 

@@ -143,6 +143,43 @@ impl SkinMedium {
         Self::build_with(model, DVec3::splat(voxel_mm), [nx, ny], periodic)
     }
 
+    /// Length [mm] of the vertical segment at (x, y) from `lo` to `hi` that lies in voxels of
+    /// `layer` (periodic grids wrap x and y): what a voxel-mode gather's volume integrates,
+    /// since photons are binned by the voxel they are in.
+    pub fn column_length_in_layer(&self, x: f64, y: f64, lo: f64, hi: f64, layer: usize) -> f64 {
+        let g = &self.grid;
+        let [nx, ny, nz] = g.n;
+        let cell = |v: f64, o: f64, s: f64, n: usize| -> Option<usize> {
+            let t = ((v - o) / s).floor();
+            if self.periodic {
+                Some((t.rem_euclid(n as f64) as usize).min(n - 1))
+            } else {
+                (t >= 0.0 && t < n as f64).then_some(t as usize)
+            }
+        };
+        let (Some(i), Some(j)) = (
+            cell(x, g.origin.x, g.size.x, nx),
+            cell(y, g.origin.y, g.size.y, ny),
+        ) else {
+            return 0.0;
+        };
+        let (z0, vz) = (g.origin.z, g.size.z);
+        let (lo, hi) = (lo.max(z0), hi.min(z0 + nz as f64 * vz));
+        if hi <= lo {
+            return 0.0;
+        }
+        let k0 = ((lo - z0) / vz).floor() as usize;
+        let k1 = (((hi - z0) / vz).ceil() as usize).min(nz);
+        let mut len = 0.0;
+        for k in k0..k1 {
+            if self.table.layer[g.get(i, j, k) as usize] == layer {
+                let (a, b) = (z0 + k as f64 * vz, z0 + (k + 1) as f64 * vz);
+                len += (hi.min(b) - lo.max(a)).max(0.0);
+            }
+        }
+        len
+    }
+
     /// The media table and the model's bounds without voxels, for mesh mode (which finds layers
     /// by Embree and the basal band by its height field, and never looks into voxels): one
     /// cell spanning the patch, with the top of the grid [`build`](Self::build) would make.

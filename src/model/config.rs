@@ -172,6 +172,28 @@ impl Default for ModelConfig {
 }
 
 impl ModelConfig {
+    /// The synthetic relief's furrows that the surface mesh does not resolve (1/e half-width
+    /// below the mesh spacing: the mesh smooths them away), as (name, width [mm]); empty for
+    /// other surfaces or a fine enough mesh.
+    pub fn unresolved_relief(&self) -> Vec<(&'static str, f64)> {
+        if self.surface != SurfaceSource::Synthetic {
+            return Vec::new();
+        }
+        let r = self.relief.clone().unwrap_or(self.site.preset().relief);
+        [
+            ("primary furrows", r.primary_width_mm, r.primary_depth_mm),
+            (
+                "secondary furrows",
+                r.secondary_width_mm,
+                r.secondary_depth_mm,
+            ),
+        ]
+        .into_iter()
+        .filter(|(_, w, d)| *d > 0.0 && *w < self.mesh_resolution_mm)
+        .map(|(n, w, _)| (n, w))
+        .collect()
+    }
+
     /// The layer stack: the preset with the overrides applied, each layer validated.
     pub fn layers(&self) -> Result<Vec<LayerSpec>> {
         let mut layers = self.site.preset().layers;
@@ -249,5 +271,32 @@ impl ModelConfig {
         }
         self.layers()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The forearm preset's furrows (1/e half-widths 30 and 12 µm) are unresolved by the
+    /// default 62.5 µm mesh, only the secondary ones by a 20 µm mesh, none by a 10 µm mesh or
+    /// on a flat surface.
+    #[test]
+    fn unresolved_relief_follows_the_mesh() {
+        let mut c = ModelConfig::default();
+        let names = |c: &ModelConfig| {
+            c.unresolved_relief()
+                .iter()
+                .map(|u| u.0)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(names(&c), ["primary furrows", "secondary furrows"]);
+        c.mesh_resolution_mm = 0.02;
+        assert_eq!(names(&c), ["secondary furrows"]);
+        c.mesh_resolution_mm = 0.01;
+        assert!(names(&c).is_empty());
+        c.mesh_resolution_mm = 0.0625;
+        c.surface = SurfaceSource::Flat;
+        assert!(names(&c).is_empty());
     }
 }
