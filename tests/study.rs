@@ -6,7 +6,7 @@ mod common;
 
 use std::process::Command;
 
-fn study(scene: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+fn study(scene: &std::path::Path, out: &std::path::Path, tile_mm: &str) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_derma"))
         .arg("study")
         .arg(scene)
@@ -14,7 +14,7 @@ fn study(scene: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std:
         .arg(out)
         .args([
             "--tile-mm",
-            "0.32",
+            tile_mm,
             "--oracle-photons",
             "65536",
             "--truth-photons",
@@ -22,7 +22,6 @@ fn study(scene: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std:
             "--truth-mesh-mm",
             "0.02",
         ])
-        .args(extra)
         .output()
         .unwrap()
 }
@@ -42,7 +41,7 @@ fn study_reports_every_experiment_against_the_oracle() {
     )
     .unwrap();
     let out = d.path().join("study");
-    let o = study(&scene, &out, &[]);
+    let o = study(&scene, &out, "0.32");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     for h in [
@@ -96,14 +95,16 @@ fn study_reports_every_experiment_against_the_oracle() {
             "{r:?}"
         );
     }
-    // The highlight is about a quarter of this image's mean; with it left in, the rendered mean
-    // would sit ~30 % above its own oracle. Measured without it: within 5 % at these settings.
+    // The highlight is ~28 % of the scattered mean here: left in, the rendered mean would sit
+    // that far above its own oracle. Measured with it taken out: +0.1 %.
     let mesh = rows
         .iter()
         .find(|r| r[0] == "geometry" && r[1].starts_with("mesh"))
         .unwrap();
     let eb = num(mesh, "estimator_bias");
-    assert!(eb.abs() < 0.12, "mesh render against its oracle: {eb:+.3}");
+    let hl = mesh[col("render_y")];
+    eprintln!("mesh render against its oracle: {eb:+.4} (render Y {hl})");
+    assert!(eb.abs() < 0.1, "mesh render against its oracle: {eb:+.3}");
     let voxel_y: Vec<&str> = rows
         .iter()
         .filter(|r| r[0] == "gridshift")
@@ -143,7 +144,7 @@ fn study_refuses_what_it_cannot_make_periodic() {
         let text = text.replace("voxel_mm = 0.02\n", &format!("voxel_mm = 0.02\n{extra}"));
         let scene = d.path().join(format!("{name}.toml"));
         std::fs::write(&scene, text).unwrap();
-        let o = study(&scene, &d.path().join(name), &[]);
+        let o = study(&scene, &d.path().join(name), "0.32");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{name}: {err}");
         let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -152,7 +153,7 @@ fn study_refuses_what_it_cannot_make_periodic() {
     }
     let scene = d.path().join("ok.toml");
     std::fs::write(&scene, common::small_scene(16, 12, "")).unwrap();
-    let o = study(&scene, &d.path().join("tile"), &["--tile-mm", "0"]);
+    let o = study(&scene, &d.path().join("tile"), "0");
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--tile-mm 0 must be in"));
 }
