@@ -31,7 +31,9 @@ store_probability = 0.5
 /// Renders `cfg` (the scene's model with these settings) in a render session on `threads`
 /// worker threads.
 fn render_on(cfg: &SceneConfig, threads: usize) -> (derma::film::Film, ppm::PpmStats) {
-    let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
+    let mut cfg = cfg.clone();
+    cfg.render.method = derma::scene::Method::Ppm;
+    let scene = Scene::build(cfg, Path::new(".")).unwrap();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
