@@ -102,8 +102,6 @@ fn study_scene(
         }
         LightConfig::Directional { direction, .. } => DVec3::from_array(*direction).normalize(),
         LightConfig::Collimated { direction, .. } => DVec3::from_array(*direction).normalize(),
-        #[allow(unreachable_patterns)]
-        _ => anyhow::bail!("derma study needs a point, directional or collimated light"),
     };
     if !(dir.is_finite() && dir.z < -1e-3) {
         anyhow::bail!("derma study: the scene's light does not shine down onto its look-at point");
@@ -200,7 +198,7 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
     }
     let cfg0 = SceneConfig::load_with(&a.scene, &a.set)?;
     let base = Scene::base_of(&a.scene);
-    let (mut study, theta0, auto_width) = study_scene(&cfg0, &base, a.tile_mm)?;
+    let (mut study, theta0, _) = study_scene(&cfg0, &base, a.tile_mm)?;
     if let Some(w) = a.width {
         if !(4..=1024).contains(&w) {
             anyhow::bail!("--width {w} must be in 4..=1024");
@@ -210,7 +208,6 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
         study.camera.height = ((w as f64 * th.cos()).round() as u32).max(1);
         study.camera.height_mm = a.tile_mm * study.camera.height as f64 / w as f64;
     }
-    let _ = auto_width;
     let scene_path = out.join("study.toml");
     output::write_atomic(&scene_path, toml::to_string(&study)?.as_bytes())?;
     let light_deg = match study.light {

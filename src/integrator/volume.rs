@@ -99,7 +99,7 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
         let m = ((VOXEL_POINTS_PER_COLUMN * std::f64::consts::PI * r * r / (v * v)).ceil()
             as usize)
             .clamp(MIN_POINTS, MAX_POINTS);
-        return Some(spiral(p, r, (up, down), top, m, |ox, oy, lo, hi| {
+        return Some(spiral(p, r, (up, down), top, m, |ox, oy, _, lo, hi| {
             skin.medium
                 .column_length_in_layer(p.x + ox, p.y + oy, lo, hi, layer)
         }));
@@ -138,37 +138,40 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
         };
         f.height(x, y) as f64
     };
-    let n = top.normal(p.x, p.y).as_dvec3();
-    let nz = n.z.max(1e-6);
-    let (gx, gy) = (-n.x / nz, -n.y / nz);
-    let (top0, bottom0) = (p.z + up / nz, p.z - down / nz);
-    Some(spiral(p, r, (up, down), top, m, |ox, oy, lo, hi| {
-        // Interfaces that cannot reach the sphere stay at their control planes.
-        let tilt = gx * ox + gy * oy;
-        let true_top = if top_on {
-            height(top, p.x + ox, p.y + oy)
-        } else {
-            top0 + tilt
-        };
-        let true_bottom = match bottom {
-            Some(b) if bottom_on => height(b, p.x + ox, p.y + oy),
-            Some(_) => bottom0 + tilt,
-            None => skin.bottom_z,
-        };
-        (hi.min(true_top) - lo.max(true_bottom)).max(0.0)
-    }))
+    Some(spiral(
+        p,
+        r,
+        (up, down),
+        top,
+        m,
+        |ox, oy, (plane_bottom, plane_top), lo, hi| {
+            // Interfaces that cannot reach the sphere stay at their control planes.
+            let true_top = if top_on {
+                height(top, p.x + ox, p.y + oy)
+            } else {
+                plane_top
+            };
+            let true_bottom = match bottom {
+                Some(b) if bottom_on => height(b, p.x + ox, p.y + oy),
+                Some(_) => plane_bottom,
+                None => skin.bottom_z,
+            };
+            (hi.min(true_top) - lo.max(true_bottom)).max(0.0)
+        },
+    ))
 }
 
-/// ∫ (chord_in_layer(ox, oy, z_c − h, z_c + h) − control chord) dA over the disc of radius `r`
-/// under `p` (offsets ox, oy from it), by `m` points of a Vogel spiral; the control is the slab
-/// between the planes at `up` and `down` along the top interface's normal.
+/// ∫ (chord_in_layer(ox, oy, control planes' heights, z_c − h, z_c + h) − control chord) dA over
+/// the disc of radius `r` under `p` (offsets ox, oy from it), by `m` points of a Vogel spiral;
+/// the control is the slab between the planes at `up` and `down` along the top interface's
+/// normal, whose heights (bottom, top) at each point the chord is also given.
 fn spiral(
     p: DVec3,
     r: f64,
     (up, down): (f64, f64),
     top: &crate::model::HeightField,
     m: usize,
-    chord_in_layer: impl Fn(f64, f64, f64, f64) -> f64,
+    chord_in_layer: impl Fn(f64, f64, (f64, f64), f64, f64) -> f64,
 ) -> f64 {
     let area = std::f64::consts::PI * r * r;
     // A turn of the spiral that depends on the point, so neighbouring points do not share
@@ -193,7 +196,8 @@ fn spiral(
         let h = r * (1.0 - u).sqrt();
         let tilt = gx * ox + gy * oy;
         let (plane_top, plane_bottom) = (top0 + tilt, bottom0 + tilt);
-        sum += chord_in_layer(ox, oy, p.z - h, p.z + h) - chord(plane_bottom, plane_top, h);
+        sum += chord_in_layer(ox, oy, (plane_bottom, plane_top), p.z - h, p.z + h)
+            - chord(plane_bottom, plane_top, h);
     }
     sum * area / m as f64
 }
