@@ -1,11 +1,11 @@
 //! Photon transport throughput: the classic MCML slab (μa 1, μs 9, g 0.75, d 0.2 mm) in both
 //! geometry modes, and photons through the forearm model (mesh mode), reported as photons/s.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use derma::lab::slab::{self, SlabLayer, SlabSetup};
 use derma::light::{Light, LightConfig};
 use derma::model::{ModelConfig, Site, SkinModel};
 use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
-use derma::transport::slab::{self, SlabLayer, SlabSetup};
-use derma::transport::{GeometryMode, Skin};
+use derma::transport::{GeometryMode, Skin, SkinOptions, Voxels};
 use std::path::Path;
 
 fn bench(c: &mut Criterion) {
@@ -25,7 +25,8 @@ fn bench(c: &mut Criterion) {
         ..Default::default()
     };
     let model = SkinModel::build(&cfg, Path::new(".")).unwrap();
-    let skin = Skin::new(&model, GeometryMode::Mesh, cfg.voxel_mm, false, 1.0, None).unwrap();
+    let o = SkinOptions::new(GeometryMode::Mesh, Voxels::Cubes(cfg.voxel_mm), false);
+    let skin = Skin::new(&model, &o).unwrap();
     let light = Light::new(LightConfig::Point {
         position_mm: [0.0, 0.0, 40.0],
         power_w: 1.0,

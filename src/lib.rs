@@ -15,6 +15,7 @@ pub mod film;
 pub mod fuzzing;
 pub mod geometry;
 pub mod integrator;
+pub mod lab;
 pub mod light;
 pub mod medium;
 pub mod oracle;

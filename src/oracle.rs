@@ -119,7 +119,7 @@ pub struct Result {
 /// Checks what the oracle needs of the skin and the light; one error line each.
 pub fn check(skin: &Skin, light: &Light, s: &Settings) -> crate::Result<DVec3> {
     let bad = |m: String| Err(crate::Error::Invalid(m));
-    if !skin.periodic {
+    if !skin.periodic() {
         return bad(
             "the oracle needs a patch that repeats: set model.lateral = \"periodic\" (a finite patch loses light at its sides)".into(),
         );
@@ -242,9 +242,9 @@ pub fn run(skin: &Skin, light: &Light, s: &Settings) -> crate::Result<Result> {
     let bins = BinSampler::with_heroes(light, s.wavelength_sampling, MAX_HEROES);
     let axes: Vec<DVec3> = s.views.iter().map(View::towards_viewer).collect();
     let cos_cone = s.cone_deg.to_radians().cos();
-    let [x0, x1, y0, y1] = skin.extent;
+    let [x0, x1, y0, y1] = skin.extent();
     // Just above the highest point of the relief, where the walk starts every photon.
-    let z_start = skin.medium.grid.upper().z + 1e-3;
+    let z_start = skin.top_z() + 1e-3;
     let blocks = s.photons.div_ceil(NET_BLOCK);
     let mut lost = 0u64;
     let per_block: Vec<(Tallies, u64, u64)> = (0..blocks)

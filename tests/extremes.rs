@@ -3,8 +3,8 @@
 //! along voxel edges and through mesh vertices, tiny radii after 10⁴ PPM passes, photon counts past
 //! 2³². Nothing may give NaN or Inf, lose energy or hang. Oracles: exact counting (every photon has
 //! one fate) and the closed form of a non-scattering slab with multiple internal reflections.
-use derma::transport::slab::{self, SlabLayer, SlabSetup, Tally};
-use derma::transport::GeometryMode;
+use derma::lab::slab::{self, SlabLayer, SlabSetup, Tally};
+use derma::transport::{Capture, GeometryMode};
 
 const MODES: [GeometryMode; 2] = [GeometryMode::Mesh, GeometryMode::Voxel];
 
@@ -122,12 +122,14 @@ fn no_absorption_with_the_interaction_cap_counted() {
     // counted as such when the cap is small.
     for mode in MODES {
         let setup = SlabSetup::single(layer(0.0, 200.0, 0.0, 1.4, 1.0), mode, 0.01).unwrap();
-        let (mut skin, _) = setup.skin().unwrap();
+        let (skin, _) = setup.skin().unwrap();
         let t = slab::run(&skin, &setup, 2_000, 3, 0);
         conserves(&t);
         assert_eq!(t.absorbed.iter().sum::<u64>(), 0);
         assert_eq!(t.capped, 0);
-        skin.max_interactions = 50;
+        let mut o = setup.skin_options();
+        o.walk.max_interactions = 50;
+        let (skin, _) = setup.skin_with(&o).unwrap();
         let t = slab::run(&skin, &setup, 2_000, 3, 0);
         conserves(&t);
         assert!(t.capped > 100, "{mode:?}: capped {}", t.capped);
@@ -208,8 +210,9 @@ fn weighted_photons_at_the_extremes() {
             (1.0, 10.0, -0.9999),
         ] {
             let setup = SlabSetup::single(layer(mua, mus, g, 1.4, 0.1), mode, 0.01).unwrap();
-            let (mut skin, _) = setup.skin().unwrap();
-            skin.implicit_capture = true;
+            let mut o = setup.skin_options();
+            o.walk.capture = Capture::WEIGHTED;
+            let (skin, _) = setup.skin_with(&o).unwrap();
             let t = slab::run(&skin, &setup, 5_000, 17, 0);
             assert_eq!(t.capped + t.lost, 0, "{mode:?} μa {mua} μs {mus}");
             let (r, sr) = t.reflectance();

@@ -5,7 +5,7 @@
 //! angular quadrature, so the oracle gives every layer the same index (1.4) and the stack sits in
 //! air on both sides; the layers keep their own μa, μs, g and thickness at each wavelength.
 //! Tolerance: 4 standard errors + the oracle's |q16 − q24| + 5e-4, as for the single slab.
-use derma::transport::slab::{self, SlabLayer, SlabSetup};
+use derma::lab::slab::{self, SlabLayer, SlabSetup};
 use derma::transport::GeometryMode;
 use serde_json::Value;
 

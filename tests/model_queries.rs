@@ -21,6 +21,7 @@ fn check(site: Site, size: f64, depth: f64, voxel: f64) {
     };
     let model = SkinModel::build(&cfg, Path::new(".")).unwrap();
     let medium = SkinMedium::build(&model, voxel, false);
+    let table = derma::medium::MediaTable::from_model(&model);
     let meshes: Vec<_> = model.interfaces.iter().map(|i| &i.mesh).collect();
     let geo = LayeredGeometry::new(&Device::new().unwrap(), &meshes, &model.bottom_mesh()).unwrap();
     let mut rng = Pcg64Mcg::seed_from_u64(3);
@@ -47,7 +48,7 @@ fn check(site: Site, size: f64, depth: f64, voxel: f64) {
         }
         let hf = model.layer_at(x, y, z);
         let mesh = geo.layer_at(Vec3::new(x as f32, y as f32, z as f32));
-        let vox = medium.layer_at(DVec3::new(x, y, z));
+        let vox = medium.layer_at(&table, DVec3::new(x, y, z));
         assert_eq!(
             hf, mesh,
             "{site:?} at ({x}, {y}, {z}): height field vs mesh"

@@ -8,9 +8,9 @@
 //! analog walk's (the expected-value crossing is in use, not silently skipped). A photon's
 //! shares may add up to more than 1: one that reflects keeps its whole weight for the
 //! probability-R branch it stands for, as in Russian roulette.
+use derma::lab::slab::{SlabLayer, SlabSetup};
 use derma::rng::{domain, stream};
-use derma::transport::slab::{SlabLayer, SlabSetup};
-use derma::transport::{Exit, GeometryMode, Photon, Visitor};
+use derma::transport::{Capture, Exit, GeometryMode, Photon, Visitor};
 use glam::DVec3;
 
 #[derive(Default)]
@@ -32,8 +32,13 @@ fn run(mode: GeometryMode, n: f64, weighted: bool, photons: u64) -> [(f64, f64);
         thickness: 0.2,
     };
     let setup = SlabSetup::single(layer, mode, 0.01).unwrap();
-    let (mut skin, _) = setup.skin().unwrap();
-    skin.implicit_capture = weighted;
+    let mut o = setup.skin_options();
+    o.walk.capture = if weighted {
+        Capture::WEIGHTED
+    } else {
+        Capture::Analog
+    };
+    let (skin, _) = setup.skin_with(&o).unwrap();
     let r = ((n - 1.0) / (n + 1.0)).powi(2);
     let mut s = [[0.0f64; 2]; 2];
     for i in 0..photons {
@@ -106,7 +111,7 @@ fn weighted_photons_cross_the_outer_boundary_by_expected_value() {
 /// of the 4 % of photons that reflect whole (it fails if the entry split is not in use).
 #[test]
 fn unscattered_parts_match_their_closed_forms() {
-    use derma::transport::slab::{self, Quantity};
+    use derma::lab::slab::{self, Quantity};
     let (n, tau) = (1.5f64, 2.0f64);
     let r = ((n - 1.0) / (n + 1.0)).powi(2);
     let e = (-tau).exp();
@@ -124,8 +129,13 @@ fn unscattered_parts_match_their_closed_forms() {
         let mut specular_se = [0.0; 2];
         for weighted in [false, true] {
             let setup = SlabSetup::single(layer.clone(), mode, 0.01).unwrap();
-            let (mut skin, _) = setup.skin().unwrap();
-            skin.implicit_capture = weighted;
+            let mut o = setup.skin_options();
+            o.walk.capture = if weighted {
+                Capture::WEIGHTED
+            } else {
+                Capture::Analog
+            };
+            let (skin, _) = setup.skin_with(&o).unwrap();
             let t = slab::run(&skin, &setup, 200_000, 5, 0);
             for (q, want) in [
                 (Quantity::Specular, want_r),

@@ -158,15 +158,17 @@ fn hero_wavelengths_converge_to_the_single_wavelength_image() {
 fn embree_skip_is_exact() {
     use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
     let cfg = SceneConfig::parse("test", &scene_text()).unwrap();
-    let mut scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
-    assert!(scene.skin.interface_bounds.iter().all(|c| c.is_some()));
+    let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
+    assert!(scene.skin.interfaces().iter().all(|i| i.bound.is_some()));
     let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
     let run = |skin: &derma::transport::Skin| {
         trace_pass(skin, &scene.light, &bins, 5, 0, 40_000, u64::MAX, 0.5).photons
     };
     let fast = run(&scene.skin);
-    scene.skin.skip_embree = false;
-    let slow = run(&scene.skin);
+    let model = derma::model::SkinModel::build(&cfg.model, Path::new(".")).unwrap();
+    let mut o = cfg.skin_options(model.modelled_layers(), derma::transport::Capture::Analog);
+    o.walk.skip_embree = false;
+    let slow = run(&derma::transport::Skin::new(&model, &o).unwrap());
     assert!(fast.len() > 10_000);
     assert_eq!(fast, slow);
 }
@@ -182,7 +184,7 @@ fn clearance_is_a_lower_bound_and_useful() {
     let cfg = SceneConfig::parse("test", &scene_text()).unwrap();
     let scene = Scene::build(cfg, Path::new(".")).unwrap();
     let skin = &scene.skin;
-    let [x0, x1, y0, y1] = skin.extent;
+    let [x0, x1, y0, y1] = skin.extent();
     let mut rng = derma::rng::stream(9, 0, 0);
     let dirs: Vec<Vec3> = (0..60)
         .map(|k| {
@@ -202,9 +204,9 @@ fn clearance_is_a_lower_bound_and_useful() {
         let p = DVec3::new(
             x0 + 0.1 + (x1 - x0 - 0.2) * rng.uniform(),
             y0 + 0.1 + (y1 - y0 - 0.2) * rng.uniform(),
-            skin.bottom_z + (0.05 - skin.bottom_z) * rng.uniform(),
+            skin.bottom_z() + (0.05 - skin.bottom_z()) * rng.uniform(),
         );
-        let Some(l) = skin.geometry.layer_at(p.as_vec3()) else {
+        let Some(l) = skin.geometry().layer_at(p.as_vec3()) else {
             continue;
         };
         for &dir in &dirs {
@@ -215,7 +217,7 @@ fn clearance_is_a_lower_bound_and_useful() {
             if d > 1e-3 {
                 useful += 1;
             }
-            if let Some(h) = skin.geometry.accel.intersect(
+            if let Some(h) = skin.geometry().accel.intersect(
                 &Ray {
                     o: p.as_vec3(),
                     d: dir,

@@ -8,8 +8,8 @@
 mod common;
 
 use derma::integrator::session::{Control, Session, SessionOptions};
+use derma::lab::slab::{self, SlabLayer, SlabSetup};
 use derma::scene::{Scene, SceneConfig};
-use derma::transport::slab::{self, SlabLayer, SlabSetup};
 use derma::transport::GeometryMode;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -40,8 +40,9 @@ fn clear_slab_under_a_rough_surface_matches_the_bsdf_quadrature() {
             };
             let mut setup = SlabSetup::single(layer, mode, 0.05).unwrap();
             setup.n_below = n;
-            let (mut skin, _) = setup.skin().unwrap();
-            skin.surface_alpha = alpha;
+            let mut o = setup.skin_options();
+            o.surface_alpha = alpha;
+            let (skin, _) = setup.skin_with(&o).unwrap();
             let photons = 400_000;
             let t = slab::run(&skin, &setup, photons, 77 + i as u64, 0);
             assert_eq!(t.diffuse_r + t.diffuse_t + t.capped, 0);
@@ -78,10 +79,12 @@ fn small_roughness_is_the_smooth_surface() {
         thickness: 0.2,
     };
     let setup = SlabSetup::single(layer, GeometryMode::Mesh, 0.01).unwrap();
-    let (mut skin, _) = setup.skin().unwrap();
+    let (skin, _) = setup.skin().unwrap();
     let photons = 300_000;
     let smooth = slab::run(&skin, &setup, photons, 5, 0);
-    skin.surface_alpha = 1e-3;
+    let mut o = setup.skin_options();
+    o.surface_alpha = 1e-3;
+    let (skin, _) = setup.skin_with(&o).unwrap();
     let rough = slab::run(&skin, &setup, photons, 6, 0);
     for (what, a, b) in [
         ("R", smooth.reflectance(), rough.reflectance()),
@@ -118,8 +121,9 @@ fn eye_rays_refract_through_the_rough_surface_with_the_bsdf_weight() {
     };
     let mut setup = SlabSetup::single(layer, GeometryMode::Mesh, 0.05).unwrap();
     setup.n_below = n;
-    let (mut skin, _) = setup.skin().unwrap();
-    skin.surface_alpha = alpha;
+    let mut o = setup.skin_options();
+    o.surface_alpha = alpha;
+    let (skin, _) = setup.skin_with(&o).unwrap();
     let light = Light::new(LightConfig::Point {
         position_mm: [0.0, 0.0, 10.0],
         power_w: 1.0,

@@ -3,8 +3,8 @@
 //! both geometry modes. Tolerance: 4 standard errors of the Monte Carlo estimate, plus the
 //! oracle's own quadrature spread |q16 − q24|, plus 5e-4 for f32 geometry and the oracle's
 //! discretisation.
-use derma::transport::slab::{self, SlabLayer, SlabSetup};
-use derma::transport::GeometryMode;
+use derma::lab::slab::{self, SlabLayer, SlabSetup};
+use derma::transport::{Capture, GeometryMode};
 
 #[derive(Clone)]
 struct Case {
@@ -152,8 +152,13 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
             mu_s: spec(&|l| l.mus),
             g: spec(&|l| l.g),
         };
-        let (mut skin, _) = setup.skin().unwrap();
-        skin.implicit_capture = weighted;
+        let mut o = setup.skin_options();
+        o.walk.capture = if weighted {
+            Capture::WEIGHTED
+        } else {
+            Capture::Analog
+        };
+        let (skin, _) = setup.skin_with(&o).unwrap();
         let res = slab::run_spectral(&skin, 200_000, 77, &bins).unwrap();
         for (j, c) in pick.iter().enumerate() {
             let r = res[j];
@@ -192,8 +197,9 @@ fn weighted_photons_match_adding_doubling() {
     });
     for (i, c, mode) in runs {
         let setup = SlabSetup::single(c.layer.clone(), mode, 0.01).unwrap();
-        let (mut skin, _) = setup.skin().unwrap();
-        skin.implicit_capture = true;
+        let mut o = setup.skin_options();
+        o.walk.capture = Capture::WEIGHTED;
+        let (skin, _) = setup.skin_with(&o).unwrap();
         let t = slab::run(&skin, &setup, 100_000, 3000 + i as u64, 0);
         assert_eq!(t.capped + t.lost, 0);
         let (r, sr) = t.reflectance();
@@ -267,10 +273,11 @@ fn slab_command_with_weighted_photons() {
 /// below the independent-photon error (which the stratification beats).
 #[test]
 fn block_error_is_the_real_error() {
-    use derma::transport::slab::{block_se, Quantity};
+    use derma::lab::slab::{block_se, Quantity};
     let setup = SlabSetup::single(SlabLayer::CLASSIC, GeometryMode::Mesh, 0.01).unwrap();
-    let (mut skin, _) = setup.skin().unwrap();
-    skin.implicit_capture = true;
+    let mut o = setup.skin_options();
+    o.walk.capture = Capture::WEIGHTED;
+    let (skin, _) = setup.skin_with(&o).unwrap();
     let (runs, photons) = (64, 1u64 << 15);
     let tallies: Vec<_> = (0..runs)
         .map(|s| slab::run(&skin, &setup, photons, 500 + s, 0))

@@ -9,11 +9,11 @@
 //!   carries the scene's hero wavelengths, so 810 000 / heroes stored photons per pass), a photon
 //!   stored at every scattering event as in the original method — as a child render, with wall
 //!   time, peak RSS and bytes per sample point.
+use crate::lab::slab::{self, Quantity, SlabLayer, SlabSetup};
 use crate::light::{Light, LightConfig};
 use crate::model::{ModelConfig, Site, SkinModel};
 use crate::photon::{trace_pass, BinSampler, WavelengthSampling};
-use crate::transport::slab::{self, Quantity, SlabLayer, SlabSetup};
-use crate::transport::{GeometryMode, Skin};
+use crate::transport::{Capture, GeometryMode, Skin, SkinOptions, Voxels};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -102,8 +102,11 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
         };
         let setup = SlabSetup::single(layer, GeometryMode::Mesh, 0.01)?;
         for weighted in [false, true] {
-            let (mut skin, _) = setup.skin()?;
-            skin.implicit_capture = weighted;
+            let mut o = setup.skin_options();
+            if weighted {
+                o.walk.capture = Capture::WEIGHTED;
+            }
+            let (skin, _) = setup.skin_with(&o)?;
             let skin = &skin;
             // Median wall time over the repeats, on one thread and on all; the tallies do not
             // depend on the threads, and the blocks of all repeats are pooled for the errors.
@@ -139,9 +142,11 @@ fn run_slabs(a: &Args) -> anyhow::Result<()> {
             // MCML's own estimator, for its σ per photon: the weighted walk with each exit
             // decided whole by a random draw, independent photons (its Σx² error), any time.
             let mcml = weighted.then(|| {
-                let (mut skin, _) = setup.skin()?;
-                skin.implicit_capture = true;
-                skin.expected_exits = false;
+                let mut o = setup.skin_options();
+                o.walk.capture = Capture::Implicit {
+                    expected_exits: false,
+                };
+                let (skin, _) = setup.skin_with(&o)?;
                 let t = slab::run(&skin, &setup, a.photons, 1, 0);
                 anyhow::Ok((t.diffuse_reflectance().1, t.absorbed_fraction().1))
             });
@@ -301,7 +306,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     })?;
     let bins = BinSampler::new(&light, WavelengthSampling::Importance);
     for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
-        let skin = Skin::new(&model, mode, cfg.voxel_mm, false, 1.0, None)?;
+        let skin = Skin::new(
+            &model,
+            &SkinOptions::new(mode, Voxels::Cubes(cfg.voxel_mm), false),
+        )?;
         let n = (a.photons / 10).max(crate::photon::CHUNK);
         let mut rates = Vec::new();
         let mut irates = Vec::new();

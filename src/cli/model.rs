@@ -56,6 +56,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let build_s = t.elapsed().as_secs_f64();
     let t = std::time::Instant::now();
     let medium = SkinMedium::build(&model, cfg.voxel_mm, false);
+    let table = crate::medium::MediaTable::from_model(&model);
     let vox_s = t.elapsed().as_secs_f64();
     std::fs::create_dir_all(&a.out)?;
 
@@ -133,14 +134,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         g.n[2],
         g.size.x,
         g.data.len() as f64,
-        medium.table.len()
+        table.len()
     );
     let _ = writeln!(
         s,
         "memory: voxel ids {:.1} MB (1 byte per voxel) + surface normals {:.1} MB + spectral tables {:.1} kB",
         g.bytes() as f64 / 1e6,
         (medium.bytes() - g.bytes()) as f64 / 1e6,
-        medium.table_bytes() as f64 / 1e3
+        table.bytes() as f64 / 1e3
     );
     let _ = writeln!(
         s,

@@ -61,9 +61,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         cfg.render.geometry = g;
     }
     let seed = a.seed.unwrap_or(cfg.render.seed);
-    let mut scene = Scene::build(cfg.clone(), &Scene::base_of(&a.scene))?;
     // MCML's weighted photons: the same means as the analog walk, a smaller variance.
-    scene.skin.implicit_capture = true;
+    let scene = Scene::build_with(
+        cfg.clone(),
+        &Scene::base_of(&a.scene),
+        crate::transport::Capture::WEIGHTED,
+    )?;
     let s = Settings {
         photons: a.photons,
         seed,

@@ -452,7 +452,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "sample_points": stats.sample_points,
         "seconds": {"build": build_s, "photon_pass": stats.photon_seconds, "photon_map": stats.build_seconds, "eye_pass": stats.eye_seconds, "total": total},
         "photon_map_bytes": stats.photon_map_bytes,
-        "voxel_bytes": scene.skin.medium.bytes(),
+        "voxel_bytes": scene.skin.voxel_bytes(),
         "peak_rss_bytes": peak_rss(),
         "mean_linear_srgb": mean_rgb,
         "mean_y": film.mean_y(),

@@ -1,6 +1,6 @@
 //! `derma slab`: the validation instrument (a laterally infinite layered slab under a normally
 //! incident collimated beam), printing every outcome with its standard error.
-use crate::transport::slab::{self, Quantity, SlabLayer, SlabSetup};
+use crate::lab::slab::{self, Quantity, SlabLayer, SlabSetup};
 use crate::transport::GeometryMode;
 use serde::Deserialize;
 use std::path::PathBuf;
@@ -102,15 +102,19 @@ pub struct Args {
 
 /// The slab's skin as the arguments ask: phase model and analog or weighted photons.
 fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Skin, Vec<String>)> {
-    let (mut skin, notes) = setup.skin()?;
-    skin.implicit_capture = a.weighted;
-    skin.expected_exits = !a.mcml_exits;
+    use crate::transport::Capture;
     let alpha = a.surface_roughness;
     if !crate::transport::valid_surface_alpha(alpha) {
         anyhow::bail!("--surface-roughness {alpha} must be 0 (smooth) or in [1e-3, 1]");
     }
-    skin.surface_alpha = alpha;
-    match a.phase {
+    let mut o = setup.skin_options();
+    if a.weighted {
+        o.walk.capture = Capture::Implicit {
+            expected_exits: !a.mcml_exits,
+        };
+    }
+    o.surface_alpha = alpha;
+    o.delta_eddington = match a.phase {
         crate::scene::PhaseModel::Layered => {
             // The slab's layers are the site's (basal band as its own layer) or a file's: the
             // epidermis is found by name.
@@ -123,13 +127,11 @@ fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Sk
                     "--phase layered needs layers named stratum_corneum or living_epidermis (the site's)"
                 );
             }
-            skin.medium
-                .table
-                .apply_delta_eddington_where(|l| !keep.get(l).copied().unwrap_or(false));
+            keep.iter().map(|k| !k).collect()
         }
-        p => p.apply(&mut skin.medium.table),
-    }
-    Ok((skin, notes))
+        p => p.delta_eddington_layers(setup.layers.len()),
+    };
+    Ok(setup.skin_with(&o)?)
 }
 
 #[derive(Deserialize)]

@@ -247,8 +247,7 @@ pub fn run_study(a: &StudyArgs) -> anyhow::Result<()> {
             "derma study: oracle {} ({photons} photons) …",
             sets.join(" ")
         );
-        let mut scene = Scene::build(cfg, &base)?;
-        scene.skin.implicit_capture = true;
+        let scene = Scene::build_with(cfg, &base, crate::transport::Capture::WEIGHTED)?;
         let r = crate::oracle::run(
             &scene.skin,
             &scene.light,

@@ -4,11 +4,11 @@
 //! the spectral transmittance back to the eye.
 use crate::geometry::{Ray, RayQuery};
 use crate::light::Light;
-use crate::model::AIR;
-use crate::optics::fresnel::{fresnel, refract};
+use crate::medium::SkinMedium;
+use crate::model::{bulk_medium, AIR};
 use crate::optics::microfacet::{ggx_reflect, rough_transmission};
 use crate::spectrum::{Spectrum, N_BINS};
-use crate::transport::{cross_boundary, GeometryMode, Skin};
+use crate::transport::{cross_boundary, transmit, Boundaries, Skin, SURFACE_EPS};
 use glam::DVec3;
 
 /// Settings of the eye march.
@@ -161,7 +161,7 @@ pub fn trace_eye(
     s: &MarchSettings,
     mut visit: impl FnMut(&SamplePoint),
 ) -> SurfaceHit {
-    let acc = &skin.geometry.accel;
+    let acc = &skin.geometry().accel;
     let o = ray.o.as_dvec3();
     let d = ray.d.as_dvec3().normalize();
     let mut out = SurfaceHit {
@@ -169,9 +169,9 @@ pub fn trace_eye(
         hit: false,
     };
     // Where and with which normals the ray meets the skin (and, in voxel mode, in which voxel).
-    let mut cell = None;
-    let (x, ng, ns) = match skin.mode {
-        GeometryMode::Mesh => {
+    let mut voxels = None;
+    let (x, ng, ns) = match skin.boundaries() {
+        Boundaries::Mesh { .. } => {
             let Some(h) = acc.intersect(ray, 0.0, f32::INFINITY) else {
                 return out;
             };
@@ -180,20 +180,20 @@ pub fn trace_eye(
             }
             (o + d * h.t as f64, h.ng.as_dvec3(), h.ns.as_dvec3())
         }
-        GeometryMode::Voxel => match voxel_surface(skin, o, d) {
+        Boundaries::Voxel(med) => match voxel_surface(skin, med, o, d) {
             Some((x, n, c)) => {
-                cell = Some(c);
+                voxels = Some((med, c));
                 (x, DVec3::Z, n)
             }
             None => return out,
         },
     };
     out.hit = true;
-    let n0 = skin.layer_n[0];
+    let n0 = skin.n_of(Some(0));
     let ns = if ns.dot(d) < 0.0 { ns } else { ng };
     // A rough skin surface (`Skin::surface_alpha`) is one microsurface for the highlight, the
     // photons and the refracted eye ray; otherwise the highlight has its own lobe.
-    let rough = skin.surface_microfacets(true, skin.n_above, n0);
+    let rough = skin.surface_microfacets(true, skin.n_above(), n0);
     let alpha = rough.unwrap_or(s.roughness);
     // Specular highlight: next-event estimation towards the light through the GGX lobe.
     if let Some((wi, factor, dist)) = light.incident(x) {
@@ -202,7 +202,7 @@ pub fn trace_eye(
             d: wi.as_vec3(),
         };
         if wi.dot(ng) > 0.0 && !acc.occluded(&shadow, 0.0, (dist - 1e-3).min(1e30) as f32) {
-            let f = ggx_reflect(ns, wi, -d, alpha, skin.n_above, n0);
+            let f = ggx_reflect(ns, wi, -d, alpha, skin.n_above(), n0);
             let k = f * ns.dot(wi).max(0.0) * factor;
             out.specular = light.spectrum * k;
         }
@@ -211,17 +211,15 @@ pub fn trace_eye(
     // of the rough surface with weight (1 − F)·G1 (its mean is the transmitted fraction).
     let refracted = if rough.is_some() {
         let (u1, u2) = s.facet;
-        rough_transmission(d, ns, skin.n_above, n0, alpha, u1, u2)
+        rough_transmission(d, ns, skin.n_above(), n0, alpha, u1, u2)
             .filter(|(dir, _)| dir.dot(ng) < 0.0)
     } else {
-        let cos_i = -d.dot(ns);
-        let (r, cos_t) = fresnel(cos_i, skin.n_above, n0);
-        (r < 1.0).then(|| (refract(d, ns, skin.n_above / n0, cos_i, cos_t), 1.0 - r))
+        transmit(d, ns, skin.n_above(), n0)
     };
     if let Some((dir, w)) = refracted {
-        match cell {
-            Some(c) => march_voxel(skin, s, x, dir, c, w, &mut visit),
-            None => march(skin, s, x - ng * 2e-5, dir, 0, w, &mut visit),
+        match voxels {
+            Some((med, c)) => march_voxel(skin, med, s, x, dir, c, w, &mut visit),
+            None => march(skin, s, x - ng * SURFACE_EPS, dir, 0, w, &mut visit),
         }
     }
     out
@@ -263,14 +261,14 @@ fn march(
     mut boundary_w: f64,
     visit: &mut impl FnMut(&SamplePoint),
 ) {
-    let acc = &skin.geometry.accel;
-    let table = &skin.medium.table;
+    let acc = &skin.geometry().accel;
+    let table = skin.table();
     let mut path = EyePath::new();
     let mut rng = crate::rng::Sampler::seeded(s.branch_seed);
     // Distance to the next point, and what each point stands for [mm]: its stratum's length
     // over the density of its place in it (set for each straight piece).
     let (mut to_next, mut stratum);
-    let (bottom, top) = (skin.bottom_z, skin.medium.grid.upper().z);
+    let (bottom, top) = (skin.bottom_z(), skin.top_z());
     loop {
         let (side, _, _) = skin.lateral_exit(pos, dir);
         let r = Ray {
@@ -286,10 +284,10 @@ fn march(
             h = seg / (seg / s.step_mm).ceil().max(1.0);
         }
         // Strata of length h from the piece's start, one point each.
-        let sigma = table.sigma_t[layer + 1][REFERENCE_BIN] as f64;
+        let sigma = table.sigma_t[bulk_medium(layer) as usize][REFERENCE_BIN] as f64;
         (to_next, stratum) = stratum_sample(s.offset.clamp(1e-6, 1.0), sigma, h);
         let mut t = 0.0;
-        let mut id = (layer + 1) as u8;
+        let mut id = bulk_medium(layer);
         // A layer with a basal band: the straight piece in pieces of constant medium, so the
         // transmittance through the 10 µm band is exact whatever Δx.
         let mut band = skin.band(layer).map(|b| b.walk(pos, dir));
@@ -315,7 +313,8 @@ fn march(
             t = end;
             to_next -= step;
             if to_next <= 1e-12 {
-                let k = boundary_w * (skin.n_above / table.n[id as usize] as f64).powi(2) * stratum;
+                let k =
+                    boundary_w * (skin.n_above() / table.n[id as usize] as f64).powi(2) * stratum;
                 path.emit(visit, pos + dir * t, dir, id, k);
                 to_next = h;
             }
@@ -324,7 +323,7 @@ fn march(
             }
         }
         let Some(h) = hit else { return };
-        if h.geom_id >= skin.geometry.interfaces {
+        if h.geom_id >= skin.geometry().interfaces {
             return;
         }
         let ng = h.ng.as_dvec3();
@@ -341,12 +340,12 @@ fn march(
         let b = cross_boundary(dir, h.ns.as_dvec3(), ng, n1, n2, &mut rng);
         dir = b.dir;
         if !b.transmitted {
-            pos = hp - ng * (side * 2e-5);
+            pos = hp - ng * (side * SURFACE_EPS);
             continue;
         }
         let Some(to) = to else {
             // Out through the surface: over a relief the ray may meet the skin again.
-            match reenter_mesh(skin, hp + ng * 2e-5, dir, &mut rng) {
+            match reenter_mesh(skin, hp + ng * SURFACE_EPS, dir, &mut rng) {
                 Some((p, d)) => {
                     (pos, dir, layer) = (p, d, 0);
                     continue;
@@ -354,7 +353,7 @@ fn march(
                 None => return,
             }
         };
-        pos = hp + ng * (side * 2e-5);
+        pos = hp + ng * (side * SURFACE_EPS);
         layer = to;
     }
 }
@@ -372,14 +371,21 @@ fn reenter_mesh(
         o: pos.as_vec3(),
         d: dir.as_vec3(),
     };
-    let h = skin.geometry.accel.intersect(&r, 0.0, f32::INFINITY)?;
+    let h = skin.geometry().accel.intersect(&r, 0.0, f32::INFINITY)?;
     let ng = h.ng.as_dvec3();
     if h.geom_id != 0 || dir.dot(ng) >= 0.0 {
         return None;
     }
     let hp = pos + dir * h.t as f64;
-    let b = cross_boundary(dir, h.ns.as_dvec3(), ng, skin.n_above, skin.layer_n[0], rng);
-    b.transmitted.then(|| (hp - ng * 2e-5, b.dir))
+    let b = cross_boundary(
+        dir,
+        h.ns.as_dvec3(),
+        ng,
+        skin.n_above(),
+        skin.n_of(Some(0)),
+        rng,
+    );
+    b.transmitted.then(|| (hp - ng * SURFACE_EPS, b.dir))
 }
 
 /// Russian roulette for an eye ray whose transmittance has fallen below the cut-off at every
@@ -408,8 +414,10 @@ const ROULETTE_SURVIVAL: f64 = 0.25;
 /// staircase boundary many faces are met at grazing angles, where dropping the reflected branch
 /// (or stopping at total internal reflection) would darken the image. It stops in air or outside
 /// the grid.
+#[allow(clippy::too_many_arguments)]
 fn march_voxel(
     skin: &Skin,
+    med: &SkinMedium,
     s: &MarchSettings,
     mut pos: DVec3,
     mut dir: DVec3,
@@ -417,8 +425,8 @@ fn march_voxel(
     boundary_w: f64,
     visit: &mut impl FnMut(&SamplePoint),
 ) {
-    let grid = &skin.medium.grid;
-    let table = &skin.medium.table;
+    let grid = &med.grid;
+    let table = skin.table();
     let mut path = EyePath::new();
     let offset = s.offset.clamp(1e-6, 1.0);
     let mut rng = crate::rng::Sampler::seeded(s.branch_seed);
@@ -449,7 +457,7 @@ fn march_voxel(
         let h = len / pieces;
         let (delta, stratum) =
             stratum_sample(offset, table.sigma_t[id as usize][REFERENCE_BIN] as f64, h);
-        let k = boundary_w * (skin.n_above / n1).powi(2) * stratum;
+        let k = boundary_w * (skin.n_above() / n1).powi(2) * stratum;
         let mut t = 0.0;
         for i in 0..pieces as usize {
             let tp = i as f64 * h + delta;
@@ -468,7 +476,7 @@ fn march_voxel(
         }
         let Some(next) = next else { return };
         let n2 = if next == AIR {
-            skin.n_above
+            skin.n_above()
         } else {
             table.n[next as usize] as f64
         };
@@ -478,7 +486,7 @@ fn march_voxel(
             // At the skin surface the normal stored in the column, as photons cross it.
             let face = face_normal(crossing.axis, crossing.sign);
             let ns = if next == AIR {
-                column_normal(skin, last)
+                column_normal(med, last)
             } else {
                 face
             };
@@ -490,7 +498,7 @@ fn march_voxel(
         }
         if into != last && next == AIR {
             // Out through the surface: through the air to where the ray meets the skin again.
-            let Some((p, d, c)) = reenter_voxel(skin, pos, dir, into, &mut rng) else {
+            let Some((p, d, c)) = reenter_voxel(skin, med, pos, dir, into, &mut rng) else {
                 return;
             };
             (pos, dir, into) = (p, d, c);
@@ -507,11 +515,11 @@ fn face_normal(axis: usize, sign: i64) -> DVec3 {
 }
 
 /// The skin surface's normal stored for the column of voxel `cell`.
-fn column_normal(skin: &Skin, cell: [i64; 3]) -> DVec3 {
-    let grid = &skin.medium.grid;
+fn column_normal(med: &SkinMedium, cell: [i64; 3]) -> DVec3 {
+    let grid = &med.grid;
     let i = cell[0].rem_euclid(grid.n[0] as i64) as usize;
     let j = cell[1].rem_euclid(grid.n[1] as i64) as usize;
-    skin.medium.surface_normal[j * grid.n[0] + i].as_dvec3()
+    med.surface_normal[j * grid.n[0] + i].as_dvec3()
 }
 
 /// Voxel mode: an eye ray that left the skin into air voxel `cell` at `pos` along `dir` flies
@@ -519,12 +527,13 @@ fn column_normal(skin: &Skin, cell: [i64; 3]) -> DVec3 {
 /// direction, the voxel) or reflected away (`None`, as when it leaves the grid).
 fn reenter_voxel(
     skin: &Skin,
+    med: &SkinMedium,
     pos: DVec3,
     dir: DVec3,
     cell: [i64; 3],
     rng: &mut crate::rng::Sampler,
 ) -> Option<(DVec3, DVec3, [i64; 3])> {
-    let grid = &skin.medium.grid;
+    let grid = &med.grid;
     let mut w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(cell));
     loop {
         let c = w.advance();
@@ -535,12 +544,12 @@ fn reenter_voxel(
         if id != AIR {
             let at = pos + dir * c.t;
             let face = face_normal(c.axis, c.sign);
-            let n2 = skin.medium.table.n[id as usize] as f64;
+            let n2 = skin.table().n[id as usize] as f64;
             let b = cross_boundary(
                 dir,
-                column_normal(skin, w.cell),
+                column_normal(med, w.cell),
                 face,
-                skin.n_above,
+                skin.n_above(),
                 n2,
                 rng,
             );
@@ -551,8 +560,12 @@ fn reenter_voxel(
 
 /// Voxel mode: where a ray from above first enters a skin voxel, with the surface voxel's normal
 /// and the voxel.
-fn voxel_surface(skin: &Skin, o: DVec3, d: DVec3) -> Option<(DVec3, DVec3, [i64; 3])> {
-    let med = &skin.medium;
+fn voxel_surface(
+    skin: &Skin,
+    med: &SkinMedium,
+    o: DVec3,
+    d: DVec3,
+) -> Option<(DVec3, DVec3, [i64; 3])> {
     let grid = &med.grid;
     let top = grid.upper().z;
     if d.z >= 0.0 {
@@ -563,7 +576,7 @@ fn voxel_surface(skin: &Skin, o: DVec3, d: DVec3) -> Option<(DVec3, DVec3, [i64;
         p += d * ((p.z - top) / -d.z);
         p.z = top - 1e-9 * grid.size.z;
     }
-    let [x0, x1, y0, y1] = skin.extent;
+    let [x0, x1, y0, y1] = skin.extent();
     if !(p.x >= x0 && p.x < x1 && p.y >= y0 && p.y < y1) {
         return None;
     }

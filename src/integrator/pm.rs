@@ -199,7 +199,7 @@ pub fn in_scatter(ph: &StoredPhoton, wo: [f32; 3], hg: &HgTable<N_BINS>) -> [f32
 
 /// The phase-function table of every medium, for [`in_scatter`].
 pub fn hg_tables(skin: &Skin) -> Vec<HgTable<N_BINS>> {
-    skin.medium.table.g.iter().map(HgTable::new).collect()
+    skin.table().g.iter().map(HgTable::new).collect()
 }
 
 /// Volume of the part of a gather sphere of radius `r` inside a locally flat layer whose top and
@@ -258,7 +258,7 @@ pub fn render_with(
     stats.photon_map_bytes = map.bytes();
 
     let t = Instant::now();
-    let norm = 1.0 / white_reference(light, skin.extent);
+    let norm = 1.0 / white_reference(light, skin.extent());
     let inv_emitted = 1.0 / map.emitted.max(1) as f64;
     let hg = hg_tables(skin);
     let w = camera.width as usize;
@@ -287,7 +287,7 @@ pub fn render_with(
                         // Only photons of the sample point's own layer, over the part of the sphere
                         // inside that layer: density estimates never straddle the layers' jumps in
                         // σs, μa and n.
-                        let layer = skin.medium.table.layer[sp.medium as usize];
+                        let layer = skin.table().layer[sp.medium as usize];
                         let Some(lm) = map.layer(layer) else {
                             return;
                         };

@@ -300,7 +300,7 @@ pub fn eye_pass(
                     );
                     let hit = trace_eye(skin, light, &ray, &ms, |sp| {
                         let wo = (-sp.dir).as_vec3().to_array();
-                        let layer = skin.medium.table.layer[sp.medium as usize];
+                        let layer = skin.table().layer[sp.medium as usize];
                         let (u, d) = skin.layer_bounds(sp.pos, layer);
                         pts.push(Point {
                             pos: sp.pos.as_vec3().to_array(),
@@ -363,7 +363,7 @@ fn first_radius(pt: &Point, lm: &LayerView<'_>, k: usize, scratch: &mut BinaryHe
 /// A point's weight per bin: its factor (Fresnel transmissions, n²-law, Δx) × its spectral
 /// transmittance back to the surface, exp(−Σ_m σt[m][b]·lengths[m]).
 pub fn point_weights(skin: &Skin, pt: &Point) -> [f32; N_BINS] {
-    let table = &skin.medium.table;
+    let table = skin.table();
     let mut od = [0.0f64; N_BINS];
     for (mi, &len) in pt.lengths.iter().enumerate() {
         if len > 0.0 {
@@ -717,7 +717,7 @@ impl<'a> Progressive<'a> {
             bytes += (N_BINS * 4) as u64;
         }
         let stats = PpmStats {
-            highlight_mean_y: specular.mean_y() / white_reference(light, skin.extent),
+            highlight_mean_y: specular.mean_y() / white_reference(light, skin.extent()),
             eye_seconds: t.elapsed().as_secs_f64(),
             sample_points: points.len() as u64,
             bytes_per_point: bytes,
@@ -860,7 +860,7 @@ impl<'a> Progressive<'a> {
 
     /// The white-reference normalisation of the image.
     pub fn norm(&self) -> f64 {
-        1.0 / white_reference(self.light, self.skin.extent)
+        1.0 / white_reference(self.light, self.skin.extent())
     }
 
     /// What one unit of the pass sums is in pixel terms before dividing by the photons emitted:

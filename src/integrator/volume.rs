@@ -90,23 +90,23 @@ fn slab_volume(r: f64, up: f64, down: f64) -> f64 {
 /// true chord is the column's length inside the layer's voxels: the staircase, not the smooth
 /// interfaces, whose thickness can differ from the voxels' by up to a voxel.
 fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usize) -> Option<f64> {
-    let fields = &skin.interface_fields;
-    let top = fields.get(layer)?;
-    let bottom = fields.get(layer + 1);
-    if skin.mode == crate::transport::GeometryMode::Voxel {
-        let g = &skin.medium.grid;
+    let interfaces = skin.interfaces();
+    let field = |k: usize| interfaces.get(k).map(|i| &i.field);
+    let top = field(layer)?;
+    let bottom = field(layer + 1);
+    if let Some(med) = skin.voxels() {
+        let g = &med.grid;
         let v = g.size.x.min(g.size.y);
         let m = ((VOXEL_POINTS_PER_COLUMN * std::f64::consts::PI * r * r / (v * v)).ceil()
             as usize)
             .clamp(MIN_POINTS, MAX_POINTS);
         return Some(spiral(p, r, (up, down), top, m, |ox, oy, _, lo, hi| {
-            skin.medium
-                .column_length_in_layer(p.x + ox, p.y + oy, lo, hi, layer)
+            med.column_length_in_layer(skin.table(), p.x + ox, p.y + oy, lo, hi, layer)
         }));
     }
     // Per interface: None when flat and horizontal, else its slope bound (∞ when unknown).
     let slope = |k: usize| -> Option<f64> {
-        match skin.interface_bounds.get(k).copied().flatten() {
+        match interfaces.get(k).and_then(|i| i.bound) {
             Some(b) if b.flat.is_some() => None,
             Some(b) => Some(b.slope),
             None => Some(f64::INFINITY),
@@ -117,7 +117,7 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
     // (bottom) over the disc.
     let reaches = |k: usize, dist: f64, above: bool| -> bool {
         let Some(l) = slope(k) else { return false };
-        let Some(f) = fields.get(k) else { return false };
+        let Some(f) = field(k) else { return false };
         let h = f.height(p.x, p.y) as f64;
         let gap = if above { h - p.z } else { p.z - h };
         dist < r || gap - l * r <= r
@@ -131,7 +131,7 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
     let area = std::f64::consts::PI * r * r;
     let m = ((POINTS_PER_CELL * area / (dx * dx)).ceil() as usize).clamp(MIN_POINTS, MAX_POINTS);
     let height = |f: &crate::model::HeightField, x: f64, y: f64| {
-        let (x, y) = if skin.periodic {
+        let (x, y) = if skin.periodic() {
             f.wrap_point(x, y)
         } else {
             (x, y)
@@ -154,7 +154,7 @@ fn correction(skin: &Skin, p: DVec3, r: f64, (up, down): (f64, f64), layer: usiz
             let true_bottom = match bottom {
                 Some(b) if bottom_on => height(b, p.x + ox, p.y + oy),
                 Some(_) => plane_bottom,
-                None => skin.bottom_z,
+                None => skin.bottom_z(),
             };
             (hi.min(true_top) - lo.max(true_bottom)).max(0.0)
         },
@@ -209,7 +209,7 @@ mod tests {
     /// A brute-force volume of sphere ∩ layer by a fine Cartesian grid of columns, the oracle
     /// of the quadrature.
     fn brute(skin: &Skin, p: DVec3, r: f64, layer: usize, n: usize) -> f64 {
-        let f = &skin.interface_fields;
+        let f: Vec<_> = skin.interfaces().iter().map(|i| &i.field).collect();
         let mut v = 0.0;
         let d = 2.0 * r / n as f64;
         for j in 0..n {
@@ -224,7 +224,7 @@ mod tests {
                 let top = f[layer].height(p.x + ox, p.y + oy) as f64;
                 let bot = f
                     .get(layer + 1)
-                    .map_or(skin.bottom_z, |b| b.height(p.x + ox, p.y + oy) as f64);
+                    .map_or(skin.bottom_z(), |b| b.height(p.x + ox, p.y + oy) as f64);
                 v += (top.min(p.z + h) - bot.max(p.z - h)).max(0.0) * d * d;
             }
         }
@@ -246,15 +246,9 @@ mod tests {
         );
         let cfg: crate::model::ModelConfig = toml::from_str(&text).unwrap();
         let model = crate::model::SkinModel::build(&cfg, std::path::Path::new(".")).unwrap();
-        Skin::new(
-            &model,
-            crate::transport::GeometryMode::Mesh,
-            0.05,
-            false,
-            1.0,
-            None,
-        )
-        .unwrap()
+        use crate::transport::{GeometryMode, SkinOptions, Voxels};
+        let o = SkinOptions::new(GeometryMode::Mesh, Voxels::Cubes(0.05), false);
+        Skin::new(&model, &o).unwrap()
     }
 
     /// On the relief of both sites, the quadrature agrees with a brute-force column integral
@@ -263,7 +257,7 @@ mod tests {
     fn matches_a_brute_force_integral_on_relief() {
         for site in ["forearm", "cheek"] {
             let s = skin(site, false);
-            let f = &s.interface_fields;
+            let f: Vec<_> = s.interfaces().iter().map(|i| &i.field).collect();
             let mut worst_flat: f64 = 0.0;
             for (n, (x, y)) in [(0.1, -0.2), (-0.31, 0.27), (0.44, 0.05), (0.0, 0.0)]
                 .into_iter()
@@ -314,16 +308,10 @@ mod tests {
             );
             let cfg: crate::model::ModelConfig = toml::from_str(&text).unwrap();
             let model = crate::model::SkinModel::build(&cfg, std::path::Path::new(".")).unwrap();
-            let s = Skin::new(
-                &model,
-                crate::transport::GeometryMode::Voxel,
-                0.04,
-                false,
-                1.0,
-                None,
-            )
-            .unwrap();
-            let g = &s.medium.grid;
+            use crate::transport::{GeometryMode, SkinOptions, Voxels};
+            let o = SkinOptions::new(GeometryMode::Voxel, Voxels::Cubes(0.04), false);
+            let s = Skin::new(&model, &o).unwrap();
+            let g = &s.voxels().unwrap().grid;
             let mut worst_smooth: f64 = 0.0;
             let mut checked = 0;
             for (x, y) in [(0.05, -0.1), (-0.13, 0.17)] {
@@ -334,7 +322,9 @@ mod tests {
                     let Some(c) = (0..g.n[2])
                         .rev()
                         .map(|kz| g.center(k[0], k[1], kz))
-                        .find(|c| s.medium.table.layer[s.medium.medium_at(*c) as usize] == layer)
+                        .find(|c| {
+                            s.table().layer[s.voxels().unwrap().medium_at(*c) as usize] == layer
+                        })
                     else {
                         continue;
                     };
@@ -355,8 +345,8 @@ mod tests {
                                 let c = p + o * d;
                                 if (c - p).length() < r {
                                     all += 1;
-                                    let id = s.medium.medium_at(c) as usize;
-                                    inside += u64::from(s.medium.table.layer[id] == layer);
+                                    let id = s.voxels().unwrap().medium_at(c) as usize;
+                                    inside += u64::from(s.table().layer[id] == layer);
                                 }
                             }
                         }
@@ -411,7 +401,7 @@ mod tests {
             // The relief resolved (its furrows are 10–30 µm wide), in the corneum and the
             // epidermis, where it bends most within a sphere.
             let s = skin_at(site, false, 0.02);
-            let f = &s.interface_fields;
+            let f: Vec<_> = s.interfaces().iter().map(|i| &i.field).collect();
             let layer_of = |x: f64, y: f64, z: f64| -> Option<usize> {
                 (0..2).find(|&l| z <= f[l].height(x, y) as f64 && z > f[l + 1].height(x, y) as f64)
             };

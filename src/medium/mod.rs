@@ -97,6 +97,11 @@ impl MediaTable {
         }
     }
 
+    /// Memory of the spectral tables [bytes].
+    pub fn bytes(&self) -> usize {
+        self.len() * (3 * N_BINS * 4 + 4 + 8)
+    }
+
     /// Number of media.
     pub fn len(&self) -> usize {
         self.n.len()
@@ -116,13 +121,18 @@ fn layers_of_voxels(model: &SkinModel, vz: f64) -> usize {
     (((top - model.bottom_z) / vz - 1e-9).ceil() as usize).max(1)
 }
 
+/// z [mm] of the top of a voxel grid of voxels `vz` thick over `model`: one voxel above its
+/// highest surface point, rounded to whole voxels from the bottom (in mesh mode too, the model's
+/// top: everything above is the ambient).
+pub fn grid_top(model: &SkinModel, vz: f64) -> f64 {
+    model.bottom_z + layers_of_voxels(model, vz) as f64 * vz
+}
+
 /// The voxelised model.
 #[derive(Clone, Debug)]
 pub struct SkinMedium {
-    /// Medium id per voxel.
+    /// Medium id per voxel (the optics of each id are in the skin's [`MediaTable`]).
     pub grid: VoxelGrid,
-    /// Optics per medium id.
-    pub table: MediaTable,
     /// Surface normal (up, unit) of each column's top skin voxel, `j·nx + i`.
     pub surface_normal: Vec<Vec3>,
     /// z index of each column's top skin voxel (`u32::MAX` for a column of air).
@@ -146,7 +156,16 @@ impl SkinMedium {
     /// Length [mm] of the vertical segment at (x, y) from `lo` to `hi` that lies in voxels of
     /// `layer` (periodic grids wrap x and y): what a voxel-mode gather's volume integrates,
     /// since photons are binned by the voxel they are in.
-    pub fn column_length_in_layer(&self, x: f64, y: f64, lo: f64, hi: f64, layer: usize) -> f64 {
+    #[allow(clippy::too_many_arguments)]
+    pub fn column_length_in_layer(
+        &self,
+        table: &MediaTable,
+        x: f64,
+        y: f64,
+        lo: f64,
+        hi: f64,
+        layer: usize,
+    ) -> f64 {
         let g = &self.grid;
         let [nx, ny, nz] = g.n;
         let cell = |v: f64, o: f64, s: f64, n: usize| -> Option<usize> {
@@ -172,30 +191,12 @@ impl SkinMedium {
         let k1 = (((hi - z0) / vz).ceil() as usize).min(nz);
         let mut len = 0.0;
         for k in k0..k1 {
-            if self.table.layer[g.get(i, j, k) as usize] == layer {
+            if table.layer[g.get(i, j, k) as usize] == layer {
                 let (a, b) = (z0 + k as f64 * vz, z0 + (k + 1) as f64 * vz);
                 len += (hi.min(b) - lo.max(a)).max(0.0);
             }
         }
         len
-    }
-
-    /// The media table and the model's bounds without voxels, for mesh mode (which finds layers
-    /// by Embree and the basal band by its height field, and never looks into voxels): one
-    /// cell spanning the patch, with the top of the grid [`build`](Self::build) would make.
-    /// Saves the voxelisation (~5 s and 100 MB on the 10 mm forearm at 20 µm).
-    pub fn bounds_only(model: &SkinModel, voxel_mm: f64, periodic: bool) -> SkinMedium {
-        let [x0, x1, y0, y1] = model.extent;
-        let nz = layers_of_voxels(model, voxel_mm);
-        let size = DVec3::new(x1 - x0, y1 - y0, nz as f64 * voxel_mm);
-        let origin = DVec3::new(x0, y0, model.bottom_z);
-        SkinMedium {
-            grid: VoxelGrid::new(origin, size, [1, 1, 1], AIR),
-            table: MediaTable::from_model(model),
-            surface_normal: vec![Vec3::Z],
-            surface_k: vec![u32::MAX],
-            periodic,
-        }
     }
 
     /// Voxelises with voxels of size `size` and `lateral` = [nx, ny] columns (e.g. one wide voxel
@@ -246,10 +247,8 @@ impl SkinMedium {
                 }
             }
         }
-        let table = MediaTable::from_model(model);
         SkinMedium {
             grid,
-            table,
             surface_normal,
             surface_k,
             periodic,
@@ -265,9 +264,9 @@ impl SkinMedium {
     }
 
     /// The layer at `p` in voxel mode (`None` for air or outside).
-    pub fn layer_at(&self, p: DVec3) -> Option<usize> {
+    pub fn layer_at(&self, table: &MediaTable, p: DVec3) -> Option<usize> {
         let id = self.medium_at(p);
-        (id != AIR).then(|| self.table.layer[id as usize])
+        (id != AIR).then(|| table.layer[id as usize])
     }
 
     /// Maps `p` into the primary cell when periodic.
@@ -285,7 +284,7 @@ impl SkinMedium {
     }
 
     /// Optical depth ∫σt ds from `a` to `b` at wavelength bin `bin`, exact for the voxels.
-    pub fn optical_depth(&self, a: DVec3, b: DVec3, bin: usize) -> f64 {
+    pub fn optical_depth(&self, table: &MediaTable, a: DVec3, b: DVec3, bin: usize) -> f64 {
         let len = (b - a).length();
         if len == 0.0 {
             return 0.0;
@@ -301,7 +300,7 @@ impl SkinMedium {
             let t1 = w.t_exit().min(len);
             if w.inside() {
                 let id = self.grid.data[w.index(&self.grid)];
-                tau += self.table.sigma_t[id as usize][bin] as f64 * (t1 - t0);
+                tau += table.sigma_t[id as usize][bin] as f64 * (t1 - t0);
             }
             t0 = t1;
             if t0 >= len {
@@ -317,11 +316,6 @@ impl SkinMedium {
         self.grid.bytes()
             + self.surface_normal.len() * std::mem::size_of::<Vec3>()
             + self.surface_k.len() * 4
-    }
-
-    /// Memory of the spectral tables [bytes].
-    pub fn table_bytes(&self) -> usize {
-        self.table.len() * (3 * N_BINS * 4 + 4 + 8)
     }
 }
 
@@ -355,7 +349,8 @@ mod tests {
         let bin = 30;
         let len = (b - a).length();
         let dz = a.z - b.z;
-        let st = |id: usize| med.table.sigma_t[id][bin] as f64;
+        let table = MediaTable::from_model(&m);
+        let st = |id: usize| table.sigma_t[id][bin] as f64;
         let basal = m.basal_medium[1].unwrap() as usize;
         // Path length inside each z-interval = len · (interval height / dz).
         let seg = |z_hi: f64, z_lo: f64| len * (z_hi - z_lo) / dz;
@@ -364,12 +359,12 @@ mod tests {
             + st(basal) * seg(-0.09, -0.10)
             + st(3) * seg(-0.10, -0.25)
             + st(4) * seg(-0.25, -0.3);
-        let got = med.optical_depth(a, b, bin);
+        let got = med.optical_depth(&table, a, b, bin);
         assert!((got - want).abs() < 1e-4 * want, "{got} vs {want}");
         // Voxel layer classification away from interfaces.
-        assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, 0.003)), None);
-        assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, -0.01)), Some(0));
-        assert_eq!(med.layer_at(DVec3::new(0.0, 0.0, -0.2)), Some(2));
+        assert_eq!(med.layer_at(&table, DVec3::new(0.0, 0.0, 0.003)), None);
+        assert_eq!(med.layer_at(&table, DVec3::new(0.0, 0.0, -0.01)), Some(0));
+        assert_eq!(med.layer_at(&table, DVec3::new(0.0, 0.0, -0.2)), Some(2));
         assert_eq!(med.medium_at(DVec3::new(0.0, 0.0, -0.095)) as usize, basal);
     }
 
@@ -380,7 +375,7 @@ mod tests {
         let m = flat_model();
         let exact = MediaTable::from_model(&m);
         let mut t = exact.clone();
-        crate::scene::PhaseModel::Layered.apply(&mut t);
+        t.apply_delta_eddington_where(|l| crate::scene::PhaseModel::Layered.approximates(l));
         let bin = 40;
         for i in 0..t.len() {
             let g = exact.g[i][bin];
@@ -411,7 +406,8 @@ mod tests {
         // A long horizontal segment in the papillary dermis: τ = σt · length through wraps.
         let a = DVec3::new(0.0, 0.0, -0.2);
         let b = DVec3::new(3.3, 1.1, -0.2);
-        let want = med.table.sigma_t[3][10] as f64 * (b - a).length();
-        assert!((med.optical_depth(a, b, 10) - want).abs() < 1e-4 * want);
+        let table = MediaTable::from_model(&m);
+        let want = table.sigma_t[3][10] as f64 * (b - a).length();
+        assert!((med.optical_depth(&table, a, b, 10) - want).abs() < 1e-4 * want);
     }
 }

@@ -89,6 +89,13 @@ pub struct SkinModel {
 /// Medium id of air.
 pub const AIR: u8 = 0;
 
+/// Medium id of layer `layer`'s bulk: media are numbered air (0), the layers' bulks (1..=L),
+/// then sub-media such as the basal band ([`SkinModel::basal_medium`]).
+#[inline]
+pub const fn bulk_medium(layer: usize) -> u8 {
+    (layer + 1) as u8
+}
+
 /// How far [mm] opposite edges of a periodic model's surface may differ (then they are made
 /// equal): well below the f32 resolution of the interfaces' heights that matters for light.
 const SEAM_TOLERANCE_MM: f64 = 1e-3;
@@ -389,7 +396,7 @@ impl SkinModel {
                 }
             }
         }
-        (layer + 1) as u8
+        bulk_medium(layer)
     }
 
     /// A flat bottom plane mesh covering the patch (normal up).

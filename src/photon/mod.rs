@@ -193,7 +193,7 @@ pub fn trace_pass(
     keep: f64,
 ) -> PhotonPass {
     use std::sync::atomic::{AtomicU64, Ordering};
-    let zmax = skin.medium.grid.upper().z;
+    let zmax = skin.top_z();
     let max_chunks = max_emitted.div_ceil(CHUNK);
     let next = AtomicU64::new(0);
     let stored_total = AtomicU64::new(0);
@@ -208,7 +208,7 @@ pub fn trace_pass(
             let u = rng.uniform();
             let u_hero = if bins.heroes > 1 { rng.uniform() } else { 0.0 };
             let set = bins.sample_set(u, u_hero);
-            let e = light.emit(skin.extent, zmax, [rng.uniform(), rng.uniform()]);
+            let e = light.emit(skin.extent(), zmax, [rng.uniform(), rng.uniform()]);
             let mut power = [0.0; MAX_HEROES];
             for k in 0..set.n {
                 power[k] = e.scale * light.spectrum[set.bins[k]] * set.inv_pdf[k];

@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::integrator::pm::PmSettings;
 use crate::light::{Light, LightConfig};
 use crate::model::{ModelConfig, SkinModel};
-use crate::transport::{GeometryMode, Skin};
+use crate::transport::{Capture, GeometryMode, Skin, SkinOptions, Voxels, WalkOptions};
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -117,15 +117,19 @@ pub enum PhaseModel {
 }
 
 impl PhaseModel {
-    /// Applies the model to a scene's media table (layers indexed as in `model::site`).
-    pub fn apply(self, table: &mut crate::medium::MediaTable) {
+    /// Whether layer `layer` (indexed as in `model::site`) scatters with the delta–Eddington
+    /// approximation under this model.
+    pub fn approximates(self, layer: usize) -> bool {
         match self {
-            PhaseModel::Hg => {}
-            PhaseModel::DeltaEddington => table.apply_delta_eddington(),
-            PhaseModel::Layered => {
-                table.apply_delta_eddington_where(|l| l > crate::model::site::EPIDERMIS)
-            }
+            PhaseModel::Hg => false,
+            PhaseModel::DeltaEddington => true,
+            PhaseModel::Layered => layer > crate::model::site::EPIDERMIS,
         }
+    }
+
+    /// [`Self::approximates`] for each of `layers` layers ([`SkinOptions::delta_eddington`]).
+    pub fn delta_eddington_layers(self, layers: usize) -> Vec<bool> {
+        (0..layers).map(|l| self.approximates(l)).collect()
     }
 }
 
@@ -281,6 +285,25 @@ impl SceneConfig {
         Ok(())
     }
 
+    /// How the scene's skin is built for a model of `layers` layers, photons weighted as
+    /// `capture` says.
+    pub fn skin_options(&self, layers: usize, capture: Capture) -> SkinOptions {
+        SkinOptions {
+            mode: self.render.geometry,
+            voxels: Voxels::Cubes(self.model.voxel_mm),
+            periodic: self.model.lateral == crate::model::Lateral::Periodic,
+            n_above: self.render.n_above,
+            n_below: self.render.n_below,
+            surface_alpha: self.render.surface_roughness,
+            delta_eddington: self.render.phase.delta_eddington_layers(layers),
+            walk: WalkOptions {
+                capture,
+                max_interactions: self.render.max_interactions,
+                ..WalkOptions::default()
+            },
+        }
+    }
+
     /// The camera.
     pub fn camera(&self) -> Camera {
         let c = &self.camera;
@@ -322,18 +345,16 @@ pub struct Scene {
 impl Scene {
     /// Builds everything; relative paths are resolved against `base` (the scene file's folder).
     pub fn build(config: SceneConfig, base: &Path) -> Result<Scene> {
+        Scene::build_with(config, base, Capture::Analog)
+    }
+
+    /// [`Scene::build`] with photons weighted as `capture` says (the oracle's implicit capture).
+    pub fn build_with(config: SceneConfig, base: &Path, capture: Capture) -> Result<Scene> {
         let model = SkinModel::build(&config.model, base)?;
-        let mut skin = Skin::new(
+        let skin = Skin::new(
             &model,
-            config.render.geometry,
-            config.model.voxel_mm,
-            config.model.lateral == crate::model::Lateral::Periodic,
-            config.render.n_above,
-            config.render.n_below,
+            &config.skin_options(model.modelled_layers(), capture),
         )?;
-        skin.max_interactions = config.render.max_interactions;
-        skin.surface_alpha = config.render.surface_roughness;
-        config.render.phase.apply(&mut skin.medium.table);
         let light = Light::new(config.light.clone())?;
         let camera = config.camera();
         Ok(Scene {

@@ -1,7 +1,9 @@
 //! The random walk with mesh boundaries: Embree gives the distance to the next interface, the
 //! layer's medium the free-flight distance; whichever is shorter decides the event.
 use super::{collide, sample_tau, Fate, Outer, Photon, Skin, Visitor, SURFACE_EPS};
+use crate::geometry::layered::LayeredGeometry;
 use crate::geometry::{Ray, RayQuery};
+use crate::model::bulk_medium;
 use crate::rng::Sampler;
 
 #[inline]
@@ -23,9 +25,9 @@ fn free_flight(
     tau: f64,
     t_lim: f64,
 ) -> Option<(f64, u8)> {
-    let table = &skin.medium.table;
+    let table = skin.table();
     let Some(band) = skin.band(layer) else {
-        let bulk = (layer + 1) as u8;
+        let bulk = bulk_medium(layer);
         let row = &table.sigma_t[bulk as usize];
         let s = tau / row[p.bin] as f64;
         let hit = s < t_lim;
@@ -53,8 +55,13 @@ fn free_flight(
     }
 }
 
-pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl Visitor) -> Fate {
-    let g = &skin.geometry;
+pub(super) fn trace(
+    skin: &Skin,
+    g: &LayeredGeometry,
+    p: &mut Photon,
+    rng: &mut Sampler,
+    v: &mut impl Visitor,
+) -> Fate {
     let bottom = g.interfaces;
     // Region: None above the skin, Some(l) in layer l.
     let mut layer: Option<usize> = None;
@@ -64,15 +71,15 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
     // unknown): flights shorter than it need neither Embree nor the height fields.
     let mut room = 0.0f64;
     loop {
-        if p.interactions >= skin.max_interactions {
+        if p.interactions >= skin.walk().max_interactions {
             return Fate::Capped;
         }
         // In a homogeneous layer, a flight that provably ends before any interface and side
         // collides without asking Embree (the same arithmetic and random numbers as the
         // general path).
         if let Some(l) = layer {
-            if skin.skip_embree && skin.band(l).is_none() {
-                let row = &skin.medium.table.sigma_t[l + 1];
+            if skin.walk().skip_embree && skin.band(l).is_none() {
+                let row = &skin.table().sigma_t[bulk_medium(l) as usize];
                 let s = tau / row[p.bin] as f64;
                 let clear = s < room || {
                     let c = skin.clearance(p.pos, p.dir, l);
@@ -83,7 +90,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
                     p.travel(row, s);
                     p.pos += p.dir * s;
                     room -= s;
-                    if !collide(skin, p, (l + 1) as u8, l, rng, v) {
+                    if !collide(skin, p, bulk_medium(l), l, rng, v) {
                         return Fate::Absorbed(l);
                     }
                     tau = sample_tau(rng);
@@ -98,9 +105,9 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             // Above the skin: the only way in is through the surface. Over a periodic relief
             // a photon may meet the surface of the next tile (one that left a furrow, or comes
             // in obliquely): below the top of the relief it wraps at the sides like inside.
-            if skin.periodic && skin.lateral_room(p.pos) >= 0.0 {
+            if skin.periodic() && skin.lateral_room(p.pos) >= 0.0 {
                 let (t_side, axis, sign) = skin.lateral_exit(p.pos, p.dir);
-                if t_side < t_hit && p.pos.z + p.dir.z * t_side <= skin.medium.grid.upper().z {
+                if t_side < t_hit && p.pos.z + p.dir.z * t_side <= skin.top_z() {
                     p.pos += p.dir * t_side;
                     skin.wrap_lateral(p, axis, sign);
                     continue;
@@ -120,7 +127,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
                 true,
                 hp,
                 (h.ns.as_dvec3(), ng),
-                (skin.n_above, skin.n_of(Some(0))),
+                (skin.n_above(), skin.n_of(Some(0))),
                 rng,
                 v,
             ) else {
@@ -152,7 +159,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         // memorylessness) and a new one is drawn after the event.
         tau = sample_tau(rng);
         if t_side < t_hit {
-            if !skin.periodic {
+            if !skin.periodic() {
                 return Fate::ExitSide;
             }
             p.pos += p.dir * t_side;

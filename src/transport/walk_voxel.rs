@@ -2,14 +2,14 @@
 //! faces, and at the skin surface the normal stored in the surface voxel (as the original method
 //! refracted at its voxelised surface).
 use super::{collide, sample_tau, Fate, Outer, Photon, Skin, Visitor};
-use crate::medium::{Crossing, VoxelWalk};
+use crate::medium::{Crossing, SkinMedium, VoxelWalk};
 use crate::model::AIR;
 use crate::rng::Sampler;
 use glam::DVec3;
 
-fn start_walk(skin: &Skin, pos: DVec3, dir: DVec3, hint: Option<[i64; 3]>) -> VoxelWalk {
-    let w = VoxelWalk::new(&skin.medium.grid, pos, dir, hint);
-    if skin.periodic {
+fn start_walk(med: &SkinMedium, pos: DVec3, dir: DVec3, hint: Option<[i64; 3]>) -> VoxelWalk {
+    let w = VoxelWalk::new(&med.grid, pos, dir, hint);
+    if med.periodic {
         w.periodic()
     } else {
         w
@@ -29,11 +29,11 @@ fn face_normal(c: &Crossing) -> DVec3 {
 /// consistent, and books the shift in `p.wrap`. Stored photons then lie inside the patch, where
 /// the gathers look for them.
 #[inline]
-fn rewrap(skin: &Skin, p: &mut Photon, cell: &mut [i64; 3]) {
-    if !skin.periodic {
+fn rewrap(med: &SkinMedium, p: &mut Photon, cell: &mut [i64; 3]) {
+    if !med.periodic {
         return;
     }
-    let grid = &skin.medium.grid;
+    let grid = &med.grid;
     let w = grid.upper() - grid.origin;
     for a in 0..2 {
         let n = grid.n[a] as i64;
@@ -47,10 +47,15 @@ fn rewrap(skin: &Skin, p: &mut Photon, cell: &mut [i64; 3]) {
     }
 }
 
-pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl Visitor) -> Fate {
-    let med = &skin.medium;
+pub(super) fn trace(
+    skin: &Skin,
+    med: &SkinMedium,
+    p: &mut Photon,
+    rng: &mut Sampler,
+    v: &mut impl Visitor,
+) -> Fate {
     let grid = &med.grid;
-    let table = &med.table;
+    let table = skin.table();
     let top = grid.upper().z;
     // Bring the photon down to the grid's top face (everything above is air).
     if p.pos.z >= top {
@@ -60,15 +65,15 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         let t = (p.pos.z - top) / -p.dir.z;
         p.pos += p.dir * t;
         p.pos.z = top - 1e-9 * grid.size.z;
-        let [x0, x1, y0, y1] = skin.extent;
+        let [x0, x1, y0, y1] = skin.extent();
         let inside = p.pos.x >= x0 && p.pos.x < x1 && p.pos.y >= y0 && p.pos.y < y1;
-        if !skin.periodic && !inside {
+        if !skin.periodic() && !inside {
             return Fate::Missed;
         }
     }
     p.pos = med.wrap(p.pos);
     let mut origin = p.pos;
-    let mut w = start_walk(skin, origin, p.dir, None);
+    let mut w = start_walk(med, origin, p.dir, None);
     if !w.inside() {
         return Fate::Missed;
     }
@@ -78,7 +83,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
     let mut acc = 0.0;
     let mut t0 = 0.0;
     loop {
-        if p.interactions >= skin.max_interactions {
+        if p.interactions >= skin.walk().max_interactions {
             return Fate::Capped;
         }
         let t1 = w.t_exit();
@@ -89,13 +94,13 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
             p.travel(row, s - t0);
             p.pos = origin + p.dir * s;
             let mut cell = w.cell;
-            rewrap(skin, p, &mut cell);
+            rewrap(med, p, &mut cell);
             let layer = table.layer[id as usize];
             if !collide(skin, p, id, layer, rng, v) {
                 return Fate::Absorbed(layer);
             }
             origin = p.pos;
-            w = start_walk(skin, origin, p.dir, Some(cell));
+            w = start_walk(med, origin, p.dir, Some(cell));
             tau = sample_tau(rng);
             acc = 0.0;
             t0 = 0.0;
@@ -119,7 +124,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
                     false,
                     at,
                     (DVec3::Z, DVec3::Z),
-                    (n1, skin.n_below),
+                    (n1, skin.n_below()),
                     rng,
                     v,
                 );
@@ -131,7 +136,7 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
                 }
                 p.dir = b.dir;
                 origin = at;
-                w = start_walk(skin, origin, p.dir, Some(old_cell));
+                w = start_walk(med, origin, p.dir, Some(old_cell));
                 // The flight goes on from here with the optical depth it has left.
                 tau -= acc;
                 (acc, t0) = (0.0, 0.0);
@@ -190,9 +195,9 @@ pub(super) fn trace(skin: &Skin, p: &mut Photon, rng: &mut Sampler, v: &mut impl
         }
         if b.transmitted {
             id = next;
-            w = start_walk(skin, origin, p.dir, Some(w.cell));
+            w = start_walk(med, origin, p.dir, Some(w.cell));
         } else {
-            w = start_walk(skin, origin, p.dir, Some(old_cell));
+            w = start_walk(med, origin, p.dir, Some(old_cell));
         }
     }
 }
