@@ -20,7 +20,11 @@ fn gather(c: &mut Criterion) {
     let scene = Scene::build(cfg.clone(), &Scene::base_of(path)).unwrap();
     let s = &cfg.ppm;
     let prog = Progressive::new(&scene.skin, &scene.light, &scene.camera, s, 1);
-    let bins = BinSampler::with_heroes(&scene.light, s.wavelength_sampling, s.hero_wavelengths);
+    let bins = BinSampler::with_heroes(
+        &scene.light,
+        s.eye.wavelength_sampling,
+        s.eye.hero_wavelengths,
+    );
     let pass = trace_pass(
         &scene.skin,
         &scene.light,
@@ -29,7 +33,7 @@ fn gather(c: &mut Criterion) {
         0,
         50_000,
         u64::MAX / 4,
-        s.store_probability,
+        s.eye.store_probability,
     );
     let layers = scene.skin.layers();
     // Points after a first pass (radii set), so the measured pass is a typical later one, with

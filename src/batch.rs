@@ -225,6 +225,103 @@ impl Manifest {
     }
 }
 
+/// Where a job's files go.
+pub struct Outputs {
+    /// The sRGB image.
+    pub png: PathBuf,
+    /// The linear EXR.
+    pub exr: PathBuf,
+    /// The JSON sidecar.
+    pub stats: PathBuf,
+    /// The checkpoint of an interrupted PPM job.
+    pub ckpt: PathBuf,
+    /// The render's own output.
+    pub log: PathBuf,
+}
+
+/// The files of `job` in `dir`: NAME.png, .exr, .json, .ckpt, .log.
+pub fn outputs(dir: &Path, job: &Job) -> Outputs {
+    let f = |ext: &str| dir.join(format!("{}.{ext}", job.name));
+    Outputs {
+        png: f("png"),
+        exr: f("exr"),
+        stats: f("json"),
+        ckpt: f("ckpt"),
+        log: f("log"),
+    }
+}
+
+/// Whether a job's outputs are complete (its stats exist and say it was not interrupted).
+pub fn finished(o: &Outputs) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(&o.stats).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let done = v.get("interrupted") == Some(&serde_json::Value::Bool(false))
+        && o.png.exists()
+        && o.exr.exists();
+    done.then_some(v)
+}
+
+/// One job's line of the summary CSV.
+pub struct Row {
+    /// The job's name.
+    pub job: String,
+    /// done, skipped (finished before), failed, interrupted, pending.
+    pub status: String,
+    /// Wall time [s].
+    pub seconds: f64,
+    /// Its sidecar, when it finished.
+    pub stats: Option<serde_json::Value>,
+    /// The error line of a failed job.
+    pub error: String,
+    /// Its overrides.
+    pub sets: String,
+    /// Its PNG, EXR and sidecar paths.
+    pub o: (String, String, String),
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Writes the summary CSV (atomically).
+pub fn write_summary(path: &Path, rows: &[Row]) -> Result<()> {
+    let mut s = String::from(
+        "job,status,seconds,photons_emitted,photons_stored,peak_rss_bytes,mean_y,png,exr,stats,parameters,error\n",
+    );
+    for r in rows {
+        let g = |k: &str| {
+            r.stats
+                .as_ref()
+                .and_then(|v| v.get(k))
+                .map(|x| x.to_string())
+                .unwrap_or_default()
+        };
+        let fields = [
+            r.job.clone(),
+            r.status.clone(),
+            format!("{:.2}", r.seconds),
+            g("photons_emitted"),
+            g("photons_stored"),
+            g("peak_rss_bytes"),
+            g("mean_y"),
+            r.o.0.clone(),
+            r.o.1.clone(),
+            r.o.2.clone(),
+            r.sets.clone(),
+            r.error.clone(),
+        ];
+        let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
+        s.push_str(&line.join(","));
+        s.push('\n');
+    }
+    crate::output::write_atomic(path, s.as_bytes())?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -42,6 +42,78 @@ impl Comparison {
     }
 }
 
+/// A reference image's linear sRGB channels, to measure a render against after every pass.
+pub struct RgbReference {
+    rgb: [Vec<f32>; 3],
+}
+
+impl RgbReference {
+    /// Reads the R, G, B channels of the linear EXR at `path`, which must be `width` × `height`.
+    pub fn load(path: &Path, width: u32, height: u32) -> Result<RgbReference> {
+        let img = crate::output::read_exr(path)?;
+        if (img.width, img.height) != (width, height) {
+            return Err(Error::image(
+                path,
+                format!(
+                    "reference is {}×{}, the render is {width}×{height}",
+                    img.width, img.height
+                ),
+            ));
+        }
+        let ch = |n: &str| {
+            img.channel(n)
+                .map(|v| v.to_vec())
+                .ok_or_else(|| Error::image(path, format!("no {n} channel")))
+        };
+        Ok(RgbReference {
+            rgb: [ch("R")?, ch("G")?, ch("B")?],
+        })
+    }
+
+    /// RMSE over the pixels' linear sRGB R, G and B (not luminance) of `film` against it.
+    pub fn rmse_rgb(&self, film: &crate::film::Film) -> f64 {
+        let rgb = film.linear_srgb();
+        let mut s2 = 0.0;
+        for (i, px) in rgb.iter().enumerate() {
+            for c in 0..3 {
+                s2 += (px[c] - self.rgb[c][i] as f64).powi(2);
+            }
+        }
+        (s2 / (3 * rgb.len()) as f64).sqrt()
+    }
+}
+
+/// Relative noise of an image: RMS difference between each pixel's Y and its 5×5 neighbourhood
+/// mean, over the pixels that see skin, divided by their mean Y.
+pub fn local_noise(y: &[f32], w: usize, h: usize) -> f64 {
+    let (mut s2, mut s, mut n) = (0.0, 0.0, 0.0);
+    for j in 2..h.saturating_sub(2) {
+        for i in 2..w.saturating_sub(2) {
+            let v = y[j * w + i] as f64;
+            let mut m = 0.0;
+            let mut all = true;
+            for dj in 0..5 {
+                for di in 0..5 {
+                    let q = y[(j + dj - 2) * w + i + di - 2] as f64;
+                    all &= q > 0.0;
+                    m += q;
+                }
+            }
+            if !all {
+                continue;
+            }
+            m /= 25.0;
+            s2 += (v - m) * (v - m);
+            s += v;
+            n += 1.0;
+        }
+    }
+    if n == 0.0 || s == 0.0 {
+        return f64::NAN;
+    }
+    (s2 / n).sqrt() / (s / n)
+}
+
 /// Luminance of an image: its Y channel, or Rec. 709 luminance of R, G, B.
 pub fn luminance(img: &ExrImage) -> Option<Vec<f32>> {
     if let Some(y) = img.channel("Y") {
@@ -234,5 +306,17 @@ mod tests {
         no_b.channels.pop();
         assert!(compare(&a, &no_b, None).is_err());
         assert!(compare(&a, &b, Some(&[true])).is_err());
+    }
+
+    #[test]
+    fn noise_measure() {
+        let flat = vec![0.5f32; 100];
+        assert_eq!(local_noise(&flat, 10, 10), 0.0);
+        let checker: Vec<f32> = (0..100)
+            .map(|k| if (k % 10 + k / 10) % 2 == 0 { 0.4 } else { 0.6 })
+            .collect();
+        let n = local_noise(&checker, 10, 10);
+        assert!((n - 0.2).abs() < 0.02, "{n}");
+        assert!(local_noise(&[0.0; 100], 10, 10).is_nan());
     }
 }

@@ -244,6 +244,39 @@ pub fn read_exr(path: &Path) -> Result<ExrImage> {
     })
 }
 
+/// Writes `film` as an sRGB PNG, a linear EXR (RGB + XYZ) and a spectral EXR, each where a path
+/// is given; returns the paths written.
+pub fn write_images(
+    film: &Film,
+    exposure: f64,
+    png: Option<&Path>,
+    exr: Option<&Path>,
+    spectral: Option<&Path>,
+) -> Result<Vec<String>> {
+    let mut wrote = Vec::new();
+    if let Some(p) = png {
+        write_png(p, film, exposure)?;
+        wrote.push(p.display().to_string());
+    }
+    if let Some(p) = exr {
+        write_exr(p, film, true)?;
+        wrote.push(p.display().to_string());
+    }
+    if let Some(p) = spectral {
+        write_spectral_exr(p, film)?;
+        wrote.push(p.display().to_string());
+    }
+    Ok(wrote)
+}
+
+/// Peak resident memory of this process [bytes] (Linux VmHWM), if known.
+pub fn peak_rss() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -150,3 +150,69 @@ fn draw_panel(
     }
     Ok(())
 }
+
+/// A PPM render's convergence plot: mean Y per pass and, when measured, the RMSE against a
+/// reference on a log scale (`curve`: pass, mean Y, RMSE or NaN).
+pub fn convergence_png(path: &Path, curve: &[(f64, f64, f64)], with_rmse: bool) -> Result<()> {
+    let mut panels = vec![Panel {
+        title: "PPM: mean Y per pass".into(),
+        x_label: "pass".into(),
+        y_label: "mean Y".into(),
+        log_y: false,
+        series: vec![Series {
+            name: "mean Y".into(),
+            points: curve.iter().map(|c| (c.0, c.1)).collect(),
+            thin: false,
+        }],
+    }];
+    if with_rmse {
+        panels.push(Panel {
+            title: "PPM: RMSE against the reference (log scale)".into(),
+            x_label: "pass".into(),
+            y_label: "RMSE (linear sRGB)".into(),
+            log_y: true,
+            series: vec![Series {
+                name: "RMSE".into(),
+                points: curve.iter().map(|c| (c.0, c.2)).collect(),
+                thin: false,
+            }],
+        });
+    }
+    plot_png(path, 800, 360, &panels)
+}
+
+/// μa(λ) and μs(λ) of each layer (log scale), two panels, into the PNG `path`.
+pub fn layer_optics_png(
+    path: &Path,
+    site: &str,
+    layers: &[(String, f64, crate::optics::LayerOptics)],
+) -> Result<()> {
+    use crate::spectrum::{lambda_nm, Spectrum, N_BINS};
+    let series = |f: &dyn Fn(&crate::optics::LayerOptics) -> &Spectrum| {
+        layers
+            .iter()
+            .map(|(name, _, o)| Series {
+                name: name.clone(),
+                points: (0..N_BINS).map(|b| (lambda_nm(b), f(o)[b])).collect(),
+                thin: false,
+            })
+            .collect()
+    };
+    let panels = [
+        Panel {
+            title: format!("{site}: absorption μa(λ)"),
+            x_label: "wavelength [nm]".into(),
+            y_label: "μa [1/mm]".into(),
+            log_y: true,
+            series: series(&|o| &o.mu_a),
+        },
+        Panel {
+            title: format!("{site}: scattering μs(λ)"),
+            x_label: "wavelength [nm]".into(),
+            y_label: "μs [1/mm]".into(),
+            log_y: true,
+            series: series(&|o| &o.mu_s),
+        },
+    ];
+    plot_png(path, 900, 480, &panels)
+}

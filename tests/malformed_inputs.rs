@@ -131,6 +131,10 @@ fn cases() -> Vec<Case> {
         Case { name: "set unknown key", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearst=3"], want: vec!["nearst"] },
         Case { name: "set through a value", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearest.x=3"], want: vec!["not a table"] },
         Case { name: "missing scene file", scene: None, files: vec![], args: vec!["render", "{dir}/nope.toml", "--out", "{dir}/out.png"], want: vec!["nope.toml"] },
+        // An output's format follows its name.
+        Case { name: "render --out not png", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.exr"], want: vec!["--out", "sRGB PNG", ".png"] },
+        Case { name: "render --exr not exr", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--exr", "{dir}/out.png"], want: vec!["--exr", ".exr"] },
+        Case { name: "merge --out not png", scene: None, files: vec![], args: vec!["merge", "{dir}/part.exr", "--out", "{dir}/merged.exr"], want: vec!["--out", ".png"] },
         // Meshes.
         f("missing obj", "{ source = \"obj\", path = \"none.obj\" }", vec![], vec!["none.obj"]),
         f("empty obj", "{ source = \"obj\", path = \"e.obj\" }", vec![("e.obj", obj(""))], vec!["e.obj"]),

@@ -97,7 +97,7 @@ fn ppm_settings_are_validated() {
 fn several_eye_rays_per_pixel_keep_the_image() {
     let (_, mut cfg) = scene();
     let (one, s1) = render_on(&cfg, 2);
-    cfg.ppm.spp = 3;
+    cfg.ppm.eye.spp = 3;
     let (a, s3) = render_on(&cfg, 1);
     let (b, _) = render_on(&cfg, 2);
     assert_eq!(a.xyz, b.xyz);
@@ -116,8 +116,8 @@ fn cached_point_weights_equal_weights_computed_per_pass() {
     let prog = ppm::Progressive::new(&scene.skin, &scene.light, &scene.camera, s, 1);
     let bins = derma::photon::BinSampler::with_heroes(
         &scene.light,
-        s.wavelength_sampling,
-        s.hero_wavelengths,
+        s.eye.wavelength_sampling,
+        s.eye.hero_wavelengths,
     );
     let layers = scene.skin.layers();
     let run = |budget: u64| {
@@ -132,7 +132,7 @@ fn cached_point_weights_equal_weights_computed_per_pass() {
                 pass << 40,
                 s.photons_per_pass,
                 u64::MAX / 4,
-                s.store_probability,
+                s.eye.store_probability,
             );
             let map = ppm::pass_map(photons, &points, layers, 1.0);
             ppm::gather_pass(

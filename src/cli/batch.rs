@@ -2,9 +2,8 @@
 //! `derma render` using all cores, with a progress bar over jobs and a summary CSV rewritten after
 //! every job. A rerun skips finished jobs and resumes an interrupted one from its checkpoint; a
 //! failing job is recorded and the batch goes on; the exit status says whether any failed.
-use crate::batch::{Job, Manifest};
-use crate::output::write_atomic;
-use std::path::{Path, PathBuf};
+use crate::batch::{finished, outputs, write_summary, Manifest, Row};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
@@ -28,87 +27,6 @@ pub struct Args {
     /// Run nothing: write the summary of what the jobs' outputs say (after array tasks).
     #[arg(long, conflicts_with = "job")]
     pub summary_only: bool,
-}
-
-struct Outputs {
-    png: PathBuf,
-    exr: PathBuf,
-    stats: PathBuf,
-    ckpt: PathBuf,
-    log: PathBuf,
-}
-
-fn outputs(dir: &Path, job: &Job) -> Outputs {
-    let f = |ext: &str| dir.join(format!("{}.{ext}", job.name));
-    Outputs {
-        png: f("png"),
-        exr: f("exr"),
-        stats: f("json"),
-        ckpt: f("ckpt"),
-        log: f("log"),
-    }
-}
-
-/// Whether a job's outputs are complete (its stats exist and say it was not interrupted).
-fn finished(o: &Outputs) -> Option<serde_json::Value> {
-    let text = std::fs::read_to_string(&o.stats).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let done = v.get("interrupted") == Some(&serde_json::Value::Bool(false))
-        && o.png.exists()
-        && o.exr.exists();
-    done.then_some(v)
-}
-
-struct Row {
-    job: String,
-    status: String,
-    seconds: f64,
-    stats: Option<serde_json::Value>,
-    error: String,
-    sets: String,
-    o: (String, String, String),
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
-fn write_summary(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
-    let mut s = String::from(
-        "job,status,seconds,photons_emitted,photons_stored,peak_rss_bytes,mean_y,png,exr,stats,parameters,error\n",
-    );
-    for r in rows {
-        let g = |k: &str| {
-            r.stats
-                .as_ref()
-                .and_then(|v| v.get(k))
-                .map(|x| x.to_string())
-                .unwrap_or_default()
-        };
-        let fields = [
-            r.job.clone(),
-            r.status.clone(),
-            format!("{:.2}", r.seconds),
-            g("photons_emitted"),
-            g("photons_stored"),
-            g("peak_rss_bytes"),
-            g("mean_y"),
-            r.o.0.clone(),
-            r.o.1.clone(),
-            r.o.2.clone(),
-            r.sets.clone(),
-            r.error.clone(),
-        ];
-        let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
-        s.push_str(&line.join(","));
-        s.push('\n');
-    }
-    write_atomic(path, s.as_bytes())?;
-    Ok(())
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {

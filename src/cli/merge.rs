@@ -17,6 +17,10 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
+    a.img.check()?;
+    if let Some(p) = &a.partial {
+        super::check_extension("--partial", p, "exr", "a partial render (OpenEXR)")?;
+    }
     let mut parts = Vec::new();
     for p in &a.parts {
         parts.push((p.display().to_string(), partial::read(p)?));

@@ -2,6 +2,7 @@
 //! library calls and prints results. Nothing physical happens here.
 mod batch;
 mod bench;
+mod child;
 mod compare;
 mod experiment;
 mod merge;
@@ -35,7 +36,40 @@ pub struct ImageOutputs {
     pub stats: Option<PathBuf>,
 }
 
+/// Refuses an output whose name does not end in the extension of the format written there
+/// (`derma merge --out x.exr` must not write a PNG named .exr).
+pub fn check_extension(flag: &str, path: &Path, ext: &str, what: &str) -> anyhow::Result<()> {
+    let ok = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case(ext));
+    if !ok {
+        anyhow::bail!(
+            "{flag} {}: this output is {what}; give it a .{ext} name",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 impl ImageOutputs {
+    /// Refuses names whose extension is not the format written there: `--out` .png (sRGB),
+    /// `--exr` and `--spectral` .exr, `--stats` .json.
+    pub fn check(&self) -> anyhow::Result<()> {
+        let png = "an sRGB PNG (a linear EXR is --exr)";
+        check_extension("--out", &self.out, "png", png)?;
+        if let Some(p) = &self.exr {
+            check_extension("--exr", p, "exr", "a linear OpenEXR image")?;
+        }
+        if let Some(p) = &self.spectral {
+            check_extension("--spectral", p, "exr", "a spectral OpenEXR image")?;
+        }
+        if let Some(p) = &self.stats {
+            check_extension("--stats", p, "json", "the JSON sidecar")?;
+        }
+        Ok(())
+    }
+
     /// Writes the PNG (if `png`), the EXR and the spectral EXR asked for; returns their paths.
     pub fn write(
         &self,
@@ -43,20 +77,13 @@ impl ImageOutputs {
         exposure: f64,
         png: bool,
     ) -> anyhow::Result<Vec<String>> {
-        let mut wrote = Vec::new();
-        if png {
-            crate::output::write_png(&self.out, film, exposure)?;
-            wrote.push(self.out.display().to_string());
-        }
-        if let Some(e) = &self.exr {
-            crate::output::write_exr(e, film, true)?;
-            wrote.push(e.display().to_string());
-        }
-        if let Some(e) = &self.spectral {
-            crate::output::write_spectral_exr(e, film)?;
-            wrote.push(e.display().to_string());
-        }
-        Ok(wrote)
+        Ok(crate::output::write_images(
+            film,
+            exposure,
+            png.then_some(self.out.as_path()),
+            self.exr.as_deref(),
+            self.spectral.as_deref(),
+        )?)
     }
 
     /// The outputs for the sidecar: the PNG if `png`, the partial file if one was written.
@@ -99,32 +126,65 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Ray-cast a mesh with Embree and write a shaded-normal picture.
+    #[command(after_help = "Outputs: the PNG picture (--out).")]
     Preview(preview::Args),
     /// Print the optics (n, μa, μs, g at every wavelength) of a site's layers.
+    #[command(after_help = "Outputs: a table on standard output.")]
     Optics(optics::Args),
     /// Build a site's skin model and write its interface meshes and a summary.
+    #[command(
+        after_help = "Outputs, in --out: one OBJ per interface (SITE_INTERFACE.obj) and SITE_summary.md."
+    )]
     Model(model::Args),
     /// Trace a laterally infinite layered slab under a normal collimated beam (validation).
+    #[command(
+        after_help = "Outputs: a table, or JSON with --json, on standard output; with --plot a PNG, with --stack-json the stack as JSON."
+    )]
     Slab(slab::Args),
     /// The transport-only ground truth of a periodic patch: radiance factor per view direction.
+    #[command(after_help = "Outputs: a table, or JSON with --json, on standard output.")]
     Oracle(oracle::Args),
     /// Render a scene (PNG, EXR, statistics).
+    #[command(
+        after_help = "Outputs: the sRGB PNG (--out, .png), its JSON sidecar (--stats, default OUT.json), optionally a linear EXR (--exr) and a spectral EXR (--spectral); PPM also the per-pass CSV (--log, default OUT.passes.csv), a checkpoint when interrupted (--checkpoint, default OUT.ckpt), a convergence plot (--plot); with --partial a partial EXR and PARTIAL.json instead of the image."
+    )]
     Render(render::Args),
     /// Measure transport throughput and render time.
+    #[command(
+        after_help = "Outputs: a table on standard output; with --json the figures as JSON."
+    )]
     Bench(bench::Args),
     /// Run an experiment (pm-vs-ppm) and write its report.
+    #[command(
+        after_help = "Outputs, in --out: report.md, side_by_side.png and the renders (PNG, EXR, JSON)."
+    )]
     Experiment(experiment::Args),
     /// Compare a render with a reference: RMSE, relative errors, a difference heatmap.
+    #[command(
+        after_help = "Outputs: the metrics on standard output (JSON with --json); with --heatmap a PNG of the difference."
+    )]
     Compare(compare::Args),
     /// Run a batch manifest of jobs and sweeps (resumable; summary CSV).
+    #[command(
+        after_help = "Outputs, in the manifest's out_dir: per job NAME.png, NAME.exr, NAME.json (sidecar) and NAME.log (its output), and summary.csv."
+    )]
     Batch(batch::Args),
     /// Merge partial renders (pass ranges) into one image, exactly.
+    #[command(
+        after_help = "Outputs: the sRGB PNG (--out, .png), its JSON sidecar, optionally a linear EXR (--exr), a spectral EXR (--spectral) and the merged partial (--partial)."
+    )]
     Merge(merge::Args),
     /// Make a converged reference image (two independent long PPM renders, averaged).
+    #[command(
+        after_help = "Outputs, in --out: the two renders (PNG, EXR, JSON), the averaged reference EXR and its JSON."
+    )]
     Reference(reference::RefArgs),
     /// Measure bias and error against the transport-only ground truth versus wall time for
     /// geometry modes, voxel sizes, mesh resolutions, phase models, Δx, photon and pass counts,
     /// and the grid-shift spread, on the scene made periodic; writes a report.
+    #[command(
+        after_help = "Outputs, in --out: report.md, runs.csv, error-vs-time.png, study.toml and renders/."
+    )]
     Study(study::StudyArgs),
 }
 

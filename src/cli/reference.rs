@@ -1,13 +1,6 @@
-//! `derma reference SCENE`: a converged image of a scene, to compare renders with pixel by pixel.
-//!
-//! Two independent PPM renders (mesh boundaries, pass schedule, half the scene's Δx, many passes,
-//! two seeds) averaged; the RMS difference of the halves / 2 estimates its remaining noise (it
-//! cannot see a bias both halves share: for that, `derma oracle` and `derma study`).
-use crate::compare::compare;
-use crate::film::Film;
-use crate::output::{self, read_exr, ExrImage};
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+//! `derma reference SCENE`: [`crate::lab::reference`] with child renders.
+use super::child::Children;
+use std::path::PathBuf;
 
 /// Arguments of `derma reference`.
 #[derive(clap::Args, Debug)]
@@ -28,124 +21,15 @@ pub struct RefArgs {
     pub set: Vec<String>,
 }
 
-pub(super) fn child(
-    scene: &Path,
-    sets: &[String],
-    extra: &[String],
-    out: &Path,
-    name: &str,
-) -> anyhow::Result<(serde_json::Value, PathBuf)> {
-    let exe = std::env::current_exe()?;
-    let exr = out.join(format!("{name}.exr"));
-    let json = out.join(format!("{name}.json"));
-    let mut cmd = Command::new(exe);
-    cmd.arg("render").arg(scene);
-    for s in sets {
-        cmd.arg("--set").arg(s);
-    }
-    cmd.args(extra)
-        .arg("--out")
-        .arg(out.join(format!("{name}.png")))
-        .arg("--exr")
-        .arg(&exr)
-        .arg("--stats")
-        .arg(&json)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    let o = cmd.output()?;
-    if !o.status.success() {
-        let err = String::from_utf8_lossy(&o.stderr);
-        let line = err
-            .lines()
-            .rev()
-            .find(|l| l.starts_with("error:"))
-            .unwrap_or("no error line");
-        anyhow::bail!("render {name} failed: {line}");
-    }
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json)?)?;
-    Ok((v, exr))
-}
-
-fn film_of(img: &ExrImage) -> anyhow::Result<Film> {
-    let mut f = Film::new(img.width, img.height);
-    let ch = |n: &str| {
-        img.channel(n)
-            .ok_or_else(|| anyhow::anyhow!("EXR without {n} channel"))
-    };
-    let (x, y, z) = (ch("X")?, ch("Y")?, ch("Z")?);
-    for i in 0..x.len() {
-        f.add(i, [x[i] as f64, y[i] as f64, z[i] as f64]);
-    }
-    Ok(f)
-}
-
-/// The reference recipe; returns (reference EXR path, estimated luminance RMSE, seconds).
-fn make_reference(
-    scene: &Path,
-    sets: &[String],
-    out: &Path,
-    passes: u32,
-    step_mm: Option<f64>,
-) -> anyhow::Result<(PathBuf, f64, f64)> {
-    std::fs::create_dir_all(out)?;
-    let cfg = crate::scene::SceneConfig::load_with(scene, sets)?;
-    let step = step_mm.unwrap_or(cfg.ppm.step_mm * 0.5);
-    let seed = cfg.render.seed;
-    let mut halves = Vec::new();
-    let mut seconds = 0.0;
-    for (k, s) in [seed, seed.wrapping_add(7919)].iter().enumerate() {
-        let mut all = sets.to_vec();
-        all.extend([
-            "render.method=\"ppm\"".to_string(),
-            "render.geometry=\"mesh\"".to_string(),
-            "ppm.radius_schedule=\"pass\"".to_string(),
-            format!("ppm.step_mm={step}"),
-            format!("ppm.passes={passes}"),
-            format!("render.seed={s}"),
-        ]);
-        eprintln!(
-            "derma reference: half {} of 2 ({passes} passes, Δx {step} mm) …",
-            k + 1
-        );
-        let (v, exr) = child(scene, &all, &[], out, &format!("half-{}", k + 1))?;
-        seconds += v["seconds"]["total"].as_f64().unwrap_or(0.0);
-        halves.push(read_exr(&exr)?);
-    }
-    let c = compare(&halves[0], &halves[1], None)?;
-    let est = c.channel("Y").map_or(f64::NAN, |e| e.rmse) / 2.0;
-    let (a, b) = (film_of(&halves[0])?, film_of(&halves[1])?);
-    let mut r = a.clone();
-    r.merge(&b);
-    r.scale(0.5);
-    let path = out.join("reference.exr");
-    output::write_exr(&path, &r, true)?;
-    output::write_png(&out.join("reference.png"), &r, cfg.render.exposure)?;
-    let j = serde_json::json!({
-        "version": env!("CARGO_PKG_VERSION"),
-        "scene": scene.display().to_string(),
-        "overrides": sets,
-        "recipe": "mean of two PPM renders (mesh boundaries, pass schedule) with seeds render.seed and render.seed + 7919",
-        "passes_per_half": passes,
-        "step_mm": step,
-        "seconds": seconds,
-        "estimated_rmse_y": est,
-        "estimate": "RMS difference of the halves / 2 (noise only: a bias shared by both halves is not seen)",
-        "mean_y": r.mean_y(),
-        "halves_rmse_y": c.channel("Y").map(|e| e.rmse),
-    });
-    output::write_atomic(
-        &out.join("reference.json"),
-        serde_json::to_string_pretty(&j)?.as_bytes(),
-    )?;
-    eprintln!(
-        "derma reference: {} (mean Y {:.4}, estimated remaining RMSE {est:.2e}, {seconds:.0} s)",
-        path.display(),
-        r.mean_y()
-    );
-    Ok((path, est, seconds))
-}
-
 pub fn run_reference(a: &RefArgs) -> anyhow::Result<()> {
-    make_reference(&a.scene, &a.set, &a.out, a.passes, a.step_mm)?;
+    crate::lab::reference::make_reference(
+        &mut Children,
+        &|m| eprintln!("derma reference: {m}"),
+        &a.scene,
+        &a.set,
+        &a.out,
+        a.passes,
+        a.step_mm,
+    )?;
     Ok(())
 }

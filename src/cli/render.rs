@@ -107,14 +107,6 @@ fn parse_passes(s: &str) -> Result<Passes, String> {
     }
 }
 
-/// Peak resident memory of this process [bytes] (Linux VmHWM), if known.
-pub fn peak_rss() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
 /// What the render loop leaves.
 struct RenderRun {
     film: crate::film::Film,
@@ -173,34 +165,18 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
     );
     bar.set_position((session.passes_done() - first) as u64);
     let reference = match &a.reference {
-        Some(r) => {
-            let img = output::read_exr(r)?;
-            if (img.width, img.height) != (scene.camera.width, scene.camera.height) {
-                anyhow::bail!(
-                    "{}: reference is {}×{}, the render is {}×{}",
-                    r.display(),
-                    img.width,
-                    img.height,
-                    scene.camera.width,
-                    scene.camera.height
-                );
-            }
-            let ch = |n: &str| {
-                img.channel(n)
-                    .map(|v| v.to_vec())
-                    .ok_or_else(|| anyhow::anyhow!("{}: no {n} channel", r.display()))
-            };
-            Some([ch("R")?, ch("G")?, ch("B")?])
-        }
+        Some(r) => Some(crate::compare::RgbReference::load(
+            r,
+            scene.camera.width,
+            scene.camera.height,
+        )?),
         None => None,
     };
     let log_path = a
         .log
         .clone()
         .unwrap_or_else(|| a.img.out.with_extension("passes.csv"));
-    let mut csv = String::from(
-        "pass,photons_emitted,photons_stored,seconds,trace_seconds,map_seconds,gather_seconds,mean_radius_mm,mean_y,rmse_rgb_vs_reference\n",
-    );
+    let mut csv = String::from(crate::integrator::ppm::PassLog::CSV_HEADER);
     let mut curve: Vec<(f64, f64, f64)> = Vec::new();
     let t = Instant::now();
     let start_emitted = session.stats().emitted;
@@ -214,29 +190,11 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
             Some(i) => i.mean_y(),
             None => s.mean_y()?,
         };
-        let rmse = reference.as_ref().zip(img.as_ref()).map(|(r, img)| {
-            let rgb = img.linear_srgb();
-            let mut s2 = 0.0;
-            for (i, px) in rgb.iter().enumerate() {
-                for c in 0..3 {
-                    s2 += (px[c] - r[c][i] as f64).powi(2);
-                }
-            }
-            (s2 / (3 * rgb.len()) as f64).sqrt()
-        });
-        csv += &format!(
-            "{},{},{},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{}\n",
-            row.pass,
-            row.emitted,
-            row.stored,
-            row.seconds,
-            row.trace_seconds,
-            row.map_seconds,
-            row.gather_seconds,
-            row.mean_radius_mm,
-            mean_y,
-            rmse.map_or(String::new(), |e| format!("{e:.6e}"))
-        );
+        let rmse = reference
+            .as_ref()
+            .zip(img.as_ref())
+            .map(|(r, img)| r.rmse_rgb(img));
+        csv += &row.csv(mean_y, rmse);
         curve.push((row.pass as f64, mean_y, rmse.unwrap_or(f64::NAN)));
         output::write_atomic(&log_path, csv.as_bytes())?;
         bar.set_position((s.passes_done() - first) as u64);
@@ -284,32 +242,7 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
         let _ = std::fs::remove_file(&ckpt);
     }
     if let Some(pp) = &a.plot {
-        use crate::plot::{plot_png, Panel, Series};
-        let mut panels = vec![Panel {
-            title: "PPM: mean Y per pass".into(),
-            x_label: "pass".into(),
-            y_label: "mean Y".into(),
-            log_y: false,
-            series: vec![Series {
-                name: "mean Y".into(),
-                points: curve.iter().map(|c| (c.0, c.1)).collect(),
-                thin: false,
-            }],
-        }];
-        if reference.is_some() {
-            panels.push(Panel {
-                title: "PPM: RMSE against the reference (log scale)".into(),
-                x_label: "pass".into(),
-                y_label: "RMSE (linear sRGB)".into(),
-                log_y: true,
-                series: vec![Series {
-                    name: "RMSE".into(),
-                    points: curve.iter().map(|c| (c.0, c.2)).collect(),
-                    thin: false,
-                }],
-            });
-        }
-        plot_png(pp, 800, 360, &panels)?;
+        crate::plot::convergence_png(pp, &curve, reference.is_some())?;
     }
     finish(session, outcome == Outcome::Cancelled)
 }
@@ -337,6 +270,16 @@ fn finish(
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
+    a.img.check()?;
+    if let Some(p) = &a.partial {
+        super::check_extension("--partial", p, "exr", "a partial render (OpenEXR)")?;
+    }
+    if let Some(p) = &a.plot {
+        super::check_extension("--plot", p, "png", "a PNG plot")?;
+    }
+    if let Some(p) = &a.log {
+        super::check_extension("--log", p, "csv", "the per-pass CSV log")?;
+    }
     let mut cfg = SceneConfig::load_with(&a.scene, &a.set)?;
     if let Some(m) = a.method {
         cfg.render.method = m;
@@ -381,6 +324,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
              docs/SCENE.md); render.phase = \"hg\" is exact"
         ),
         crate::scene::PhaseModel::Hg => {}
+    }
+    if let Some(w) = cfg.roughness_overridden() {
+        eprintln!("derma: note: {w}");
     }
     let unresolved = cfg.model.unresolved_relief();
     if !unresolved.is_empty() && cfg.render.geometry == GeometryMode::Mesh {
@@ -453,7 +399,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "seconds": {"build": build_s, "photon_pass": stats.photon_seconds, "photon_map": stats.build_seconds, "eye_pass": stats.eye_seconds, "total": total},
         "photon_map_bytes": stats.photon_map_bytes,
         "voxel_bytes": scene.skin.voxel_bytes(),
-        "peak_rss_bytes": peak_rss(),
+        "peak_rss_bytes": crate::output::peak_rss(),
         "mean_linear_srgb": mean_rgb,
         "mean_y": film.mean_y(),
         "highlight_mean_y": stats.highlight_mean_y,

@@ -1,8 +1,7 @@
 //! `derma slab`: the validation instrument (a laterally infinite layered slab under a normally
 //! incident collimated beam), printing every outcome with its standard error.
-use crate::lab::slab::{self, Quantity, SlabLayer, SlabSetup};
+use crate::lab::slab::{self, SlabLayer, SlabSetup};
 use crate::transport::GeometryMode;
-use serde::Deserialize;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -134,46 +133,6 @@ fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Sk
     Ok(setup.skin_with(&o)?)
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LayersFile {
-    layer: Vec<SlabLayer>,
-}
-
-/// The site's layers as a flat stack of spectral optics (basal band as its own thin layer),
-/// truncated at `depth_mm`.
-fn site_stack(
-    cfg: &crate::model::ModelConfig,
-    depth_mm: f64,
-) -> anyhow::Result<Vec<(String, f64, crate::optics::LayerOptics)>> {
-    let mut out = Vec::new();
-    let mut z = 0.0;
-    for l in cfg.layers()? {
-        let mut push = |name: String, t: f64, o| {
-            let t = t.min(depth_mm - z);
-            if t > 1e-9 {
-                out.push((name, t, o));
-                z += t;
-            }
-        };
-        if l.has_basal_band() {
-            push(
-                l.name.clone(),
-                l.thickness_mm - l.basal_thickness_mm,
-                l.optics(),
-            );
-            push(
-                format!("{}:basal", l.name),
-                l.basal_thickness_mm,
-                l.basal_optics(),
-            );
-        } else {
-            push(l.name.clone(), l.thickness_mm, l.optics());
-        }
-    }
-    Ok(out)
-}
-
 fn run_spectrum(a: &Args) -> anyhow::Result<()> {
     let (cfg, n_above) = match (&a.scene, a.site) {
         (Some(p), _) => {
@@ -191,7 +150,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         (None, None) => anyhow::bail!("--spectrum needs --site or --scene"),
     };
     let site = cfg.site;
-    let layers = site_stack(&cfg, a.depth_mm)?;
+    let layers = slab::spectrum::site_stack(&cfg, a.depth_mm)?;
     // Light leaving the cut stack's bottom just escapes: index-matched below.
     let n_below = layers.last().map_or(1.0, |l| l.2.n);
     let setup = SlabSetup {
@@ -207,7 +166,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         let layers: Vec<serde_json::Value> = setup
             .layers
             .iter()
-            .map(|(name, t, o)| super::optics::layer_json(name, *t, o))
+            .map(|(name, t, o)| o.to_json(name, *t))
             .collect();
         let j = serde_json::json!({
             "site": site.name(),
@@ -220,83 +179,33 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
     }
     let (skin, notes) = skin_for(&setup, a)?;
     let t = Instant::now();
-    let mut rows = Vec::new();
-    let mut tallies = Vec::new();
-    for b in 0..crate::spectrum::N_BINS {
-        let tally = slab::run(
-            &skin,
-            &setup,
-            a.photons,
-            a.seed.wrapping_add(b as u64 * 7919),
-            b,
-        );
-        let (rt, se) = tally.reflectance();
-        let (rd, sed) = tally.diffuse_reflectance();
-        let (rn, _) = tally.normal_reflectance_factor();
-        rows.push((crate::spectrum::lambda_nm(b), rt, se, rd, sed, rn));
-        tallies.push(tally);
-    }
-    // What a camera sees under D65: the bins' factors weighted by D65·ȳ (luminance).
-    let ybar = crate::spectrum::cie::ybar();
-    let d65 = crate::spectrum::cie::d65();
-    let wsum: f64 = (0..crate::spectrum::N_BINS).map(|b| ybar[b] * d65[b]).sum();
-    let weighted: Vec<(f64, &slab::Tally)> = tallies
-        .iter()
-        .enumerate()
-        .map(|(b, t)| (ybar[b] * d65[b] / wsum, t))
-        .collect();
-    let angular_y = angular_json(&weighted);
+    let spectrum = slab::spectrum::run_spectrum(&skin, &setup, a.photons, a.seed);
+    let angular_y = angular_json(&spectrum.angular_luminance());
     let secs = t.elapsed().as_secs_f64();
-    let env = crate::spectrum::nist_forearm_envelope();
     // Bins where the total reflectance leaves the measured 5–95 % band and the full range.
-    let outside = |lo: usize, hi: usize| -> Vec<f64> {
-        rows.iter()
-            .zip(&env)
-            .filter(|(r, e)| r.1 < e[lo] || r.1 > e[hi])
-            .map(|(r, _)| r.0)
-            .collect()
-    };
-    let (out_band, out_range) = (outside(1, 3), outside(0, 4));
+    let (out_band, out_range) = (spectrum.outside_nist(1, 3), spectrum.outside_nist(0, 4));
+    let rows: Vec<_> = spectrum
+        .rows
+        .iter()
+        .map(|r| {
+            (
+                r.lambda_nm,
+                r.total.0,
+                r.total.1,
+                r.diffuse.0,
+                r.diffuse.1,
+                r.normal_factor,
+            )
+        })
+        .collect();
     if let Some(p) = &a.plot {
-        use crate::plot::{plot_png, Panel, Series};
-        let line = |name: &str, k: usize| Series {
-            name: name.into(),
-            points: rows.iter().zip(&env).map(|(r, e)| (r.0, e[k])).collect(),
-            thin: true,
-        };
-        plot_png(
-            p,
-            900,
-            520,
-            &[Panel {
-                title: format!(
-                    "{} stack ({:?} phase, {} photons/bin) vs NIST forearm, 100 subjects",
-                    site.name(),
-                    a.phase,
-                    a.photons
-                ),
-                x_label: "wavelength [nm]".into(),
-                y_label: "reflectance".into(),
-                log_y: false,
-                series: vec![
-                    Series {
-                        name: "model total (specular + diffuse)".into(),
-                        points: rows.iter().map(|r| (r.0, r.1)).collect(),
-                        thin: false,
-                    },
-                    Series {
-                        name: "model diffuse".into(),
-                        points: rows.iter().map(|r| (r.0, r.3)).collect(),
-                        thin: false,
-                    },
-                    line("NIST min", 0),
-                    line("NIST p05", 1),
-                    line("NIST median", 2),
-                    line("NIST p95", 3),
-                    line("NIST max", 4),
-                ],
-            }],
-        )?;
+        let title = format!(
+            "{} stack ({:?} phase, {} photons/bin) vs NIST forearm, 100 subjects",
+            site.name(),
+            a.phase,
+            a.photons
+        );
+        spectrum.plot_vs_nist(p, &title)?;
     }
     if a.json {
         let j = serde_json::json!({
@@ -337,23 +246,15 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Angular bins as JSON: the weighted sum Σ w·(π L/E) over the tallies (one tally of weight 1
-/// for a single run; D65·ȳ weights over the 81 bins for luminance) with its standard error.
-fn angular_json(weighted: &[(f64, &slab::Tally)]) -> Vec<serde_json::Value> {
-    let n = weighted.first().map_or(0, |(_, t)| t.sums.angular.len());
-    (0..n)
-        .map(|k| {
-            let (mut v, mut var) = (0.0, 0.0);
-            for (w, t) in weighted {
-                let (f, se) = t.angular_reflectance_factor(k);
-                v += w * f;
-                var += (w * se).powi(2);
-            }
+/// Angular bins as JSON.
+fn angular_json(bins: &[slab::spectrum::AngularBin]) -> Vec<serde_json::Value> {
+    bins.iter()
+        .map(|b| {
             serde_json::json!({
-                "cos_min": k as f64 / n as f64,
-                "cos_max": (k + 1) as f64 / n as f64,
-                "value": v,
-                "se": var.sqrt(),
+                "cos_min": b.cos.0,
+                "cos_max": b.cos.1,
+                "value": b.value,
+                "se": b.se,
             })
         })
         .collect()
@@ -364,14 +265,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         return run_spectrum(a);
     }
     let layers = match &a.layers {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-            let f: LayersFile = toml::from_str(&text).map_err(|e| {
-                anyhow::anyhow!("{}: {}", p.display(), crate::scene::toml_error(&text, &e))
-            })?;
-            f.layer
-        }
+        Some(p) => SlabLayer::read_file(p)?,
         None => vec![SlabLayer {
             mua: a
                 .mua
@@ -405,22 +299,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let t = Instant::now();
     let tally = slab::run(&skin, &setup, a.photons, a.seed, 0);
     let secs = t.elapsed().as_secs_f64();
-    let v = |(v, se): (f64, f64)| serde_json::json!({"value": v, "se": se});
-    // The photons of a block are stratified together: the block spread is the estimate's
-    // actual error ("se" treats photons as independent, which overstates it).
-    let vb = |q| {
-        let (v, se) = tally.estimate(q);
-        serde_json::json!({"value": v, "se": se, "se_blocks": tally.block_se(q)})
-    };
-    let radial: Vec<serde_json::Value> = (0..a.radial_bins)
-        .map(|b| {
-            let (r0, r1) = (b as f64 * a.dr, (b + 1) as f64 * a.dr);
-            let area = std::f64::consts::PI * (r1 * r1 - r0 * r0);
-            let (m, se) = tally.radial_fraction(b);
-            serde_json::json!({"r_mm": 0.5 * (r0 + r1), "value_per_mm2": m / area, "se_per_mm2": se / area})
-        })
-        .collect();
-    let j = serde_json::json!({
+    let mut j = serde_json::json!({
         "photons": tally.photons,
         "seed": a.seed,
         "geometry": a.geometry,
@@ -429,25 +308,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             (true, false) => "weighted",
             (true, true) => "weighted, MCML's exits",
         },
-        "specular_reflectance": vb(Quantity::Specular),
-        "diffuse_reflectance": vb(Quantity::DiffuseR),
-        "total_reflectance": vb(Quantity::Reflected),
-        "unscattered_transmittance": vb(Quantity::UnscatteredT),
-        "diffuse_transmittance": vb(Quantity::DiffuseT),
-        "total_transmittance": vb(Quantity::Transmitted),
-        "absorbed": vb(Quantity::Absorbed),
-        "absorbed_per_layer": (0..tally.absorbed.len()).map(|l| v(tally.absorbed_in(l))).collect::<Vec<_>>(),
-        "capped_photons": tally.capped,
-        "lost_photons": tally.lost,
-        "interactions_per_photon": tally.interactions as f64 / tally.photons as f64,
-        "radial_diffuse_reflectance": radial,
-        "normal_reflectance_factor": {"value": tally.normal_reflectance_factor().0, "se": tally.normal_reflectance_factor().1},
-        "angular_reflectance_factor": angular_json(&[(1.0, &tally)]),
         "photons_per_second": tally.photons as f64 / secs.max(1e-9),
         "wall_seconds": secs,
         "threads": rayon::current_num_threads(),
         "notes": notes,
     });
+    if let Some(m) = j.as_object_mut() {
+        m.extend(tally.figures(a.radial_bins, a.dr));
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {

@@ -4,5 +4,7 @@ pub mod eye;
 pub mod partial;
 pub mod pm;
 pub mod ppm;
+pub mod preview;
 pub mod session;
+pub mod settings;
 pub mod volume;

@@ -5,6 +5,7 @@
 //! One spatial query serves all wavelengths: each photon adds to XYZ through its own bin's
 //! transmittance and colour matching, so the gather does not grow 81-fold.
 use super::eye::{pixel_ray, trace_eye};
+use super::settings::EyeSettings;
 use super::volume::{in_layer_volume, GatherVolume};
 use crate::camera::Camera;
 use crate::film::Film;
@@ -17,33 +18,76 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
-/// Settings shared by the photon-mapping methods.
+/// PM settings (`[pm]` in a scene).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(from = "PmFile", into = "PmFile")]
 pub struct PmSettings {
     /// Stored photons to gather from (over all wavelengths).
     pub photons: u64,
     /// Photons in each radiance estimate (over all wavelengths; the original used 100 per
     /// wavelength, i.e. 8100 for 81 uniformly drawn bins).
     pub nearest: usize,
-    /// Spacing of the eye sample points Δx [mm].
-    pub step_mm: f64,
-    /// Transmittance below which an eye ray stops.
-    pub cutoff: f64,
-    /// GGX roughness of the surface's specular lobe.
-    pub roughness: f64,
-    /// Eye samples per pixel.
-    pub spp: u32,
-    /// How photon wavelengths are drawn.
-    pub wavelength_sampling: WavelengthSampling,
-    /// Wavelength bins each photon path carries (hero wavelengths, 1..=4; 1 is the original
-    /// one bin per photon).
-    pub hero_wavelengths: usize,
-    /// Probability of storing a photon at each scattering event (1 = every event, as the
-    /// original; lower values keep memory for more, less correlated photon paths).
-    pub store_probability: f64,
-    /// The gather's volume: the sphere inside the true layer, or the two-plane closed form.
-    pub gather_volume: super::volume::GatherVolume,
+    /// The eye pass and the photons, as PPM has them.
+    pub eye: EyeSettings,
+}
+
+/// `[pm]` as written: every key at the section's top level.
+#[derive(Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct PmFile {
+    photons: u64,
+    nearest: usize,
+    step_mm: f64,
+    cutoff: f64,
+    roughness: f64,
+    spp: u32,
+    wavelength_sampling: WavelengthSampling,
+    hero_wavelengths: usize,
+    store_probability: f64,
+    gather_volume: GatherVolume,
+}
+
+impl Default for PmFile {
+    fn default() -> Self {
+        PmSettings::default().into()
+    }
+}
+
+impl From<PmFile> for PmSettings {
+    fn from(f: PmFile) -> Self {
+        PmSettings {
+            photons: f.photons,
+            nearest: f.nearest,
+            eye: EyeSettings {
+                step_mm: f.step_mm,
+                cutoff: f.cutoff,
+                roughness: f.roughness,
+                spp: f.spp,
+                wavelength_sampling: f.wavelength_sampling,
+                hero_wavelengths: f.hero_wavelengths,
+                store_probability: f.store_probability,
+                gather_volume: f.gather_volume,
+            },
+        }
+    }
+}
+
+impl From<PmSettings> for PmFile {
+    fn from(s: PmSettings) -> Self {
+        let e = s.eye;
+        PmFile {
+            photons: s.photons,
+            nearest: s.nearest,
+            step_mm: e.step_mm,
+            cutoff: e.cutoff,
+            roughness: e.roughness,
+            spp: e.spp,
+            wavelength_sampling: e.wavelength_sampling,
+            hero_wavelengths: e.hero_wavelengths,
+            store_probability: e.store_probability,
+            gather_volume: e.gather_volume,
+        }
+    }
 }
 
 impl Default for PmSettings {
@@ -51,14 +95,7 @@ impl Default for PmSettings {
         PmSettings {
             photons: 1_000_000,
             nearest: 200,
-            step_mm: 0.01,
-            cutoff: 1e-3,
-            roughness: 0.3,
-            spp: 1,
-            wavelength_sampling: WavelengthSampling::Importance,
-            hero_wavelengths: crate::transport::MAX_HEROES,
-            store_probability: 1.0,
-            gather_volume: super::volume::GatherVolume::Relief,
+            eye: EyeSettings::default(),
         }
     }
 }
@@ -76,57 +113,8 @@ impl PmSettings {
                 self.nearest
             ));
         }
-        check_shared(
-            "pm",
-            self.step_mm,
-            self.cutoff,
-            self.roughness,
-            self.store_probability,
-            self.hero_wavelengths,
-            self.spp,
-        )
+        self.eye.validate("pm")
     }
-}
-
-/// Checks the settings PM and PPM share (`section` names them in errors).
-pub fn check_shared(
-    section: &str,
-    step_mm: f64,
-    cutoff: f64,
-    roughness: f64,
-    store: f64,
-    heroes: usize,
-    spp: u32,
-) -> crate::Result<()> {
-    let bad = |m: String| Err(crate::Error::Invalid(m));
-    if !(step_mm.is_finite() && (1e-4..=1.0).contains(&step_mm)) {
-        return bad(format!(
-            "{section}.step_mm = {step_mm} must be in [1e-4, 1]"
-        ));
-    }
-    if !(cutoff > 0.0 && cutoff < 1.0) {
-        return bad(format!("{section}.cutoff = {cutoff} must be in (0, 1)"));
-    }
-    if !(1e-3..=1.0).contains(&roughness) {
-        return bad(format!(
-            "{section}.roughness = {roughness} must be in [1e-3, 1]"
-        ));
-    }
-    if !(store > 0.0 && store <= 1.0) {
-        return bad(format!(
-            "{section}.store_probability = {store} must be in (0, 1]"
-        ));
-    }
-    let max = crate::transport::MAX_HEROES;
-    if heroes == 0 || heroes > max {
-        return bad(format!(
-            "{section}.hero_wavelengths = {heroes} must be in 1..={max}"
-        ));
-    }
-    if spp == 0 || spp > 256 {
-        return bad(format!("{section}.spp = {spp} must be in 1..=256"));
-    }
-    Ok(())
 }
 
 /// What a PM render measured.
@@ -236,7 +224,7 @@ pub fn render_with(
     spectral: bool,
 ) -> (Film, PmStats) {
     let mut stats = PmStats::default();
-    let bins = BinSampler::with_heroes(light, s.wavelength_sampling, s.hero_wavelengths);
+    let bins = BinSampler::with_heroes(light, s.eye.wavelength_sampling, s.eye.hero_wavelengths);
     let t = Instant::now();
     let pass = trace_pass(
         skin,
@@ -246,7 +234,7 @@ pub fn render_with(
         0,
         s.photons,
         u64::MAX / 4,
-        s.store_probability,
+        s.eye.store_probability,
     );
     stats.photon_seconds = t.elapsed().as_secs_f64();
     stats.emitted = pass.emitted;
@@ -271,16 +259,16 @@ pub fn render_with(
             for x in 0..w {
                 let mut px = [0.0f64; N_BINS];
                 let mut spec = [0.0f64; N_BINS];
-                for sidx in 0..s.spp {
+                for sidx in 0..s.eye.spp {
                     let (ray, ms) = pixel_ray(
                         camera,
                         seed,
                         (x as u32, y as u32),
                         sidx,
-                        s.spp,
-                        s.step_mm,
-                        s.cutoff,
-                        s.roughness,
+                        s.eye.spp,
+                        s.eye.step_mm,
+                        s.eye.cutoff,
+                        s.eye.roughness,
                     );
                     let mut acc = [0.0f64; N_BINS];
                     let hit = trace_eye(skin, light, &ray, &ms, |sp| {
@@ -299,7 +287,7 @@ pub fn render_with(
                             return;
                         }
                         let r = r2.sqrt();
-                        let vol = match s.gather_volume {
+                        let vol = match s.eye.gather_volume {
                             GatherVolume::Relief => in_layer_volume(skin, sp.pos, r, layer),
                             GatherVolume::Planes => {
                                 let (up, down) = skin.layer_bounds(sp.pos, layer);
@@ -330,7 +318,7 @@ pub fn render_with(
                             }
                         }
                     });
-                    let k = norm / s.spp as f64;
+                    let k = norm / s.eye.spp as f64;
                     if hit.hit {
                         for ((a, h), v) in acc.iter_mut().zip(&mut spec).zip(hit.specular.0.iter())
                         {

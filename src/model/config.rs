@@ -172,6 +172,23 @@ impl Default for ModelConfig {
 }
 
 impl ModelConfig {
+    /// The layers' optics (bulk, at the layer's whole thickness), each basal band after its
+    /// layer as `LAYER:basal`: (name, thickness [mm], optics).
+    pub fn layer_optics(&self) -> Result<Vec<(String, f64, crate::optics::LayerOptics)>> {
+        let mut out = Vec::new();
+        for l in self.layers()? {
+            out.push((l.name.clone(), l.thickness_mm, l.optics()));
+            if l.has_basal_band() {
+                out.push((
+                    format!("{}:basal", l.name),
+                    l.basal_thickness_mm,
+                    l.basal_optics(),
+                ));
+            }
+        }
+        Ok(out)
+    }
+
     /// The synthetic relief's furrows that the surface mesh does not resolve (1/e half-width
     /// below the mesh spacing: the mesh smooths them away), as (name, width [mm]); empty for
     /// other surfaces or a fine enough mesh.

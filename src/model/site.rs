@@ -77,29 +77,23 @@ impl Site {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn layer(
-    name: &str,
-    thickness_mm: f64,
-    melanin: f64,
-    blood: f64,
-    water: f64,
-    fat: f64,
-    n: f64,
-    scattering: Scattering,
-) -> LayerSpec {
+/// A layer named `name` with nothing in it: the presets name what each layer has.
+fn layer(name: &str) -> LayerSpec {
     LayerSpec {
         name: name.into(),
-        thickness_mm,
-        melanin,
+        thickness_mm: 0.0,
+        melanin: 0.0,
         melanin_basal_share: 0.0,
         basal_thickness_mm: 0.0,
-        blood,
+        blood: 0.0,
         saturation: 0.6,
-        water,
-        fat,
-        n,
-        scattering,
+        water: 0.0,
+        fat: 0.0,
+        n: 1.4,
+        scattering: Scattering::Constant {
+            mu_s_per_mm: 0.0,
+            g: 0.0,
+        },
     }
 }
 
@@ -125,89 +119,75 @@ fn dermis(g: f64) -> Scattering {
 fn forearm() -> Preset {
     let g = MEGLINSKI_GAMMA;
     let mut layers = vec![
-        layer(
-            LAYER_NAMES[0],
-            0.020,
-            0.0,
-            0.0,
-            0.05,
-            0.0,
-            1.5,
-            Scattering::Constant {
+        LayerSpec {
+            thickness_mm: 0.020,
+            water: 0.05,
+            n: 1.5,
+            scattering: Scattering::Constant {
                 mu_s_per_mm: 100.0,
                 g: 0.86,
             },
-        ),
-        layer(
-            LAYER_NAMES[1],
-            0.080,
-            0.03,
-            0.0,
-            0.2,
-            0.0,
-            1.34,
-            Scattering::PowerLaw {
+            ..layer(LAYER_NAMES[0])
+        },
+        LayerSpec {
+            thickness_mm: 0.080,
+            melanin: 0.03,
+            water: 0.2,
+            n: 1.34,
+            scattering: Scattering::PowerLaw {
                 mus_prime_500_per_mm: 4.0,
                 f_ray: 0.0,
                 b_mie: 1.0,
                 g: 0.80,
             },
-        ),
-        layer(
-            LAYER_NAMES[2],
-            0.150,
-            0.0,
-            0.04 * g,
-            0.5,
-            0.0,
-            1.40,
-            dermis(0.90),
-        ),
-        layer(
-            LAYER_NAMES[3],
-            0.080,
-            0.0,
-            0.30 * g,
-            0.6,
-            0.0,
-            1.39,
-            dermis(0.95),
-        ),
-        layer(
-            LAYER_NAMES[4],
-            1.500,
-            0.0,
-            0.04 * g,
-            0.7,
-            0.0,
-            1.40,
-            dermis(0.80),
-        ),
-        layer(
-            LAYER_NAMES[5],
-            0.100,
-            0.0,
-            0.10 * g,
-            0.7,
-            0.0,
-            1.38,
-            dermis(0.95),
-        ),
+            ..layer(LAYER_NAMES[1])
+        },
+        LayerSpec {
+            thickness_mm: 0.150,
+            blood: 0.04 * g,
+            water: 0.5,
+            n: 1.40,
+            scattering: dermis(0.90),
+            ..layer(LAYER_NAMES[2])
+        },
+        LayerSpec {
+            thickness_mm: 0.080,
+            blood: 0.30 * g,
+            water: 0.6,
+            n: 1.39,
+            scattering: dermis(0.95),
+            ..layer(LAYER_NAMES[3])
+        },
+        LayerSpec {
+            thickness_mm: 1.500,
+            blood: 0.04 * g,
+            water: 0.7,
+            n: 1.40,
+            scattering: dermis(0.80),
+            ..layer(LAYER_NAMES[4])
+        },
+        LayerSpec {
+            thickness_mm: 0.100,
+            blood: 0.10 * g,
+            water: 0.7,
+            n: 1.38,
+            scattering: dermis(0.95),
+            ..layer(LAYER_NAMES[5])
+        },
         // Fat: Meglinski's μs = 50 cm⁻¹, g = 0.75, n = 1.44 [V-2nd]; composition 80 % lipid,
         // 10 % water (adipose tissue is mostly lipid) [UNVERIFIED].
-        layer(
-            LAYER_NAMES[6],
-            6.000,
-            0.0,
-            0.05 * g,
-            0.1,
-            0.8,
-            1.44,
-            Scattering::Constant {
+        LayerSpec {
+            thickness_mm: 6.000,
+            blood: 0.05 * g,
+            water: 0.1,
+            fat: 0.8,
+            n: 1.44,
+            scattering: Scattering::Constant {
                 mu_s_per_mm: 5.0,
                 g: 0.75,
             },
-        ),
+            ..layer(LAYER_NAMES[6])
+        },
     ];
     layers[EPIDERMIS].melanin_basal_share = 0.6;
     layers[EPIDERMIS].basal_thickness_mm = 0.010;

@@ -220,6 +220,21 @@ impl LayerSpec {
     }
 }
 
+impl LayerOptics {
+    /// As JSON (81-bin μa, μs [1/mm] and g; the same keys wherever derma writes layer optics:
+    /// `derma optics --json`, `derma slab --stack-json`).
+    pub fn to_json(&self, name: &str, thickness_mm: f64) -> serde_json::Value {
+        serde_json::json!({
+            "name": name,
+            "thickness_mm": thickness_mm,
+            "n": self.n,
+            "mua_per_mm": self.mu_a.as_slice(),
+            "mus_per_mm": self.mu_s.as_slice(),
+            "g": self.g.as_slice(),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -24,33 +24,104 @@ pub enum Method {
     Ppm,
 }
 
+/// How a scene's camera projects (`camera.projection`, each with its own key).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CameraProjection {
+    /// A pinhole with this vertical field of view [degrees] (`vfov_deg`).
+    Pinhole {
+        /// Vertical field of view [degrees].
+        vfov_deg: f64,
+    },
+    /// Parallel rays over a film this tall [mm] (`height_mm`).
+    Orthographic {
+        /// Film height [mm].
+        height_mm: f64,
+    },
+}
+
 /// Camera of a scene. Lengths in mm.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "CameraFile", into = "CameraFile")]
 pub struct CameraConfig {
-    /// `pinhole` or `orthographic`.
-    #[serde(default = "pinhole")]
-    pub projection: String,
+    /// The projection.
+    pub projection: CameraProjection,
     /// Eye position [mm].
     pub position_mm: [f64; 3],
     /// Point looked at [mm].
-    #[serde(default)]
     pub look_at_mm: [f64; 3],
     /// Up direction.
-    #[serde(default = "up")]
     pub up: [f64; 3],
-    /// Vertical field of view [degrees] (pinhole).
-    #[serde(default = "vfov")]
-    pub vfov_deg: f64,
-    /// Film height [mm] (orthographic).
-    #[serde(default = "ten")]
-    pub height_mm: f64,
     /// Image width [pixels].
-    #[serde(default = "w320")]
     pub width: u32,
     /// Image height [pixels].
-    #[serde(default = "h240")]
     pub height: u32,
+}
+
+/// `[camera]` as written: the projection by name, its parameter beside it.
+#[derive(Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraFile {
+    #[serde(default = "pinhole")]
+    projection: String,
+    position_mm: [f64; 3],
+    #[serde(default)]
+    look_at_mm: [f64; 3],
+    #[serde(default = "up")]
+    up: [f64; 3],
+    #[serde(default = "vfov")]
+    vfov_deg: f64,
+    #[serde(default = "ten")]
+    height_mm: f64,
+    #[serde(default = "w320")]
+    width: u32,
+    #[serde(default = "h240")]
+    height: u32,
+}
+
+impl TryFrom<CameraFile> for CameraConfig {
+    type Error = String;
+    fn try_from(f: CameraFile) -> std::result::Result<Self, String> {
+        let projection = match f.projection.as_str() {
+            "pinhole" => CameraProjection::Pinhole {
+                vfov_deg: f.vfov_deg,
+            },
+            "orthographic" => CameraProjection::Orthographic {
+                height_mm: f.height_mm,
+            },
+            p => {
+                return Err(format!(
+                    "camera.projection = {p:?}: expected \"pinhole\" or \"orthographic\""
+                ))
+            }
+        };
+        Ok(CameraConfig {
+            projection,
+            position_mm: f.position_mm,
+            look_at_mm: f.look_at_mm,
+            up: f.up,
+            width: f.width,
+            height: f.height,
+        })
+    }
+}
+
+impl From<CameraConfig> for CameraFile {
+    fn from(c: CameraConfig) -> Self {
+        let (projection, vfov_deg, height_mm) = match c.projection {
+            CameraProjection::Pinhole { vfov_deg } => ("pinhole", vfov_deg, ten()),
+            CameraProjection::Orthographic { height_mm } => ("orthographic", vfov(), height_mm),
+        };
+        CameraFile {
+            projection: projection.into(),
+            position_mm: c.position_mm,
+            look_at_mm: c.look_at_mm,
+            up: c.up,
+            vfov_deg,
+            height_mm,
+            width: c.width,
+            height: c.height,
+        }
+    }
 }
 
 fn pinhole() -> String {
@@ -226,12 +297,6 @@ impl SceneConfig {
         self.pm.validate()?;
         self.ppm.validate()?;
         let c = &self.camera;
-        if !matches!(c.projection.as_str(), "pinhole" | "orthographic") {
-            return Err(Error::Invalid(format!(
-                "camera.projection = {:?}: expected \"pinhole\" or \"orthographic\"",
-                c.projection
-            )));
-        }
         if c.width == 0 || c.height == 0 || c.width > 16384 || c.height > 16384 {
             return Err(Error::Invalid(format!(
                 "camera.width × camera.height = {} × {} must be within 1..=16384",
@@ -247,17 +312,20 @@ impl SceneConfig {
                 "camera.position_mm equals camera.look_at_mm".into(),
             ));
         }
-        if !(c.vfov_deg > 0.1 && c.vfov_deg < 170.0) {
-            return Err(Error::Invalid(format!(
-                "camera.vfov_deg = {} must be in (0.1, 170)",
-                c.vfov_deg
-            )));
-        }
-        if !(c.height_mm > 0.0 && c.height_mm.is_finite()) {
-            return Err(Error::Invalid(format!(
-                "camera.height_mm = {} must be > 0",
-                c.height_mm
-            )));
+        match c.projection {
+            CameraProjection::Pinhole { vfov_deg } if !(vfov_deg > 0.1 && vfov_deg < 170.0) => {
+                return Err(Error::Invalid(format!(
+                    "camera.vfov_deg = {vfov_deg} must be in (0.1, 170)"
+                )));
+            }
+            CameraProjection::Orthographic { height_mm }
+                if !(height_mm > 0.0 && height_mm.is_finite()) =>
+            {
+                return Err(Error::Invalid(format!(
+                    "camera.height_mm = {height_mm} must be > 0"
+                )));
+            }
+            _ => {}
         }
         let r = &self.render;
         if !(r.exposure.is_finite() && r.exposure > 0.0) {
@@ -285,6 +353,24 @@ impl SceneConfig {
         Ok(())
     }
 
+    /// When a rough surface (`render.surface_roughness` > 0) takes the place of the method's
+    /// own highlight lobe (`pm.roughness` / `ppm.roughness`, which then is not used), and the
+    /// two differ: what to tell the user.
+    pub fn roughness_overridden(&self) -> Option<String> {
+        let (section, lobe) = match self.render.method {
+            Method::Pm => ("pm", self.pm.eye.roughness),
+            Method::Ppm => ("ppm", self.ppm.eye.roughness),
+        };
+        let a = self.render.surface_roughness;
+        (a > 0.0 && a != lobe).then(|| {
+            format!(
+                "render.surface_roughness = {a} is the rough surface's α for the photons, the eye \
+                 rays and the highlight; {section}.roughness = {lobe} (the highlight lobe of a \
+                 smooth surface) is not used"
+            )
+        })
+    }
+
     /// How the scene's skin is built for a model of `layers` layers, photons weighted as
     /// `capture` says.
     pub fn skin_options(&self, layers: usize, capture: Capture) -> SkinOptions {
@@ -308,14 +394,13 @@ impl SceneConfig {
     pub fn camera(&self) -> Camera {
         let c = &self.camera;
         let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
-        let projection = if c.projection == "orthographic" {
-            Projection::Orthographic {
-                height_mm: c.height_mm as f32,
-            }
-        } else {
-            Projection::Pinhole {
-                vfov_deg: c.vfov_deg as f32,
-            }
+        let projection = match c.projection {
+            CameraProjection::Orthographic { height_mm } => Projection::Orthographic {
+                height_mm: height_mm as f32,
+            },
+            CameraProjection::Pinhole { vfov_deg } => Projection::Pinhole {
+                vfov_deg: vfov_deg as f32,
+            },
         };
         Camera::look_at(
             v(c.position_mm),

@@ -276,13 +276,18 @@ mod tests {
         assert!(fresnel_split(d, DVec3::Z, DVec3::Z, 1.4, 1.4).is_none());
     }
 
-    /// A shading normal tilted so far that refraction about it would go back up: the crossing
-    /// falls back to the geometric normal and never leaves the side it was sent to.
+    /// A grazing ray and a shading normal tilted away from it, so that reflection about it
+    /// would go below the geometric surface: no split, and the crossing falls back to the
+    /// geometric normal and never leaves the side it was sent to.
     #[test]
     fn a_shading_normal_never_sends_a_ray_to_the_wrong_side() {
         let ng = DVec3::Z;
-        let ns = DVec3::new(0.95, 0.0, 0.3).normalize();
-        let d = down(80f64.to_radians());
+        let ns = DVec3::new(0.05, 0.0, 1.0).normalize();
+        let d = down(85f64.to_radians());
+        assert!(
+            d.dot(ns) < 0.0 && reflect(d, ns).z < 0.0,
+            "not the case meant"
+        );
         assert!(fresnel_split(d, ns, ng, 1.0, 1.4).is_none());
         let mut rng = sampler(4);
         for _ in 0..2000 {

@@ -1,6 +1,7 @@
 //! The slab experiment: a laterally infinite stack of plane-parallel layers under a normally
 //! incident collimated beam, traced by the same walk as every render (Embree meshes or voxel
 //! faces, periodic lateral wrap), with every outcome tallied and its standard error.
+pub mod spectrum;
 mod tally;
 
 use tally::PhotonSums;
@@ -32,7 +33,27 @@ pub struct SlabLayer {
     pub thickness: f64,
 }
 
+/// A slab file: `[[layer]]` tables of [`SlabLayer`].
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LayersFile {
+    layer: Vec<SlabLayer>,
+}
+
 impl SlabLayer {
+    /// The layers of a TOML file of `[[layer]]` tables (mua, mus, g, n, thickness).
+    pub fn read_file(path: &std::path::Path) -> Result<Vec<SlabLayer>> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let f: LayersFile = toml::from_str(&text).map_err(|e| {
+            Error::Invalid(format!(
+                "{}: {}",
+                path.display(),
+                crate::scene::toml_error(&text, &e)
+            ))
+        })?;
+        Ok(f.layer)
+    }
+
     /// The classic MCML validation case (Wang et al. 1995): μa 1, μs 9 /mm, g 0.75, n 1, 0.2 mm.
     pub const CLASSIC: SlabLayer = SlabLayer {
         mua: 1.0,

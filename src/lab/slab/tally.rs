@@ -369,3 +369,51 @@ pub fn block_se(blocks: &[(u64, [f64; Quantity::ALL.len()])], q: Quantity) -> Op
         .sum();
     Some((ss * b as f64 / (b as f64 - 1.0)).sqrt() / n)
 }
+
+impl Tally {
+    /// Every fraction with its standard errors (`se` for independent photons, `se_blocks` from
+    /// the block spread, the actual error of stratified photons), the absorbed fraction per
+    /// layer, R(r) in `radial` bins of `dr` mm per mm², the near-normal and the exit-angle
+    /// reflectance factors: the slab's figures as `derma slab --json` reports them.
+    pub fn figures(&self, radial: usize, dr: f64) -> serde_json::Map<String, serde_json::Value> {
+        use serde_json::json;
+        let v = |(v, se): (f64, f64)| json!({"value": v, "se": se});
+        let vb = |q| {
+            let (v, se) = self.estimate(q);
+            json!({"value": v, "se": se, "se_blocks": self.block_se(q)})
+        };
+        let radial: Vec<serde_json::Value> = (0..radial)
+            .map(|b| {
+                let (r0, r1) = (b as f64 * dr, (b + 1) as f64 * dr);
+                let area = std::f64::consts::PI * (r1 * r1 - r0 * r0);
+                let (m, se) = self.radial_fraction(b);
+                json!({"r_mm": 0.5 * (r0 + r1), "value_per_mm2": m / area, "se_per_mm2": se / area})
+            })
+            .collect();
+        let angular: Vec<serde_json::Value> = super::spectrum::angular_bins(&[(1.0, self)])
+            .iter()
+            .map(|b| json!({"cos_min": b.cos.0, "cos_max": b.cos.1, "value": b.value, "se": b.se}))
+            .collect();
+        let (nf, nse) = self.normal_reflectance_factor();
+        let j = json!({
+            "specular_reflectance": vb(Quantity::Specular),
+            "diffuse_reflectance": vb(Quantity::DiffuseR),
+            "total_reflectance": vb(Quantity::Reflected),
+            "unscattered_transmittance": vb(Quantity::UnscatteredT),
+            "diffuse_transmittance": vb(Quantity::DiffuseT),
+            "total_transmittance": vb(Quantity::Transmitted),
+            "absorbed": vb(Quantity::Absorbed),
+            "absorbed_per_layer": (0..self.absorbed.len()).map(|l| v(self.absorbed_in(l))).collect::<Vec<_>>(),
+            "capped_photons": self.capped,
+            "lost_photons": self.lost,
+            "interactions_per_photon": self.interactions as f64 / self.photons as f64,
+            "radial_diffuse_reflectance": radial,
+            "normal_reflectance_factor": {"value": nf, "se": nse},
+            "angular_reflectance_factor": angular,
+        });
+        match j {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        }
+    }
+}

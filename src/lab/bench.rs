@@ -1,0 +1,381 @@
+//! The benchmarks (`derma bench`): whole-process figures, as JSON and a Markdown table.
+//! - `transport`: photons/s and interactions/s on the classic slab and the forearm model in both
+//!   geometry modes (and a PM render of `--scene`);
+//! - `slabs`: the three slab cases of the peer comparison, mesh mode with Embree, analog and
+//!   weighted photons: diffuse reflectance and absorbed fraction with their standard errors and
+//!   figures of merit 1/(σ²·t) on one thread and on all;
+//! - `original`: the original paper's PPM workload — forearm scene, 320×240, 100 passes of
+//!   10 000 stored photons per wavelength (81 × 10⁴ bin-stores per pass; a stored photon here
+//!   carries the scene's hero wavelengths, so 810 000 / heroes stored photons per pass), a photon
+//!   stored at every scattering event as in the original method — as a child render, with wall
+//!   time, peak RSS and bytes per sample point.
+use super::{RenderJob, Renderer};
+use crate::error::{Error, Result};
+use crate::lab::slab::{self, Quantity, SlabLayer, SlabSetup};
+use crate::light::{Light, LightConfig};
+use crate::model::{ModelConfig, Site, SkinModel};
+use crate::photon::{trace_pass, BinSampler, WavelengthSampling};
+use crate::transport::{Capture, GeometryMode, Skin, SkinOptions, Voxels};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn invalid(e: impl std::fmt::Display) -> Error {
+    Error::Invalid(e.to_string())
+}
+
+/// What to measure.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// Which workload: `transport`, `slabs` or `original`.
+    pub what: String,
+    /// `original`: passes (the paper's 100).
+    pub passes: u32,
+    /// `original`: the scene (the paper's set-up is scenes/forearm.toml).
+    pub original_scene: PathBuf,
+    /// Photons per measurement.
+    pub photons: u64,
+    /// Repetitions (the median is reported).
+    pub repeat: usize,
+    /// Also render this scene with PM and report its time.
+    pub scene: Option<PathBuf>,
+    /// Write the JSON here.
+    pub json: Option<PathBuf>,
+    /// `original`: scene overrides passed to the render (`KEY=VALUE`, repeatable), applied after
+    /// the workload's own `ppm.store_probability=1` (storing at every scattering event as the
+    /// original method did), e.g. `ppm.store_probability=0.1` for the scene file's thinning.
+    pub sets: Vec<String>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Machine facts for the tables.
+fn machine() -> serde_json::Value {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|v| v.trim().to_string())
+        })
+        .unwrap_or_default();
+    serde_json::json!({
+        "cpu": cpu,
+        "logical_cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        "os": std::env::consts::OS,
+    })
+}
+
+fn write_json(p: &Option<PathBuf>, j: &serde_json::Value) -> Result<()> {
+    if let Some(p) = p {
+        let text = serde_json::to_string_pretty(j).map_err(invalid)?;
+        crate::output::write_atomic(p, text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// The three slab cases of the peer comparison: (μa, μs, g, n, d) in 1/mm and mm.
+pub const PEER_SLABS: [(f64, f64, f64, f64, f64); 3] = [
+    (1.0, 9.0, 0.75, 1.0, 0.2),
+    (1.0, 9.0, 0.75, 1.5, 0.2),
+    (0.1, 10.0, 0.9, 1.0, 1.0),
+];
+
+fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .map_err(invalid)?;
+    let all = rayon::current_num_threads();
+    let mut rows = Vec::new();
+    out(&format!(
+        "| slab (μa, μs, g, n, d) | photons | Rd ± σ (σ if independent) | A ± σ (σ if independent) | photons/s, 1 thread | FOM(Rd), 1 thread | FOM(A), 1 thread | FOM(A), {all} threads |\n|---|---|---|---|---|---|---|---|"
+    ));
+    for (mua, mus, g, n, d) in PEER_SLABS {
+        let layer = SlabLayer {
+            mua,
+            mus,
+            g,
+            n,
+            thickness: d,
+        };
+        let setup = SlabSetup::single(layer, GeometryMode::Mesh, 0.01)?;
+        for weighted in [false, true] {
+            let mut o = setup.skin_options();
+            if weighted {
+                o.walk.capture = Capture::WEIGHTED;
+            }
+            let (skin, _) = setup.skin_with(&o)?;
+            let skin = &skin;
+            // Median wall time over the repeats, on one thread and on all; the tallies do not
+            // depend on the threads, and the blocks of all repeats are pooled for the errors.
+            let measure = |pool: Option<&rayon::ThreadPool>| {
+                let mut runs = Vec::new();
+                for r in 0..a.repeat {
+                    let t = Instant::now();
+                    let go = || slab::run(skin, &setup, a.photons, r as u64 + 1, 0);
+                    let tally = match pool {
+                        Some(p) => p.install(go),
+                        None => go(),
+                    };
+                    runs.push((t.elapsed().as_secs_f64(), tally));
+                }
+                let blocks: Vec<_> = runs.iter().flat_map(|r| r.1.blocks.clone()).collect();
+                runs.sort_by(|x, y| x.0.total_cmp(&y.0));
+                let (secs, tally) = runs.swap_remove(runs.len() / 2);
+                (secs, tally, blocks)
+            };
+            let (s1, t1, blocks) = measure(Some(&one));
+            let (sn, _, _) = measure(None);
+            // The error of one run's estimate from the spread of the pooled block means (the
+            // photons of a block are stratified together); the independent-photon error is
+            // what the same estimator would give with independent random numbers (MCML's).
+            let repeats = (a.repeat as f64).sqrt();
+            let se_of = |q| slab::block_se(&blocks, q).map_or(f64::NAN, |s| s * repeats);
+            let (rd, rd_iid) = t1.diffuse_reflectance();
+            let (ab, ab_iid) = t1.absorbed_fraction();
+            let (se, sa) = (se_of(Quantity::DiffuseR), se_of(Quantity::Absorbed));
+            let fom = |sig: f64, secs: f64| 1.0 / (sig * sig * secs);
+            let rate = t1.photons as f64 / s1;
+            let kind = if weighted { "weighted" } else { "analog" };
+            // MCML's own estimator, for its σ per photon: the weighted walk with each exit
+            // decided whole by a random draw, independent photons (its Σx² error), any time.
+            let mcml = weighted.then(|| {
+                let mut o = setup.skin_options();
+                o.walk.capture = Capture::Implicit {
+                    expected_exits: false,
+                };
+                let (skin, _) = setup.skin_with(&o)?;
+                let t = slab::run(&skin, &setup, a.photons, 1, 0);
+                Ok::<_, Error>((t.diffuse_reflectance().1, t.absorbed_fraction().1))
+            });
+            let mcml = mcml.transpose()?.map(
+                |(r, a)| serde_json::json!({"rd_se_independent": r, "absorbed_se_independent": a}),
+            );
+            out(&format!(
+                "| {mua}, {mus}, {g}, {n}, {d} | {kind} | {rd:.5} ± {se:.5} ({rd_iid:.5}) | {ab:.5} ± {sa:.5} ({ab_iid:.5}) | {rate:.3e} | {:.3e} | {:.3e} | {:.3e} |",
+                fom(se, s1),
+                fom(sa, s1),
+                fom(sa, sn)
+            ));
+            rows.push(serde_json::json!({
+                "mua_per_mm": mua, "mus_per_mm": mus, "g": g, "n": n, "thickness_mm": d,
+                "photons_kind": kind,
+                "photons": t1.photons, "seconds_1_thread": s1, "seconds_all_threads": sn,
+                "rd": rd, "rd_se": se, "rd_se_independent": rd_iid,
+                "absorbed": ab, "absorbed_se": sa, "absorbed_se_independent": ab_iid,
+                "photons_per_s_1_thread": rate, "fom_rd_1_thread": fom(se, s1),
+                "fom_absorbed_1_thread": fom(sa, s1), "fom_absorbed_all_threads": fom(sa, sn),
+                "mcml_estimator": mcml,
+            }));
+        }
+    }
+    out(&format!(
+        "\nmesh mode (Embree): analog photons and weighted ones (implicit capture, roulette below \
+         1e-4, expected-value exits; JSON `mcml_estimator`: the σ of independent photons with \
+         MCML's exits, decided by a draw); each block of {} photons shares a randomised Sobol \
+         net, σ from the spread of the block means of all runs (in brackets: the σ of \
+         independent photons, from Σx and Σx²); median time of {} runs, derma {}",
+        crate::rng::NET_BLOCK,
+        a.repeat,
+        env!("CARGO_PKG_VERSION")
+    ));
+    write_json(
+        &a.json,
+        &serde_json::json!({
+            "workload": "slabs", "version": env!("CARGO_PKG_VERSION"), "threads": all,
+            "repeat": a.repeat, "machine": machine(), "rows": rows,
+        }),
+    )
+}
+
+fn run_original(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) -> Result<()> {
+    let sets: Vec<String> = std::iter::once("ppm.store_probability=1".to_string())
+        .chain(a.sets.iter().cloned())
+        .collect();
+    let sc = crate::scene::SceneConfig::load_with(&a.original_scene, &sets)?;
+    let heroes = sc.ppm.eye.hero_wavelengths.max(1) as u64;
+    let per_pass = (crate::spectrum::N_BINS as u64 * 10_000).div_ceil(heroes);
+    let dir = std::env::temp_dir().join(format!("derma-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    let mut walls = Vec::new();
+    let mut last = serde_json::Value::Null;
+    for _ in 0..a.repeat {
+        let mut all = vec![
+            "render.method=\"ppm\"".to_string(),
+            format!("ppm.passes={}", a.passes),
+            format!("ppm.photons_per_pass={per_pass}"),
+            "camera.width=320".into(),
+            "camera.height=240".into(),
+        ];
+        all.extend(sets.iter().cloned());
+        let r = renderer.render(&RenderJob {
+            scene: &a.original_scene,
+            sets: &all,
+            args: &[],
+            dir: &dir,
+            name: "original",
+        })?;
+        walls.push(r.wall_seconds);
+        last = r.sidecar;
+    }
+    let wall = median(walls.clone());
+    let rss = last["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN);
+    let points = last["sample_points"].as_f64().unwrap_or(f64::NAN);
+    let point_bytes = last["ppm"]["bytes_per_point"].as_u64().unwrap_or(0);
+    out("| workload | wall [s] | peak RSS | sample points | bytes/point | mean Y |\n|---|---|---|---|---|---|");
+    out(&format!(
+        "| original: {} passes × {per_pass} stored ({heroes} wavelengths each = 81 × 10⁴ per pass), 320×240, store probability {} | {wall:.1} | {:.0} MB | {points:.0} | {point_bytes} | {:.4} |",
+        a.passes,
+        sc.ppm.eye.store_probability,
+        rss / 1e6,
+        last["mean_y"].as_f64().unwrap_or(f64::NAN)
+    ));
+    out(&format!(
+        "\n{} threads, median of {} runs (all: {:?}), derma {}; target ≤ 60 s",
+        rayon::current_num_threads(),
+        a.repeat,
+        walls
+            .iter()
+            .map(|w| (w * 10.0).round() / 10.0)
+            .collect::<Vec<_>>(),
+        env!("CARGO_PKG_VERSION")
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    write_json(
+        &a.json,
+        &serde_json::json!({
+            "workload": "original", "version": env!("CARGO_PKG_VERSION"),
+            "threads": rayon::current_num_threads(), "repeat": a.repeat, "machine": machine(),
+            "scene": a.original_scene.display().to_string(), "overrides": sets, "passes": a.passes,
+            "store_probability": sc.ppm.eye.store_probability,
+            "stored_per_pass": per_pass, "hero_wavelengths": heroes,
+            "wall_seconds": wall, "wall_seconds_all": walls, "peak_rss_bytes": rss,
+            "sample_points": points, "bytes_per_sample_point": point_bytes,
+            "mean_y": last["mean_y"], "target_seconds": 60,
+        }),
+    )
+}
+
+/// Runs the benchmark `a.what`, printing its table through `out`.
+pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) -> Result<()> {
+    if a.photons == 0 || a.repeat == 0 {
+        return Err(Error::Invalid(
+            "--photons and --repeat must be ≥ 1".to_string(),
+        ));
+    }
+    match a.what.as_str() {
+        "transport" => {}
+        "slabs" => return run_slabs(a, out),
+        "original" => {
+            if a.passes == 0 {
+                return Err(Error::Invalid("--passes must be ≥ 1".to_string()));
+            }
+            return run_original(a, renderer, out);
+        }
+        w => {
+            return Err(Error::Invalid(format!(
+                "unknown benchmark {w:?} (available: transport, slabs, original)"
+            )))
+        }
+    }
+    let mut rows: Vec<(String, f64, f64)> = Vec::new();
+    for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+        let setup = SlabSetup::single(SlabLayer::CLASSIC, mode, 0.01)?;
+        let (skin, _) = setup.skin()?;
+        let mut rates = Vec::new();
+        let mut irates = Vec::new();
+        for r in 0..a.repeat {
+            let t = Instant::now();
+            let tally = slab::run(&skin, &setup, a.photons, r as u64 + 1, 0);
+            let s = t.elapsed().as_secs_f64();
+            rates.push(tally.photons as f64 / s);
+            irates.push(tally.interactions as f64 / s);
+        }
+        rows.push((
+            format!("slab μa1 μs9 g0.75 d0.2 ({mode:?})"),
+            median(rates),
+            median(irates),
+        ));
+    }
+    let cfg = ModelConfig {
+        site: Site::Forearm,
+        ..Default::default()
+    };
+    let model = SkinModel::build(&cfg, Path::new("."))?;
+    let light = Light::new(LightConfig::Point {
+        position_mm: [0.0, 0.0, 40.0],
+        power_w: 1.0,
+    })?;
+    let bins = BinSampler::new(&light, WavelengthSampling::Importance);
+    for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+        let skin = Skin::new(
+            &model,
+            &SkinOptions::new(mode, Voxels::Cubes(cfg.voxel_mm), false),
+        )?;
+        let n = (a.photons / 10).max(crate::photon::CHUNK);
+        let mut rates = Vec::new();
+        let mut irates = Vec::new();
+        for r in 0..a.repeat {
+            let t = Instant::now();
+            let pass = trace_pass(&skin, &light, &bins, r as u64 + 1, 0, u64::MAX, n, 1.0);
+            let s = t.elapsed().as_secs_f64();
+            rates.push(pass.emitted as f64 / s);
+            // Every stored photon is one scattering event (store probability 1).
+            irates.push(pass.photons.len() as f64 / s);
+        }
+        rows.push((
+            format!("forearm model photons ({mode:?}), scatterings/s in last column"),
+            median(rates),
+            median(irates),
+        ));
+    }
+    let mut render_s = None;
+    if let Some(p) = &a.scene {
+        let sc = crate::scene::SceneConfig::load(p)?;
+        let scene = crate::scene::Scene::build(sc.clone(), &crate::scene::Scene::base_of(p))?;
+        let t = Instant::now();
+        let _ = crate::integrator::pm::render(
+            &scene.skin,
+            &scene.light,
+            &scene.camera,
+            &sc.pm,
+            sc.render.seed,
+        );
+        render_s = Some(t.elapsed().as_secs_f64());
+    }
+    let threads = rayon::current_num_threads();
+    out("| workload | photons/s | interactions/s |\n|---|---|---|");
+    for (name, r, i) in &rows {
+        out(&format!("| {name} | {r:.3e} | {i:.3e} |"));
+    }
+    if let Some(s) = render_s {
+        out(&format!(
+            "| PM render of {} | {s:.2} s wall | |",
+            a.scene
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default()
+        ));
+    }
+    out(&format!(
+        "\n{threads} threads, median of {} runs, derma {}",
+        a.repeat,
+        env!("CARGO_PKG_VERSION")
+    ));
+    if let Some(p) = &a.json {
+        let j = serde_json::json!({
+            "version": env!("CARGO_PKG_VERSION"),
+            "threads": threads,
+            "repeat": a.repeat,
+            "rows": rows.iter().map(|(n, r, i)| serde_json::json!({"workload": n, "photons_per_s": r, "interactions_per_s": i})).collect::<Vec<_>>(),
+            "pm_render_seconds": render_s,
+        });
+        let text = serde_json::to_string_pretty(&j).map_err(invalid)?;
+        crate::output::write_atomic(p, text.as_bytes())?;
+    }
+    Ok(())
+}
