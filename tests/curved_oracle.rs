@@ -178,12 +178,12 @@ fn cheek_mesh_matches_the_oracle() {
     });
 }
 
-/// Voxel mode renders the cheek 6 % below its own transport (0.1565 against the oracle's
-/// 0.1667 ± 0.0013; 7.3 % before its gathers divided by the layer's voxels): not the pores
-/// (7.2 % without them), not the voxel size (6.5 % at 5 µm), not eye rays crossing air
-/// (followed now). Open: docs/PHYSICS.md.
+/// Voxel mode renders this case 6 % below its own transport (0.1565 against the oracle's
+/// 0.1667 ± 0.0013). The error grows with the light's and the view's obliquity on the voxel
+/// staircase, whatever the site (the forearm at these angles: −4.8 %); its cause is open:
+/// docs/PHYSICS.md, "Ground truth on curved skin".
 #[test]
-#[ignore = "voxel-mode render of the cheek is 6 % below its transport; open"]
+#[ignore = "voxel-mode render under oblique light and view is 5-6 % below its transport; open"]
 fn cheek_voxel_matches_the_oracle() {
     check(Case {
         site: "cheek",

@@ -167,7 +167,7 @@ fn cases() -> Vec<Case> {
         Case { name: "merge plain exr", scene: None, files: vec![("p.exr", plain_exr())], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr", "not a derma partial"] },
         Case { name: "merge missing part", scene: None, files: vec![], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr"] },
         Case { name: "reversed pass range", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[ppm]\nradius_schedule = \"pass\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--passes", "3..2"], want: vec!["3..2"] },
-        Case { name: "partial under per-point schedule", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--passes", "1..2", "--partial", "{dir}/out.png"], want: vec!["radius_schedule"] },
+        Case { name: "partial under per-point schedule", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--passes", "1..2", "--partial", "{dir}/part.exr"], want: vec!["radius_schedule"] },
         Case { name: "unknown radius schedule", scene: Some(base().replace("[pm]", "[ppm]\nradius_schedule = \"shrinking\"\n[pm]")), files: vec![], args: render(), want: vec!["radius_schedule", "shrinking"] },
         Case { name: "resume partial of a pm scene", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[ppm]\nradius_schedule = \"pass\"\n[pm]")), files: vec![("p.ckpt", plain_exr())], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--resume", "{dir}/p.ckpt"], want: vec!["p.ckpt"] },
         // Checkpoints.

@@ -33,11 +33,7 @@ fn run(mode: GeometryMode, n: f64, weighted: bool, photons: u64) -> [(f64, f64);
     };
     let setup = SlabSetup::single(layer, mode, 0.01).unwrap();
     let mut o = setup.skin_options();
-    o.walk.capture = if weighted {
-        Capture::WEIGHTED
-    } else {
-        Capture::Analog
-    };
+    o.walk.capture = Capture::weighted(weighted);
     let (skin, _) = setup.skin_with(&o).unwrap();
     let r = ((n - 1.0) / (n + 1.0)).powi(2);
     let mut s = [[0.0f64; 2]; 2];
@@ -130,11 +126,7 @@ fn unscattered_parts_match_their_closed_forms() {
         for weighted in [false, true] {
             let setup = SlabSetup::single(layer.clone(), mode, 0.01).unwrap();
             let mut o = setup.skin_options();
-            o.walk.capture = if weighted {
-                Capture::WEIGHTED
-            } else {
-                Capture::Analog
-            };
+            o.walk.capture = Capture::weighted(weighted);
             let (skin, _) = setup.skin_with(&o).unwrap();
             let t = slab::run(&skin, &setup, 200_000, 5, 0);
             for (q, want) in [

@@ -153,11 +153,7 @@ fn hero_wavelengths_match_adding_doubling_per_bin() {
             g: spec(&|l| l.g),
         };
         let mut o = setup.skin_options();
-        o.walk.capture = if weighted {
-            Capture::WEIGHTED
-        } else {
-            Capture::Analog
-        };
+        o.walk.capture = Capture::weighted(weighted);
         let (skin, _) = setup.skin_with(&o).unwrap();
         let res = slab::run_spectral(&skin, 200_000, 77, &bins).unwrap();
         for (j, c) in pick.iter().enumerate() {

@@ -105,9 +105,7 @@ fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         let setup = SlabSetup::single(layer, GeometryMode::Mesh, 0.01)?;
         for weighted in [false, true] {
             let mut o = setup.skin_options();
-            if weighted {
-                o.walk.capture = Capture::WEIGHTED;
-            }
+            o.walk.capture = Capture::weighted(weighted);
             let (skin, _) = setup.skin_with(&o)?;
             let skin = &skin;
             // Median wall time over the repeats, on one thread and on all; the tallies do not

@@ -25,6 +25,15 @@ impl Capture {
     pub const WEIGHTED: Capture = Capture::Implicit {
         expected_exits: true,
     };
+
+    /// [`Capture::WEIGHTED`] if `weighted`, else [`Capture::Analog`].
+    pub fn weighted(weighted: bool) -> Capture {
+        if weighted {
+            Capture::WEIGHTED
+        } else {
+            Capture::Analog
+        }
+    }
 }
 
 /// What the walk does besides the physics: estimator, cap, shortcuts.
