@@ -48,6 +48,10 @@ pub enum Error {
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
+    /// An invalid-input error from any message (a foreign error's display).
+    pub fn invalid(e: impl std::fmt::Display) -> Self {
+        Error::Invalid(e.to_string())
+    }
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {

@@ -102,7 +102,7 @@ impl<'a> Session<'a> {
         self.scene
     }
 
-    /// 0-based index of the first pass of this session.
+    /// 0-based index of the first pass this render runs.
     pub fn first_pass(&self) -> u32 {
         self.first
     }
@@ -162,7 +162,7 @@ impl<'a> Session<'a> {
         Ok(())
     }
 
-    /// Writes what is needed to resume this session (atomically).
+    /// Writes what is needed to resume this render (atomically).
     pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
         match &self.engine {
             Engine::Pm(_) => Err(Error::Invalid(

@@ -19,10 +19,6 @@ use crate::transport::{Capture, GeometryMode, Skin, SkinOptions, Voxels};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-fn invalid(e: impl std::fmt::Display) -> Error {
-    Error::Invalid(e.to_string())
-}
-
 /// What to measure.
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
@@ -71,7 +67,7 @@ fn machine() -> serde_json::Value {
 
 fn write_json(p: &Option<PathBuf>, j: &serde_json::Value) -> Result<()> {
     if let Some(p) = p {
-        let text = serde_json::to_string_pretty(j).map_err(invalid)?;
+        let text = serde_json::to_string_pretty(j).map_err(Error::invalid)?;
         crate::output::write_atomic(p, text.as_bytes())?;
     }
     Ok(())
@@ -88,7 +84,7 @@ fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     let one = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
-        .map_err(invalid)?;
+        .map_err(Error::invalid)?;
     let all = rayon::current_num_threads();
     let mut rows = Vec::new();
     out(&format!(
@@ -372,7 +368,7 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
             "rows": rows.iter().map(|(n, r, i)| serde_json::json!({"workload": n, "photons_per_s": r, "interactions_per_s": i})).collect::<Vec<_>>(),
             "pm_render_seconds": render_s,
         });
-        let text = serde_json::to_string_pretty(&j).map_err(invalid)?;
+        let text = serde_json::to_string_pretty(&j).map_err(Error::invalid)?;
         crate::output::write_atomic(p, text.as_bytes())?;
     }
     Ok(())

@@ -9,8 +9,6 @@ pub struct Interface {
     /// What the walk knows of it without Embree (`None` when its mesh is not exactly the
     /// field's triangulation, e.g. an OBJ surface).
     pub bound: Option<InterfaceBound>,
-    /// Refractive index above and below it.
-    pub n: (f64, f64),
 }
 
 /// Room free of interfaces around a point of a layer ([`Skin::clearance`](super::Skin::clearance)) [mm].

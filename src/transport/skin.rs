@@ -123,11 +123,9 @@ impl Skin {
         let interfaces = model
             .interfaces
             .iter()
-            .enumerate()
-            .map(|(k, i)| Interface {
+            .map(|i| Interface {
                 field: i.field.clone(),
                 bound: interface_bound(&i.field, &i.mesh),
-                n: (if k == 0 { n_above } else { layer_n[k - 1] }, layer_n[k]),
             })
             .collect();
         Ok(Skin {

@@ -11,29 +11,20 @@ use crate::transport::Skin;
 /// A model's layers as a flat stack of spectral optics (each basal band as its own thin layer
 /// named `LAYER:basal` under its layer's bulk), cut at `depth_mm`.
 pub fn site_stack(cfg: &ModelConfig, depth_mm: f64) -> Result<Vec<(String, f64, LayerOptics)>> {
+    let mut stack = cfg.layer_optics()?;
+    // The band lies inside its layer: the bulk keeps the rest of the thickness.
+    for k in 1..stack.len() {
+        if stack[k].0.ends_with(":basal") {
+            stack[k - 1].1 -= stack[k].1;
+        }
+    }
     let mut out = Vec::new();
     let mut z = 0.0;
-    for l in cfg.layers()? {
-        let mut push = |name: String, t: f64, o| {
-            let t = t.min(depth_mm - z);
-            if t > 1e-9 {
-                out.push((name, t, o));
-                z += t;
-            }
-        };
-        if l.has_basal_band() {
-            push(
-                l.name.clone(),
-                l.thickness_mm - l.basal_thickness_mm,
-                l.optics(),
-            );
-            push(
-                format!("{}:basal", l.name),
-                l.basal_thickness_mm,
-                l.basal_optics(),
-            );
-        } else {
-            push(l.name.clone(), l.thickness_mm, l.optics());
+    for (name, t, o) in stack {
+        let t = t.min(depth_mm - z);
+        if t > 1e-9 {
+            out.push((name, t, o));
+            z += t;
         }
     }
     Ok(out)

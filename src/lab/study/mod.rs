@@ -99,10 +99,6 @@ pub struct Study {
     minutes: f64,
 }
 
-fn invalid(e: impl std::fmt::Display) -> Error {
-    Error::Invalid(e.to_string())
-}
-
 /// The scene made into the study's periodic patch; returns it, the view's polar angle [degrees]
 /// and the default width.
 pub fn study_scene(
@@ -244,7 +240,7 @@ pub fn run(
     let scene_path = out.join("study.toml");
     output::write_atomic(
         &scene_path,
-        toml::to_string(&study).map_err(invalid)?.as_bytes(),
+        toml::to_string(&study).map_err(Error::invalid)?.as_bytes(),
     )?;
     let light_deg = match study.light {
         LightConfig::Directional { direction, .. } => (-direction[2]).acos().to_degrees(),
@@ -276,7 +272,7 @@ pub fn run(
         let cfg = SceneConfig::load_with(&scene_path, sets)?;
         let key = format!(
             "{}|{photons}",
-            serde_json::to_string(&cfg).map_err(invalid)?
+            serde_json::to_string(&cfg).map_err(Error::invalid)?
         );
         if let Some((_, f)) = oracles.iter().find(|(k, _)| *k == key) {
             return Ok(f.clone());
@@ -310,7 +306,8 @@ pub fn run(
     let mut render = |name: &str, sets: &[String], seeds: usize| -> Result<RenderFig> {
         let key = format!(
             "{}|{seeds}",
-            serde_json::to_string(&SceneConfig::load_with(&scene_path, sets)?).map_err(invalid)?
+            serde_json::to_string(&SceneConfig::load_with(&scene_path, sets)?)
+                .map_err(Error::invalid)?
         );
         if let Some((_, f)) = renders.iter().find(|(k, _)| *k == key) {
             return Ok(f.clone());
@@ -388,7 +385,7 @@ pub fn run(
         })
     };
     let scene_phase = serde_json::to_value(study.render.phase)
-        .map_err(invalid)?
+        .map_err(Error::invalid)?
         .as_str()
         .unwrap_or("")
         .to_string();
