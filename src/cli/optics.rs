@@ -24,18 +24,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     };
     let layers = cfg.layer_optics()?;
     if a.json {
-        let lambda: Vec<f64> = (0..N_BINS).map(lambda_nm).collect();
-        let ls: Vec<serde_json::Value> = layers
-            .iter()
-            .map(|(name, t, o)| o.to_json(name, *t))
-            .collect();
-        let v = serde_json::json!({
-            "site": a.site.name(),
-            "units": {"lambda": "nm", "mu_a": "1/mm", "mu_s": "1/mm", "thickness": "mm"},
-            "lambda_nm": lambda,
-            "layers": ls,
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        println!("{}", serde_json::to_string_pretty(&cfg.optics_json()?)?);
     } else {
         for (name, t, o) in &layers {
             println!("# {name}: thickness {t} mm, n = {}", o.n);

@@ -111,7 +111,8 @@ fn parse_passes(s: &str) -> Result<Passes, String> {
 struct RenderRun {
     film: crate::film::Film,
     stats: pm::PmStats,
-    ppm: Option<crate::integrator::ppm::PpmStats>,
+    /// The session's figures for the sidecar.
+    report: serde_json::Map<String, serde_json::Value>,
     /// Stopped by a signal.
     signalled: bool,
     /// Every pass asked for was rendered.
@@ -255,16 +256,12 @@ fn finish(
     let film = session.film()?;
     let mut stats = session.stats();
     stats.rejected = film.rejected;
-    let ppm = session.ppm_stats().cloned().map(|mut s| {
-        s.rejected = film.rejected;
-        s
-    });
     Ok(RenderRun {
         part: session.partial(),
         finished: session.finished(),
+        report: session.report(&film),
         film,
         stats,
-        ppm,
         signalled,
     })
 }
@@ -360,7 +357,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let RenderRun {
         film,
         stats,
-        ppm: ppm_stats,
+        report,
         signalled,
         finished,
         part,
@@ -378,36 +375,24 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         wrote.insert(0, path.display().to_string());
     }
     let total = t0.elapsed().as_secs_f64();
-    let mean_rgb = {
-        let rgb = film.linear_srgb();
-        let n = rgb.len() as f64;
-        [0, 1, 2].map(|c| rgb.iter().map(|p| p[c]).sum::<f64>() / n)
-    };
-    let j = serde_json::json!({
-        "version": env!("CARGO_PKG_VERSION"),
-        "command_line": std::env::args().collect::<Vec<_>>(),
-        "scene": a.scene.display().to_string(),
-        "overrides": a.set,
-        "settings": cfg,
-        "passes": part.as_ref().map(|p| p.sums.ranges_label()),
-        "seed": cfg.render.seed,
-        "threads": rayon::current_num_threads(),
-        "photons_emitted": stats.emitted,
-        "photons_stored": stats.stored,
-        "photons_capped": stats.capped,
-        "sample_points": stats.sample_points,
-        "seconds": {"build": build_s, "photon_pass": stats.photon_seconds, "photon_map": stats.build_seconds, "eye_pass": stats.eye_seconds, "total": total},
-        "photon_map_bytes": stats.photon_map_bytes,
-        "voxel_bytes": scene.skin.voxel_bytes(),
-        "peak_rss_bytes": crate::output::peak_rss(),
-        "mean_linear_srgb": mean_rgb,
-        "mean_y": film.mean_y(),
-        "highlight_mean_y": stats.highlight_mean_y,
-        "rejected_contributions": stats.rejected,
-        "ppm": ppm_stats,
-        "interrupted": signalled,
-        "outputs": a.img.json(partial_out.is_none(), partial_out.filter(|_| finished)),
-    });
+    let mut j = serde_json::Value::Object(report);
+    j["seconds"]["build"] = build_s.into();
+    j["seconds"]["total"] = total.into();
+    if let Some(m) = j.as_object_mut() {
+        m.extend(
+            serde_json::json!({
+                "command_line": std::env::args().collect::<Vec<_>>(),
+                "scene": a.scene.display().to_string(),
+                "overrides": a.set,
+                "passes": part.as_ref().map(|p| p.sums.ranges_label()),
+                "interrupted": signalled,
+                "outputs": a.img.json(partial_out.is_none(), partial_out.filter(|_| finished)),
+            })
+            .as_object()
+            .cloned()
+            .unwrap_or_default(),
+        );
+    }
     a.img.write_sidecar(partial_out, &j)?;
     eprintln!(
         "derma: {} photons emitted, {} stored; photon pass {:.2} s, eye pass {:.2} s, total {:.2} s; mean Y {:.4}; wrote {}",

@@ -102,35 +102,20 @@ pub struct Args {
 /// The slab's skin as the arguments ask: phase model and analog or weighted photons.
 fn skin_for(setup: &SlabSetup, a: &Args) -> anyhow::Result<(crate::transport::Skin, Vec<String>)> {
     use crate::transport::Capture;
-    let alpha = a.surface_roughness;
-    if !crate::transport::valid_surface_alpha(alpha) {
-        anyhow::bail!("--surface-roughness {alpha} must be 0 (smooth) or in [1e-3, 1]");
-    }
-    let mut o = setup.skin_options();
-    if a.weighted {
-        o.walk.capture = Capture::Implicit {
+    let capture = if a.weighted {
+        Capture::Implicit {
             expected_exits: !a.mcml_exits,
-        };
-    }
-    o.surface_alpha = alpha;
-    o.delta_eddington = match a.phase {
-        crate::scene::PhaseModel::Layered => {
-            // The slab's layers are the site's (basal band as its own layer) or a file's: the
-            // epidermis is found by name.
-            let epidermal = |name: &str| {
-                name.starts_with("stratum_corneum") || name.starts_with("living_epidermis")
-            };
-            let keep: Vec<bool> = setup.layers.iter().map(|l| epidermal(&l.0)).collect();
-            if !keep.iter().any(|&k| k) {
-                anyhow::bail!(
-                    "--phase layered needs layers named stratum_corneum or living_epidermis (the site's)"
-                );
-            }
-            keep.iter().map(|k| !k).collect()
         }
-        p => p.delta_eddington_layers(setup.layers.len()),
+    } else {
+        Capture::Analog
     };
-    Ok(setup.skin_with(&o)?)
+    if !crate::transport::valid_surface_alpha(a.surface_roughness) {
+        anyhow::bail!(
+            "--surface-roughness {} must be 0 (smooth) or in [1e-3, 1]",
+            a.surface_roughness
+        );
+    }
+    Ok(setup.skin_for(a.phase, capture, a.surface_roughness)?)
 }
 
 fn run_spectrum(a: &Args) -> anyhow::Result<()> {
@@ -150,18 +135,15 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         (None, None) => anyhow::bail!("--spectrum needs --site or --scene"),
     };
     let site = cfg.site;
-    let layers = slab::spectrum::site_stack(&cfg, a.depth_mm)?;
-    // Light leaving the cut stack's bottom just escapes: index-matched below.
-    let n_below = layers.last().map_or(1.0, |l| l.2.n);
-    let setup = SlabSetup {
-        layers,
+    let setup = slab::spectrum::site_setup(
+        &cfg,
         n_above,
-        n_below,
-        geometry: a.geometry,
-        voxel_mm: a.voxel_um * 1e-3,
-        radial: (0, 0.0),
-        angular: a.angular_bins,
-    };
+        a.depth_mm,
+        a.geometry,
+        a.voxel_um * 1e-3,
+        a.angular_bins,
+    )?;
+    let n_below = setup.n_below;
     if let Some(p) = &a.stack_json {
         let layers: Vec<serde_json::Value> = setup
             .layers
@@ -180,24 +162,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
     let (skin, notes) = skin_for(&setup, a)?;
     let t = Instant::now();
     let spectrum = slab::spectrum::run_spectrum(&skin, &setup, a.photons, a.seed);
-    let angular_y = angular_json(&spectrum.angular_luminance());
     let secs = t.elapsed().as_secs_f64();
-    // Bins where the total reflectance leaves the measured 5–95 % band and the full range.
-    let (out_band, out_range) = (spectrum.outside_nist(1, 3), spectrum.outside_nist(0, 4));
-    let rows: Vec<_> = spectrum
-        .rows
-        .iter()
-        .map(|r| {
-            (
-                r.lambda_nm,
-                r.total.0,
-                r.total.1,
-                r.diffuse.0,
-                r.diffuse.1,
-                r.normal_factor,
-            )
-        })
-        .collect();
     if let Some(p) = &a.plot {
         let title = format!(
             "{} stack ({:?} phase, {} photons/bin) vs NIST forearm, 100 subjects",
@@ -208,56 +173,36 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         spectrum.plot_vs_nist(p, &title)?;
     }
     if a.json {
-        let j = serde_json::json!({
+        let mut j = serde_json::json!({
             "site": site.name(),
             "phase": a.phase,
-            "outside_nist_p05_p95_nm": out_band,
-            "outside_nist_min_max_nm": out_range,
             "photons_per_bin": a.photons,
             "geometry": a.geometry,
-            "lambda_nm": rows.iter().map(|r| r.0).collect::<Vec<_>>(),
-            "total_reflectance": rows.iter().map(|r| r.1).collect::<Vec<_>>(),
-            "total_reflectance_se": rows.iter().map(|r| r.2).collect::<Vec<_>>(),
-            "diffuse_reflectance": rows.iter().map(|r| r.3).collect::<Vec<_>>(),
-            "diffuse_reflectance_se": rows.iter().map(|r| r.4).collect::<Vec<_>>(),
-            "normal_reflectance_factor": rows.iter().map(|r| r.5).collect::<Vec<_>>(),
-            "angular_reflectance_factor_y": angular_y,
             "wall_seconds": secs,
             "notes": notes,
         });
+        if let Some(m) = j.as_object_mut() {
+            m.extend(spectrum.json());
+        }
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         println!(
             "{:>8} {:>10} {:>9} {:>10} {:>9}",
             "λ [nm]", "R_total", "±", "R_diffuse", "±"
         );
-        for r in &rows {
+        for r in &spectrum.rows {
             println!(
                 "{:>8.0} {:>10.5} {:>9.5} {:>10.5} {:>9.5}",
-                r.0, r.1, r.2, r.3, r.4
+                r.lambda_nm, r.total.0, r.total.1, r.diffuse.0, r.diffuse.1
             );
         }
         println!(
             "outside the NIST forearm 5–95 % band at {} of 81 bins, outside min–max at {}",
-            out_band.len(),
-            out_range.len()
+            spectrum.outside_nist(1, 3).len(),
+            spectrum.outside_nist(0, 4).len()
         );
     }
     Ok(())
-}
-
-/// Angular bins as JSON.
-fn angular_json(bins: &[slab::spectrum::AngularBin]) -> Vec<serde_json::Value> {
-    bins.iter()
-        .map(|b| {
-            serde_json::json!({
-                "cos_min": b.cos.0,
-                "cos_max": b.cos.1,
-                "value": b.value,
-                "se": b.se,
-            })
-        })
-        .collect()
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {

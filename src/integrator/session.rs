@@ -278,4 +278,45 @@ impl<'a> Session<'a> {
             Engine::Pm(_) => None,
         }
     }
+
+    /// The render's figures for `film` (this session's image) as the JSON sidecar reports them:
+    /// settings, seed, threads, photons, times, memory, mean colour and PPM's per-pass log.
+    /// Callers add what they ran and wrote (command line, outputs, build time).
+    pub fn report(&self, film: &Film) -> serde_json::Map<String, serde_json::Value> {
+        let cfg = &self.scene.config;
+        let mut stats = self.stats();
+        stats.rejected = film.rejected;
+        let ppm = self.ppm_stats().cloned().map(|mut s| {
+            s.rejected = film.rejected;
+            s
+        });
+        let mean_rgb = {
+            let rgb = film.linear_srgb();
+            let n = rgb.len().max(1) as f64;
+            [0, 1, 2].map(|c| rgb.iter().map(|p| p[c]).sum::<f64>() / n)
+        };
+        let j = serde_json::json!({
+            "version": env!("CARGO_PKG_VERSION"),
+            "settings": cfg,
+            "seed": cfg.render.seed,
+            "threads": rayon::current_num_threads(),
+            "photons_emitted": stats.emitted,
+            "photons_stored": stats.stored,
+            "photons_capped": stats.capped,
+            "sample_points": stats.sample_points,
+            "seconds": {"photon_pass": stats.photon_seconds, "photon_map": stats.build_seconds, "eye_pass": stats.eye_seconds},
+            "photon_map_bytes": stats.photon_map_bytes,
+            "voxel_bytes": self.scene.skin.voxel_bytes(),
+            "peak_rss_bytes": crate::output::peak_rss(),
+            "mean_linear_srgb": mean_rgb,
+            "mean_y": film.mean_y(),
+            "highlight_mean_y": stats.highlight_mean_y,
+            "rejected_contributions": stats.rejected,
+            "ppm": ppm,
+        });
+        match j {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        }
+    }
 }

@@ -172,6 +172,23 @@ impl Default for ModelConfig {
 }
 
 impl ModelConfig {
+    /// [`Self::layer_optics`] as JSON: the wavelengths and, per layer, its name, thickness, n and
+    /// the 81-bin μa, μs and g, with the units.
+    pub fn optics_json(&self) -> Result<serde_json::Value> {
+        use crate::spectrum::{lambda_nm, N_BINS};
+        let layers: Vec<serde_json::Value> = self
+            .layer_optics()?
+            .iter()
+            .map(|(name, t, o)| o.to_json(name, *t))
+            .collect();
+        Ok(serde_json::json!({
+            "site": self.site.name(),
+            "units": {"lambda": "nm", "mu_a": "1/mm", "mu_s": "1/mm", "thickness": "mm"},
+            "lambda_nm": (0..N_BINS).map(lambda_nm).collect::<Vec<f64>>(),
+            "layers": layers,
+        }))
+    }
+
     /// The layers' optics (bulk, at the layer's whole thickness), each basal band after its
     /// layer as `LAYER:basal`: (name, thickness [mm], optics).
     pub fn layer_optics(&self) -> Result<Vec<(String, f64, crate::optics::LayerOptics)>> {

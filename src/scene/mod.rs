@@ -261,12 +261,16 @@ impl SceneConfig {
     /// sweeps give them) before checking it: unknown keys and bad values are refused as in the file.
     pub fn load_with(path: &Path, sets: &[String]) -> Result<SceneConfig> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let name = path.display().to_string();
+        Self::parse_with(&path.display().to_string(), &text, sets)
+    }
+
+    /// [`Self::parse`] with `KEY=VALUE` overrides applied first, as [`Self::load_with`].
+    pub fn parse_with(name: &str, text: &str, sets: &[String]) -> Result<SceneConfig> {
         if sets.is_empty() {
-            return Self::parse(&name, &text);
+            return Self::parse(name, text);
         }
-        let mut doc: toml::Table = toml::from_str(&text)
-            .map_err(|e| Error::Invalid(format!("{name}: {}", toml_error(&text, &e))))?;
+        let mut doc: toml::Table = toml::from_str(text)
+            .map_err(|e| Error::Invalid(format!("{name}: {}", toml_error(text, &e))))?;
         for s in sets {
             let (k, v) = split_assignment(s).map_err(|e| Error::Invalid(format!("--set {e}")))?;
             set_path(&mut doc, k, v).map_err(|e| Error::Invalid(format!("--set {e}")))?;

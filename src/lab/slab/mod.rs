@@ -156,6 +156,43 @@ impl SlabSetup {
         self.skin_with(&self.skin_options())
     }
 
+    /// The slab's skin with a phase model (`Layered` keeps the exact phase function in the layers
+    /// named stratum_corneum… or living_epidermis…, as the site's are), analog or weighted
+    /// photons, and a GGX roughness α of the top surface (0: smooth; else in [1e-3, 1]).
+    pub fn skin_for(
+        &self,
+        phase: crate::scene::PhaseModel,
+        capture: crate::transport::Capture,
+        surface_alpha: f64,
+    ) -> Result<(Skin, Vec<String>)> {
+        if !crate::transport::valid_surface_alpha(surface_alpha) {
+            return Err(Error::Invalid(format!(
+                "surface roughness {surface_alpha} must be 0 (smooth) or in [1e-3, 1]"
+            )));
+        }
+        let mut o = self.skin_options();
+        o.walk.capture = capture;
+        o.surface_alpha = surface_alpha;
+        o.delta_eddington = match phase {
+            crate::scene::PhaseModel::Layered => {
+                let epidermal = |name: &str| {
+                    name.starts_with("stratum_corneum") || name.starts_with("living_epidermis")
+                };
+                let keep: Vec<bool> = self.layers.iter().map(|l| epidermal(&l.0)).collect();
+                if !keep.iter().any(|&k| k) {
+                    return Err(Error::Invalid(
+                        "the layered phase model needs layers named stratum_corneum or \
+                         living_epidermis (the site's)"
+                            .into(),
+                    ));
+                }
+                keep.iter().map(|k| !k).collect()
+            }
+            p => p.delta_eddington_layers(self.layers.len()),
+        };
+        self.skin_with(&o)
+    }
+
     /// Builds the skin representation with options `o` (from [`Self::skin_options`]); the
     /// returned note says when a layer's thickness is not a whole number of voxels (it is then
     /// rounded).

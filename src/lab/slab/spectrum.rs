@@ -62,6 +62,30 @@ pub struct AngularBin {
     pub se: f64,
 }
 
+/// The slab experiment of a model's layers made laterally uniform and cut at `depth_mm`
+/// ([`site_stack`]), under index `n_above`; light leaving the cut bottom escapes (index-matched
+/// below).
+pub fn site_setup(
+    cfg: &ModelConfig,
+    n_above: f64,
+    depth_mm: f64,
+    geometry: crate::transport::GeometryMode,
+    voxel_mm: f64,
+    angular_bins: usize,
+) -> Result<SlabSetup> {
+    let layers = site_stack(cfg, depth_mm)?;
+    let n_below = layers.last().map_or(1.0, |l| l.2.n);
+    Ok(SlabSetup {
+        layers,
+        n_above,
+        n_below,
+        geometry,
+        voxel_mm,
+        radial: (0, 0.0),
+        angular: angular_bins,
+    })
+}
+
 /// Traces `photons` photons at each bin (seed `seed + 7919·bin`).
 pub fn run_spectrum(skin: &Skin, setup: &SlabSetup, photons: u64, seed: u64) -> Spectrum {
     let mut rows = Vec::with_capacity(N_BINS);
@@ -93,6 +117,40 @@ impl Spectrum {
             .map(|(b, t)| (ybar[b] * d65[b] / wsum, t))
             .collect();
         angular_bins(&weighted)
+    }
+
+    /// The spectrum as JSON: per-bin reflectances with their standard errors, the normal
+    /// reflectance factor, the luminance-weighted angular bins and the bins outside the NIST
+    /// forearm envelope (5–95 % band and full range).
+    pub fn json(&self) -> serde_json::Map<String, serde_json::Value> {
+        let col = |f: &dyn Fn(&SpectrumRow) -> f64| self.rows.iter().map(f).collect::<Vec<f64>>();
+        let angular: Vec<serde_json::Value> = self
+            .angular_luminance()
+            .iter()
+            .map(|b| {
+                serde_json::json!({
+                    "cos_min": b.cos.0,
+                    "cos_max": b.cos.1,
+                    "value": b.value,
+                    "se": b.se,
+                })
+            })
+            .collect();
+        let j = serde_json::json!({
+            "outside_nist_p05_p95_nm": self.outside_nist(1, 3),
+            "outside_nist_min_max_nm": self.outside_nist(0, 4),
+            "lambda_nm": col(&|r| r.lambda_nm),
+            "total_reflectance": col(&|r| r.total.0),
+            "total_reflectance_se": col(&|r| r.total.1),
+            "diffuse_reflectance": col(&|r| r.diffuse.0),
+            "diffuse_reflectance_se": col(&|r| r.diffuse.1),
+            "normal_reflectance_factor": col(&|r| r.normal_factor),
+            "angular_reflectance_factor_y": angular,
+        });
+        match j {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        }
     }
 
     /// Plots the total and diffuse spectra over the NIST forearm envelope (min, 5th percentile,
