@@ -237,3 +237,67 @@ fn every_malformed_input_gets_one_clear_error_and_no_output() {
         failures.join("\n")
     );
 }
+
+/// A light that cannot reach the skin ends its first photon pass after the probe with one clear
+/// error, for PM and PPM, instead of emitting photons forever (each case is killed as a hang
+/// after 60 s).
+#[test]
+fn a_light_that_misses_the_skin_is_an_error_not_a_hang() {
+    use std::time::{Duration, Instant};
+    let lights = [
+        (
+            "point light below the skin",
+            "type = \"point\"\nposition_mm = [0.0, 0.0, -5.0]",
+        ),
+        (
+            "collimated beam off the patch",
+            "type = \"collimated\"\ntarget_mm = [50.0, 50.0]\ndirection = [0.0, 0.0, -1.0]",
+        ),
+    ];
+    let mut failures = Vec::new();
+    for (name, light) in lights {
+        for method in ["pm", "ppm"] {
+            let d = tempfile::tempdir().unwrap();
+            let scene = d.path().join("s.toml");
+            let text = with("type = \"point\"\nposition_mm = [0.0, 0.0, 10.0]", light).unwrap();
+            std::fs::write(&scene, text).unwrap();
+            let out = d.path().join("out.png");
+            let mut child = Command::new(env!("CARGO_BIN_EXE_derma"))
+                .args(["render", scene.to_str().unwrap(), "--method", method])
+                .args(["--out", out.to_str().unwrap()])
+                .stderr(std::process::Stdio::piped())
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .unwrap();
+            let t = Instant::now();
+            let status = loop {
+                if let Some(s) = child.try_wait().unwrap() {
+                    break Some(s);
+                }
+                if t.elapsed() > Duration::from_secs(60) {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    break None;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            };
+            let mut err = String::new();
+            use std::io::Read;
+            let _ = child.stderr.take().unwrap().read_to_string(&mut err);
+            let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+            let problem = match status {
+                None => Some("still running after 60 s".to_string()),
+                Some(s) if s.code() != Some(1) => Some(format!("exit status {:?}", s.code())),
+                _ if lines.len() != 1 || !lines[0].contains("no light reaches the skin") => {
+                    Some(format!("error lines {lines:?}"))
+                }
+                _ if out.exists() => Some("an output was written".into()),
+                _ => None,
+            };
+            if let Some(p) = problem {
+                failures.push(format!("{name}, {method}: {p}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

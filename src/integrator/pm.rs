@@ -141,6 +141,10 @@ pub struct PmStats {
     /// The image's mean Y from the surface highlight alone (the next-event estimate of the
     /// first-surface reflection), which a transport oracle counts apart from the scattered light.
     pub highlight_mean_y: f64,
+    /// The photon pass found that the light does not reach the skin
+    /// ([`crate::photon::PhotonPass::starved`]).
+    #[serde(skip)]
+    pub starved: bool,
 }
 
 /// Y of a white Lambertian reflector at the patch centre under `light`: images are scaled so
@@ -240,6 +244,7 @@ pub fn render_with(
     stats.emitted = pass.emitted;
     stats.stored = pass.photons.len() as u64;
     stats.capped = pass.capped;
+    stats.starved = pass.starved;
     let t = Instant::now();
     let map = PhotonMap::new(pass, skin.layers());
     stats.build_seconds = t.elapsed().as_secs_f64();

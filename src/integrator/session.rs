@@ -206,12 +206,19 @@ impl<'a> Session<'a> {
                         map_seconds: s.build_seconds,
                         gather_seconds: s.eye_seconds,
                         mean_radius_mm: f64::NAN,
+                        starved: s.starved,
                     };
                     *done = Some((film, s));
                     row
                 }
                 Engine::Ppm(p) => p.run_pass(),
             };
+            if row.starved {
+                return Err(Error::Invalid(crate::photon::starved_message(
+                    row.stored,
+                    row.emitted,
+                )));
+            }
             let control = on_pass(self, &row)?;
             if self.finished() {
                 break;

@@ -134,6 +134,30 @@ pub struct PhotonPass {
     pub emitted: u64,
     /// Photons stopped at the interaction cap.
     pub capped: u64,
+    /// The pass stopped after [`PROBE_EMITTED`] photons because the light (almost) does not
+    /// reach the skin: none stored, or so few that the target would need more than
+    /// [`emission_limit`] photons.
+    pub starved: bool,
+}
+
+/// Photons emitted before a pass that has not reached its target checks that the light reaches
+/// the skin (1024 chunks).
+pub const PROBE_EMITTED: u64 = 1024 * CHUNK;
+
+/// The most photons a pass may need for `target_stored` photons stored with probability `keep`:
+/// 1000 emitted per stored photon kept. A photon entering the skin is stored about once per
+/// scattering event, so only a light that misses the skin nearly always comes near it.
+pub fn emission_limit(target_stored: u64, keep: f64) -> u64 {
+    let per = 1000.0 / keep.clamp(1e-9, 1.0);
+    ((target_stored as f64 * per).min(u64::MAX as f64 / 8.0) as u64).max(PROBE_EMITTED)
+}
+
+/// The error of a starved pass ([`PhotonPass::starved`]), for the user.
+pub fn starved_message(stored: u64, emitted: u64) -> String {
+    format!(
+        "no light reaches the skin: {stored} photons stored of the first {emitted} emitted (is \
+         the light below the surface, aimed off the patch or pointing away from it?)"
+    )
 }
 
 /// Stores a photon at a scattering event with probability `keep` (power divided by it: an
@@ -178,11 +202,61 @@ pub const CHUNK: u64 = 1024;
 /// Emits chunks of photons (photon indices from `first_index`) until at least `target_stored`
 /// photons are stored, or `max_emitted` are emitted. The result depends only on the seed and the
 /// indices: it is the shortest prefix of chunks that reaches the target, whatever the threads.
-/// Workers take the next chunk index from a shared counter (no barrier between rounds, so one
-/// long photon path holds up only its own worker) and stop once the finished chunks hold enough
-/// photons; at most one chunk per worker is traced in vain.
+/// A pass still short of its target after [`PROBE_EMITTED`] photons goes on only if the light
+/// reaches the skin at a rate that meets the target within [`emission_limit`]; otherwise it
+/// ends [`PhotonPass::starved`]. (Tracing in two stages gives the same prefix as one.)
 #[allow(clippy::too_many_arguments)]
 pub fn trace_pass(
+    skin: &Skin,
+    light: &Light,
+    bins: &BinSampler,
+    seed: u64,
+    first_index: u64,
+    target_stored: u64,
+    max_emitted: u64,
+    keep: f64,
+) -> PhotonPass {
+    let probe = max_emitted.min(PROBE_EMITTED);
+    let mut out = trace_prefix(
+        skin,
+        light,
+        bins,
+        seed,
+        first_index,
+        target_stored,
+        probe,
+        keep,
+    );
+    let stored = out.photons.len() as u64;
+    if stored >= target_stored || out.emitted >= max_emitted {
+        return out;
+    }
+    let needed = target_stored as f64 * out.emitted as f64 / stored.max(1) as f64;
+    if stored == 0 || needed > emission_limit(target_stored, keep) as f64 {
+        out.starved = true;
+        return out;
+    }
+    let rest = trace_prefix(
+        skin,
+        light,
+        bins,
+        seed,
+        first_index + out.emitted,
+        target_stored - stored,
+        max_emitted - out.emitted,
+        keep,
+    );
+    out.photons.extend_from_slice(&rest.photons);
+    out.emitted += rest.emitted;
+    out.capped += rest.capped;
+    out
+}
+
+/// [`trace_pass`] without the probe. Workers take the next chunk index from a shared counter
+/// (no barrier between rounds, so one long photon path holds up only its own worker) and stop
+/// once the finished chunks hold enough photons; at most one chunk per worker is traced in vain.
+#[allow(clippy::too_many_arguments)]
+fn trace_prefix(
     skin: &Skin,
     light: &Light,
     bins: &BinSampler,

@@ -204,6 +204,10 @@ pub struct PassLog {
     pub gather_seconds: f64,
     /// Mean radius of the points [mm].
     pub mean_radius_mm: f64,
+    /// The pass's photons found that the light does not reach the skin
+    /// ([`crate::photon::PhotonPass::starved`]).
+    #[serde(skip)]
+    pub starved: bool,
 }
 
 impl PassLog {
@@ -421,6 +425,7 @@ impl<'a> Progressive<'a> {
         let pass = self.trace(i);
         let trace_seconds = t.elapsed().as_secs_f64();
         let emitted = pass.emitted;
+        let starved = pass.starved;
         self.stats.emitted += emitted;
         self.stats.stored += pass.photons.len() as u64;
         let t_map = Instant::now();
@@ -466,6 +471,7 @@ impl<'a> Progressive<'a> {
             map_seconds,
             gather_seconds: seconds - trace_seconds - map_seconds,
             mean_radius_mm: scale * mean_r / self.points.len().max(1) as f64,
+            starved,
         };
         self.stats.passes.push(row.clone());
         row
