@@ -466,7 +466,7 @@ mod tests {
         PhotonPass {
             photons,
             emitted: n as u64,
-            capped: 0,
+            ..Default::default()
         }
     }
 
