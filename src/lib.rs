@@ -28,5 +28,8 @@ pub mod spectrum;
 pub mod transport;
 
 pub use error::{Error, Result};
+
+/// The most worker threads a render may ask for: more is a typo, not a machine.
+pub const MAX_THREADS: usize = 1024;
 pub mod model;
 pub mod optics;

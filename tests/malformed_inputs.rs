@@ -130,6 +130,10 @@ fn cases() -> Vec<Case> {
         Case { name: "set without =", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearest"], want: vec!["KEY=VALUE"] },
         Case { name: "set unknown key", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearst=3"], want: vec!["nearst"] },
         Case { name: "set through a value", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearest.x=3"], want: vec!["not a table"] },
+        Case { name: "set two keys", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearest=3\nphotons = 9"], want: vec!["pm.nearest", "one TOML value"] },
+        Case { name: "set two values", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearest=3, w = 4"], want: vec!["pm.nearest", "3, w = 4"] },
+        Case { name: "threads beyond the ceiling", scene: None, files: vec![], args: vec!["--threads", "100000", "render", "{scene}", "--out", "{dir}/out.png"], want: vec!["--threads 100000", "1024"] },
+        Case { name: "zero threads", scene: None, files: vec![], args: vec!["--threads", "0", "render", "{scene}", "--out", "{dir}/out.png"], want: vec!["--threads 0"] },
         Case { name: "missing scene file", scene: None, files: vec![], args: vec!["render", "{dir}/nope.toml", "--out", "{dir}/out.png"], want: vec!["nope.toml"] },
         // An output's format follows its name.
         Case { name: "render --out not png", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.exr"], want: vec!["--out", "sRGB PNG", ".png"] },

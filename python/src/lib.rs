@@ -38,7 +38,10 @@ fn json_string(v: &serde_json::Value) -> String {
 fn pool(threads: Option<usize>) -> PyResult<Option<Arc<rayon::ThreadPool>>> {
     match threads {
         None => Ok(None),
-        Some(0) => Err(PyValueError::new_err("threads must be at least 1")),
+        Some(n) if n == 0 || n > derma::MAX_THREADS => Err(PyValueError::new_err(format!(
+            "threads {n} must be in [1, {}]",
+            derma::MAX_THREADS
+        ))),
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build()

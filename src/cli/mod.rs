@@ -213,8 +213,8 @@ impl std::error::Error for Exit {}
 pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     if let Some(t) = cli.threads {
-        if t == 0 {
-            anyhow::bail!("--threads must be at least 1");
+        if t == 0 || t > crate::MAX_THREADS {
+            anyhow::bail!("--threads {t} must be in [1, {}]", crate::MAX_THREADS);
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(t)

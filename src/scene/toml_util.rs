@@ -29,7 +29,15 @@ pub fn set_path(doc: &mut toml::Table, key: &str, value: &str) -> Result<(), Str
     if parts.iter().any(|p| p.is_empty()) {
         return Err(format!("`{key}` is not a dotted key"));
     }
+    if value.contains(['\n', '\r']) {
+        return Err(format!(
+            "`{key}`: the value must be one TOML value on one line"
+        ));
+    }
     let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(t) if t.len() > 1 => {
+            return Err(format!("`{key}`: the value must be one TOML value"));
+        }
         Ok(mut t) => t
             .remove("v")
             .unwrap_or(toml::Value::String(value.to_string())),
