@@ -186,7 +186,7 @@ fn error_against_a_long_reference_falls_with_passes() {
     assert!(!ok && e.contains("ref.png"), "{e}");
 }
 
-/// SIGTERM during a PPM render: the current pass finishes, the image and a checkpoint are
+/// SIGTERM during a PPM render: the pass in progress is abandoned, the image and a checkpoint are
 /// written, and the exit status is 130 (not success, not a crash), so batch scripts can tell.
 #[test]
 fn sigterm_writes_image_and_checkpoint_and_exits_130() {
@@ -217,4 +217,56 @@ fn sigterm_writes_image_and_checkpoint_and_exits_130() {
     assert_eq!(status.code(), Some(130), "{status:?}");
     assert!(out.exists());
     assert!(d.path().join("sig.ckpt").exists());
+}
+
+/// SIGINT in the middle of a pass that would run for hours (10⁹ stored photons): the pass is
+/// abandoned within seconds, a checkpoint of the passes before it (none) is written, and the
+/// exit status is 130. The signal is sent in the eye pass or the first photon pass, so both
+/// phases are covered by the handler installed before the eye pass.
+#[test]
+fn sigint_stops_a_pass_in_progress() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("s.toml");
+    let text = scene_text()
+        .replace("passes = 6", "passes = 3")
+        .replace("photons_per_pass = 8000", "photons_per_pass = 1000000000");
+    std::fs::write(&scene, text).unwrap();
+    let out = d.path().join("int.png");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args(["render", scene.to_str().unwrap(), "--out"])
+        .arg(&out)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The scene is built once the set-up line is printed; the eye pass and tracing follow.
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    use std::io::BufRead;
+    while !line.contains(" threads") {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "no set-up line");
+    }
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // SAFETY: signalling our own child.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) },
+        0
+    );
+    let t = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t.elapsed().as_secs() > 60 {
+            let _ = child.kill();
+            panic!("still running 60 s after SIGINT: the pass was not abandoned");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let mut rest = String::new();
+    use std::io::Read;
+    let _ = err.read_to_string(&mut rest);
+    assert_eq!(status.code(), Some(130), "{status:?}\n{rest}");
+    assert!(rest.contains("after 0 passes"), "{rest}");
+    assert!(d.path().join("int.ckpt").exists());
 }

@@ -13,7 +13,8 @@ bit-exact results as the ``derma`` command line:
 
 Units everywhere: lengths in mm, coefficients in 1/mm, wavelengths in nm. Bad input raises
 ``ValueError``, unreadable or unwritable files ``OSError``, each with one line saying what is
-wrong. Long calls release the GIL; Ctrl-C stops a render after the current pass.
+wrong. Long calls release the GIL; Ctrl-C stops a render within a pass (the pass in progress
+is abandoned, the passes before it are kept).
 """
 from __future__ import annotations
 
@@ -294,7 +295,9 @@ class Session:
     def step(self) -> Optional[Dict[str, Any]]:
         """Runs the next pass; returns its log row (``pass``, ``passes``, ``emitted``,
         ``stored``, ``seconds``, ``mean_radius_mm``, ``mean_y``), or ``None`` when every pass
-        is done or the session was cancelled. Ctrl-C raises KeyboardInterrupt after the pass."""
+        is done or the session was cancelled. Ctrl-C, or :meth:`cancel` from another thread, abandons
+        a PPM pass in progress (the passes before it are kept); Ctrl-C then raises
+        KeyboardInterrupt."""
         row = self._native.step()
         if row is None:
             return None
@@ -323,7 +326,8 @@ class Session:
         return RenderResult(self._native.image())
 
     def cancel(self) -> None:
-        """Stops the session after the current pass (safe from any thread or callback)."""
+        """Stops the session: a PPM pass in progress is abandoned, the passes done are kept (safe
+        from any thread or callback)."""
         self._native.cancel()
 
     def checkpoint(self, path: PathLike) -> None:

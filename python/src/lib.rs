@@ -252,28 +252,59 @@ impl RenderSession {
     }
 
     /// Runs the next pass and returns its log row as JSON (with the image's mean Y), or `None`
-    /// when every pass is done or the session was cancelled. A pending Ctrl-C is raised after
-    /// the pass.
+    /// when every pass is done or the session was cancelled. The pass runs on a worker thread
+    /// while this thread watches for Ctrl-C and `cancel`: either abandons a PPM pass in progress
+    /// (the passes before it are kept); Ctrl-C is then raised as KeyboardInterrupt.
     fn step(&self, py: Python<'_>) -> PyResult<Option<String>> {
         if self.cancel.load(Ordering::SeqCst) {
             return Ok(None);
         }
-        let row = self.with(py, |s| {
-            if s.finished() {
-                return Ok(None);
-            }
-            let mut row = None;
-            s.run(&AtomicBool::new(false), |s, r| {
-                let mut j = serde_json::to_value(r).unwrap_or_default();
-                j["passes"] = s.end_pass().into();
-                j["mean_y"] = s.mean_y()?.into();
-                row = Some(json_string(&j));
-                Ok(Control::Stop)
-            })?;
-            Ok(row)
-        })?;
-        py.check_signals()?;
-        Ok(row)
+        let stop = AtomicBool::new(false);
+        let mut interrupt: Option<PyErr> = None;
+        let row = py.detach(|| {
+            let mut live = self.live.lock().unwrap_or_else(|p| p.into_inner());
+            let pool = &self.pool;
+            let live: &mut Live = &mut live;
+            let stop = &stop;
+            std::thread::scope(|sc| {
+                let worker = sc.spawn(move || {
+                    live.with_dependent_mut(|_, s| {
+                        in_pool(pool, || {
+                            if s.finished() {
+                                return Ok(None);
+                            }
+                            let mut row = None;
+                            s.run(stop, |s, r| {
+                                let mut j = serde_json::to_value(r).unwrap_or_default();
+                                j["passes"] = s.end_pass().into();
+                                j["mean_y"] = s.mean_y()?.into();
+                                row = Some(json_string(&j));
+                                Ok(Control::Stop)
+                            })?;
+                            Ok(row)
+                        })
+                    })
+                });
+                while !worker.is_finished() {
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                    if interrupt.is_none() {
+                        if let Err(e) = Python::attach(|py| py.check_signals()) {
+                            interrupt = Some(e);
+                        }
+                    }
+                    if interrupt.is_some() || self.cancel.load(Ordering::SeqCst) {
+                        stop.store(true, Ordering::SeqCst);
+                    }
+                }
+                worker
+                    .join()
+                    .unwrap_or_else(|_| Err(derma::Error::Invalid("the render panicked".into())))
+            })
+        });
+        if let Some(e) = interrupt {
+            return Err(e);
+        }
+        row.map_err(err)
     }
 
     /// Asks the session to stop: `step` returns `None` from now on (thread-safe).

@@ -169,28 +169,37 @@ def test_a_raising_callback_stops_the_render_and_reraises(scene):
     assert s.image().mean_y > 0
 
 
-def test_ctrl_c_stops_after_the_current_pass(tmp_path):
+LONG = {"ppm.photons_per_pass": 10**9}  # a pass of hours: only abandoning it ends it soon
+
+
+def test_ctrl_c_abandons_the_pass_in_progress(tmp_path):
     script = textwrap.dedent(
         f"""
         import os, signal, threading, derma
-        scene = derma.Scene.from_toml({SCENE!r}, overrides={{"ppm.passes": 400}})
+        scene = derma.Scene.from_toml({SCENE!r}, overrides={LONG!r})
         s = derma.Session(scene)
-        def first(row):
-            if row["pass"] == 1:
-                threading.Timer(0.05, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
         try:
-            s.run(progress=first)
+            s.run()
         except KeyboardInterrupt:
             s.checkpoint({str(tmp_path / 'k.ckpt')!r})
             print("interrupted", s.passes_done, s.total_passes)
         """
     )
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    words = r.stdout.split()
-    assert words[0] == "interrupted", r.stdout
-    assert 1 <= int(words[1]) < int(words[2]) == 400
+    assert r.stdout.split() == ["interrupted", "0", "5"], r.stdout
     assert (tmp_path / "k.ckpt").exists()
+
+
+def test_cancel_from_another_thread_abandons_the_pass(scene):
+    import threading
+
+    s = derma.Session(scene.with_overrides(LONG))
+    threading.Timer(1.0, s.cancel).start()
+    img = s.run()
+    assert s.cancelled and s.passes_done == 0
+    assert img.stats["ppm"]["passes"] == []
 
 
 def test_bad_input_raises_the_right_exception(scene, tmp_path):

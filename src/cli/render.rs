@@ -129,6 +129,14 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
     let cfg = &scene.config;
+    let stop = Arc::new(AtomicBool::new(false));
+    if cfg.render.method == Method::Ppm {
+        // Installed before the eye pass, so a signal in any phase stops the render (the pass it
+        // interrupts is abandoned). Only the first handler can be installed per process; a
+        // failure just means no signals.
+        let stop = stop.clone();
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
     let mut session = Session::new(
         scene,
         SessionOptions {
@@ -136,15 +144,9 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
             spectral: a.img.spectral.is_some(),
         },
     )?;
-    let stop = Arc::new(AtomicBool::new(false));
     if cfg.render.method == Method::Pm {
         session.run(&stop, |_, _| Ok(Control::Continue))?;
         return finish(session, false);
-    }
-    {
-        let stop = stop.clone();
-        // Only the first handler can be installed per process; a failure just means no signals.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
     if let Some(r) = &a.resume {
         session.resume(r)?;

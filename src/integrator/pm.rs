@@ -239,6 +239,7 @@ pub fn render_with(
         s.photons,
         u64::MAX / 4,
         s.eye.store_probability,
+        &std::sync::atomic::AtomicBool::new(false),
     );
     stats.photon_seconds = t.elapsed().as_secs_f64();
     stats.emitted = pass.emitted;

@@ -177,7 +177,8 @@ impl<'a> Session<'a> {
         }
     }
 
-    /// Runs passes until all are done, `cancel` is raised (checked after each pass) or
+    /// Runs passes until all are done, `cancel` is raised (PPM: a pass cancelled while its
+    /// photons are traced or mapped is abandoned, the passes before it kept) or
     /// `on_pass` returns [`Control::Stop`]. `on_pass` sees the session and each pass's log row;
     /// an error from it ends the run with that error.
     pub fn run(
@@ -211,7 +212,10 @@ impl<'a> Session<'a> {
                     *done = Some((film, s));
                     row
                 }
-                Engine::Ppm(p) => p.run_pass(),
+                Engine::Ppm(p) => match p.run_pass_or_cancel(cancel) {
+                    Some(row) => row,
+                    None => return Ok(Outcome::Cancelled),
+                },
             };
             if row.starved {
                 return Err(Error::Invalid(crate::photon::starved_message(

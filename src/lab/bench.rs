@@ -315,7 +315,17 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
         let mut irates = Vec::new();
         for r in 0..a.repeat {
             let t = Instant::now();
-            let pass = trace_pass(&skin, &light, &bins, r as u64 + 1, 0, u64::MAX, n, 1.0);
+            let pass = trace_pass(
+                &skin,
+                &light,
+                &bins,
+                r as u64 + 1,
+                0,
+                u64::MAX,
+                n,
+                1.0,
+                &std::sync::atomic::AtomicBool::new(false),
+            );
             let s = t.elapsed().as_secs_f64();
             rates.push(pass.emitted as f64 / s);
             // Every stored photon is one scattering event (store probability 1).

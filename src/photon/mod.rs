@@ -10,6 +10,7 @@ use crate::transport::{Fate, Photon, Skin, Visitor, MAX_HEROES};
 use glam::DVec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::AtomicBool;
 
 mod map;
 pub use map::{LayerView, PhotonMap};
@@ -138,6 +139,8 @@ pub struct PhotonPass {
     /// reach the skin: none stored, or so few that the target would need more than
     /// [`emission_limit`] photons.
     pub starved: bool,
+    /// The pass was cancelled before it was complete (no photons kept).
+    pub cancelled: bool,
 }
 
 /// Photons emitted before a pass that has not reached its target checks that the light reaches
@@ -204,7 +207,9 @@ pub const CHUNK: u64 = 1024;
 /// indices: it is the shortest prefix of chunks that reaches the target, whatever the threads.
 /// A pass still short of its target after [`PROBE_EMITTED`] photons goes on only if the light
 /// reaches the skin at a rate that meets the target within [`emission_limit`]; otherwise it
-/// ends [`PhotonPass::starved`]. (Tracing in two stages gives the same prefix as one.)
+/// ends [`PhotonPass::starved`]. (Tracing in two stages gives the same prefix as one.) Raising
+/// `cancel` stops the workers after their current chunk; the pass is then
+/// [`PhotonPass::cancelled`] and has no photons.
 #[allow(clippy::too_many_arguments)]
 pub fn trace_pass(
     skin: &Skin,
@@ -215,6 +220,7 @@ pub fn trace_pass(
     target_stored: u64,
     max_emitted: u64,
     keep: f64,
+    cancel: &AtomicBool,
 ) -> PhotonPass {
     let probe = max_emitted.min(PROBE_EMITTED);
     let mut out = trace_prefix(
@@ -226,9 +232,10 @@ pub fn trace_pass(
         target_stored,
         probe,
         keep,
+        cancel,
     );
     let stored = out.photons.len() as u64;
-    if stored >= target_stored || out.emitted >= max_emitted {
+    if out.cancelled || stored >= target_stored || out.emitted >= max_emitted {
         return out;
     }
     let needed = target_stored as f64 * out.emitted as f64 / stored.max(1) as f64;
@@ -245,10 +252,12 @@ pub fn trace_pass(
         target_stored - stored,
         max_emitted - out.emitted,
         keep,
+        cancel,
     );
     out.photons.extend_from_slice(&rest.photons);
     out.emitted += rest.emitted;
     out.capped += rest.capped;
+    out.cancelled = rest.cancelled;
     out
 }
 
@@ -265,6 +274,7 @@ fn trace_prefix(
     target_stored: u64,
     max_emitted: u64,
     keep: f64,
+    cancel: &AtomicBool,
 ) -> PhotonPass {
     use std::sync::atomic::{AtomicU64, Ordering};
     let zmax = skin.top_z();
@@ -304,6 +314,9 @@ fn trace_prefix(
         .into_par_iter()
         .for_each(|_| {
             while stored_total.load(Ordering::Acquire) < target_stored {
+                if cancel.load(Ordering::Relaxed) {
+                    break;
+                }
                 let c = next.fetch_add(1, Ordering::AcqRel);
                 if c >= max_chunks {
                     break;
@@ -313,6 +326,12 @@ fn trace_prefix(
                 done.lock().expect("no worker panics").insert(c, r);
             }
         });
+    if cancel.load(Ordering::SeqCst) {
+        return PhotonPass {
+            cancelled: true,
+            ..Default::default()
+        };
+    }
     // Every chunk below the last one taken is finished: keep the shortest prefix that reaches
     // the target (or all of them at the emission limit).
     let mut out = PhotonPass::default();

@@ -40,6 +40,7 @@ use crate::transport::Skin;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BinaryHeap;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 /// How the gather radius shrinks from pass to pass.
@@ -377,7 +378,7 @@ impl<'a> Progressive<'a> {
         self.sums = Some(sums);
     }
 
-    fn trace(&self, i: u32) -> crate::photon::PhotonPass {
+    fn trace(&self, i: u32, cancel: &AtomicBool) -> crate::photon::PhotonPass {
         trace_pass(
             self.skin,
             self.light,
@@ -387,6 +388,7 @@ impl<'a> Progressive<'a> {
             self.settings.photons_per_pass,
             u64::MAX / 4,
             self.settings.eye.store_probability,
+            cancel,
         )
     }
 
@@ -406,6 +408,13 @@ impl<'a> Progressive<'a> {
 
     /// Runs the next photon pass and the progressive update.
     pub fn run_pass(&mut self) -> PassLog {
+        self.run_pass_or_cancel(&AtomicBool::new(false))
+            .expect("a pass that cannot be cancelled completes")
+    }
+
+    /// [`Self::run_pass`], abandoned (`None`, the state as before the pass) when `cancel` is
+    /// raised while its photons are traced or its map is built.
+    pub fn run_pass_or_cancel(&mut self, cancel: &AtomicBool) -> Option<PassLog> {
         let t = Instant::now();
         let i = self.first_pass + self.passes_done;
         let s = self.settings;
@@ -419,18 +428,29 @@ impl<'a> Progressive<'a> {
         };
         if self.sums.is_some() && !self.radii_ready && i != 0 {
             // A part that does not start at pass 0 traces pass 0 again for the same radii.
-            let pilot = PhotonMap::new(self.trace(0), layers);
+            let pilot = self.trace(0, cancel);
+            if pilot.cancelled {
+                return None;
+            }
+            let pilot = PhotonMap::new(pilot, layers);
             self.set_first_radii(&pilot);
         }
-        let pass = self.trace(i);
+        let pass = self.trace(i, cancel);
+        if pass.cancelled {
+            return None;
+        }
         let trace_seconds = t.elapsed().as_secs_f64();
         let emitted = pass.emitted;
         let starved = pass.starved;
-        self.stats.emitted += emitted;
-        self.stats.stored += pass.photons.len() as u64;
+        let stored = pass.photons.len() as u64;
         let t_map = Instant::now();
         let map = pass_map(pass, &self.points, layers, scale);
         let map_seconds = t_map.elapsed().as_secs_f64();
+        if cancel.load(std::sync::atomic::Ordering::SeqCst) {
+            return None;
+        }
+        self.stats.emitted += emitted;
+        self.stats.stored += stored;
         if self.sums.is_some() {
             if !self.radii_ready {
                 self.set_first_radii(&map);
@@ -474,7 +494,7 @@ impl<'a> Progressive<'a> {
             starved,
         };
         self.stats.passes.push(row.clone());
-        row
+        Some(row)
     }
 
     /// The white-reference normalisation of the image.
