@@ -34,6 +34,7 @@ fn gather(c: &mut Criterion) {
         50_000,
         u64::MAX / 4,
         s.eye.store_probability,
+        &std::sync::atomic::AtomicBool::new(false),
     );
     let layers = scene.skin.layers();
     // Points after a first pass (radii set), so the measured pass is a typical later one, with

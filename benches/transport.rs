@@ -33,9 +33,10 @@ fn bench(c: &mut Criterion) {
     })
     .unwrap();
     let bins = BinSampler::new(&light, WavelengthSampling::Importance);
+    let never = std::sync::atomic::AtomicBool::new(false);
     g.throughput(Throughput::Elements(8192));
     g.bench_function("forearm_photons_mesh", |b| {
-        b.iter(|| trace_pass(&skin, &light, &bins, 1, 0, u64::MAX, 8192, 1.0))
+        b.iter(|| trace_pass(&skin, &light, &bins, 1, 0, u64::MAX, 8192, 1.0, &never))
     });
     g.finish();
 }

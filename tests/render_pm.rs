@@ -162,7 +162,19 @@ fn embree_skip_is_exact() {
     assert!(scene.skin.interfaces().iter().all(|i| i.bound.is_some()));
     let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
     let run = |skin: &derma::transport::Skin| {
-        trace_pass(skin, &scene.light, &bins, 5, 0, 40_000, u64::MAX, 0.5).photons
+        let never = std::sync::atomic::AtomicBool::new(false);
+        trace_pass(
+            skin,
+            &scene.light,
+            &bins,
+            5,
+            0,
+            40_000,
+            u64::MAX,
+            0.5,
+            &never,
+        )
+        .photons
     };
     let fast = run(&scene.skin);
     let model = derma::model::SkinModel::build(&cfg.model, Path::new(".")).unwrap();

@@ -133,6 +133,7 @@ fn cached_point_weights_equal_weights_computed_per_pass() {
                 s.photons_per_pass,
                 u64::MAX / 4,
                 s.eye.store_probability,
+                &std::sync::atomic::AtomicBool::new(false),
             );
             let map = ppm::pass_map(photons, &points, layers, 1.0);
             ppm::gather_pass(
