@@ -176,6 +176,8 @@ def test_ctrl_c_abandons_the_pass_in_progress(tmp_path):
     script = textwrap.dedent(
         f"""
         import os, signal, threading, derma
+        # Python's own handler, even where SIGINT is inherited ignored (background jobs).
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         scene = derma.Scene.from_toml({SCENE!r}, overrides={LONG!r})
         s = derma.Session(scene)
         threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
