@@ -338,6 +338,9 @@ def test_wheel_carries_embree():
     libs = [l for l in ldd.splitlines() if "embree" in l or "tbb" in l]
     assert len(libs) == 2, ldd
     site = so.parent.parent
+    rpath = subprocess.run(["readelf", "-d", str(so)], check=True, capture_output=True, text=True)
+    paths = [l for l in rpath.stdout.splitlines() if "RPATH" in l or "RUNPATH" in l]
+    assert paths and all("[$ORIGIN/../derma.libs]" in l for l in paths), paths
     for l in libs:
         target = Path(l.split("=>")[1].split("(")[0].strip())
         assert site in target.parents, l
