@@ -179,7 +179,7 @@ def _scene(scene: Union[Scene, PathLike]) -> Scene:
 
 
 class RenderResult:
-    """A rendered image with its figures."""
+    """A rendered image with its sidecar fields."""
 
     def __init__(self, native: "_derma.Image") -> None:
         self._native = native
@@ -217,7 +217,7 @@ class RenderResult:
 
     @property
     def stats(self) -> Dict[str, Any]:
-        """The figures the CLI writes to its JSON sidecar: settings, seed, photons, times [s],
+        """The fields the CLI writes to its JSON sidecar: settings, seed, photons, times [s],
         memory [bytes], mean colour, PPM's per-pass log."""
         if self._stats is None:
             self._stats = json.loads(self._native.stats_json())
@@ -231,7 +231,7 @@ class RenderResult:
         stats: Optional[PathLike] = None,
     ) -> List[str]:
         """Writes an sRGB PNG (with the scene's exposure), a linear EXR (R, G, B, X, Y, Z), a
-        spectral EXR (needs ``spectral=True``) and the figures as JSON, each where a path is
+        spectral EXR (needs ``spectral=True``) and the sidecar fields as JSON, each where a path is
         given. Returns the paths written."""
         for path, ext in ((png, ".png"), (exr, ".exr"), (spectral_exr, ".exr"), (stats, ".json")):
             if path is not None and Path(path).suffix.lower() != ext:

@@ -153,7 +153,7 @@ self_cell::self_cell!(
     }
 );
 
-/// What a session reports besides the library's figures.
+/// What a session reports besides the library's sidecar fields.
 struct Origin {
     name: String,
     sets: Vec<String>,
@@ -362,7 +362,7 @@ impl RenderSession {
     }
 }
 
-/// A rendered image: the film (XYZ in f64, optionally the spectrum) and its figures.
+/// A rendered image: the film (XYZ in f64, optionally the spectrum) and its sidecar fields.
 #[pyclass(frozen, module = "derma._derma")]
 struct Image {
     film: Film,
@@ -422,7 +422,7 @@ impl Image {
         }
     }
 
-    /// The figures of the JSON sidecar, as JSON.
+    /// The JSON sidecar's fields, as JSON.
     fn stats_json(&self) -> &str {
         &self.stats
     }

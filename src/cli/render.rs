@@ -111,7 +111,7 @@ fn parse_passes(s: &str) -> Result<Passes, String> {
 struct RenderRun {
     film: crate::film::Film,
     stats: pm::PmStats,
-    /// The session's figures for the sidecar.
+    /// The sidecar's fields from the session (`Session::report`).
     report: serde_json::Map<String, serde_json::Value>,
     /// Stopped by a signal.
     signalled: bool,

@@ -290,8 +290,8 @@ impl<'a> Session<'a> {
         }
     }
 
-    /// The render's figures for `film` (this session's image) as the JSON sidecar reports them:
-    /// settings, seed, threads, photons, times, memory, mean colour and PPM's per-pass log.
+    /// The JSON sidecar's fields for `film` (this session's image): settings, seed, threads,
+    /// photons, times, memory, mean colour and PPM's per-pass log.
     /// Callers add what they ran and wrote (command line, outputs, build time).
     pub fn report(&self, film: &Film) -> serde_json::Map<String, serde_json::Value> {
         let cfg = &self.scene.config;
