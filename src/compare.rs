@@ -70,6 +70,14 @@ impl RgbReference {
         })
     }
 
+    /// A film's own linear sRGB as the reference (the viewer's pinned image).
+    pub fn from_film(film: &crate::film::Film) -> RgbReference {
+        let rgb = film.linear_srgb();
+        RgbReference {
+            rgb: [0, 1, 2].map(|c| rgb.iter().map(|p| p[c] as f32).collect()),
+        }
+    }
+
     /// RMSE over the pixels' linear sRGB R, G and B (not luminance) of `film` against it.
     pub fn rmse_rgb(&self, film: &crate::film::Film) -> f64 {
         let rgb = film.linear_srgb();
@@ -211,6 +219,18 @@ pub fn heatmap(
     scale: Option<f64>,
     path: &Path,
 ) -> Result<f64> {
+    let (rgb, full) = heatmap_rgb8(a, b, mask, scale)?;
+    crate::output::write_png_rgb8(path, a.width, a.height, rgb)?;
+    Ok(full)
+}
+
+/// [`heatmap`]'s pixels (8-bit RGB, row-major) and full scale, without the file.
+pub fn heatmap_rgb8(
+    a: &ExrImage,
+    b: &ExrImage,
+    mask: Option<&[bool]>,
+    scale: Option<f64>,
+) -> Result<(Vec<u8>, f64)> {
     let (ya, yb) = (
         luminance(a).ok_or_else(|| Error::Invalid("first image has no luminance".into()))?,
         luminance(b).ok_or_else(|| Error::Invalid("reference has no luminance".into()))?,
@@ -247,8 +267,7 @@ pub fn heatmap(
         };
         rgb.extend(c.iter().map(|x| (x * 255.0).round() as u8));
     }
-    crate::output::write_png_rgb8(path, a.width, a.height, rgb)?;
-    Ok(full)
+    Ok((rgb, full))
 }
 
 /// Reads a mask PNG: a pixel is inside when it is not black.

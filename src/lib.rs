@@ -26,6 +26,7 @@ pub mod rng;
 pub mod scene;
 pub mod spectrum;
 pub mod transport;
+pub mod viewer;
 
 pub use error::{Error, Result};
 

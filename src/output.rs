@@ -43,14 +43,25 @@ pub fn to_srgb8(rgb: &[[f64; 3]], exposure: f64) -> Vec<u8> {
         .collect()
 }
 
-/// Writes 8-bit RGB pixels (row-major, top row first) as PNG.
-pub fn write_png_rgb8(path: &Path, width: u32, height: u32, rgb8: Vec<u8>) -> Result<()> {
+/// Encodes 8-bit RGB pixels (row-major, top row first) as PNG bytes (`what` labels errors).
+pub fn png_bytes(what: &Path, width: u32, height: u32, rgb8: Vec<u8>) -> Result<Vec<u8>> {
     let img = image::RgbImage::from_raw(width, height, rgb8)
-        .ok_or_else(|| DermaError::image(path, "pixel buffer does not match the image size"))?;
+        .ok_or_else(|| DermaError::image(what, "pixel buffer does not match the image size"))?;
     let mut buf = Cursor::new(Vec::new());
     img.write_to(&mut buf, image::ImageFormat::Png)
-        .map_err(|e| DermaError::image(path, e.to_string()))?;
-    write_atomic(path, buf.get_ref())
+        .map_err(|e| DermaError::image(what, e.to_string()))?;
+    Ok(buf.into_inner())
+}
+
+/// Writes 8-bit RGB pixels (row-major, top row first) as PNG.
+pub fn write_png_rgb8(path: &Path, width: u32, height: u32, rgb8: Vec<u8>) -> Result<()> {
+    write_atomic(path, &png_bytes(path, width, height, rgb8)?)
+}
+
+/// The film as sRGB PNG bytes, as [`write_png`] writes them.
+pub fn film_png_bytes(film: &Film, exposure: f64) -> Result<Vec<u8>> {
+    let rgb8 = to_srgb8(&film.linear_srgb(), exposure);
+    png_bytes(Path::new("image.png"), film.width, film.height, rgb8)
 }
 
 /// Writes the film as an sRGB PNG; `exposure` multiplies linear values before encoding.
@@ -83,11 +94,22 @@ pub fn rgb_channels(film: &Film) -> Vec<ExrChannel> {
 /// in a hash map, whose order would otherwise change from run to run).
 pub fn write_exr_channels(
     path: &Path,
+    size: (u32, u32),
+    channels: Vec<ExrChannel>,
+    attrs: &[(&str, &str)],
+    encoding: exr::prelude::Encoding,
+) -> Result<()> {
+    write_atomic(path, &exr_bytes(path, size, channels, attrs, encoding)?)
+}
+
+/// The bytes [`write_exr_channels`] writes (`path` labels errors).
+pub fn exr_bytes(
+    path: &Path,
     (width, height): (u32, u32),
     channels: Vec<ExrChannel>,
     attrs: &[(&str, &str)],
     mut encoding: exr::prelude::Encoding,
-) -> Result<()> {
+) -> Result<Vec<u8>> {
     use exr::prelude::*;
     encoding.line_order = LineOrder::Increasing;
     if attrs.len() > 2 {
@@ -122,7 +144,7 @@ pub fn write_exr_channels(
         .write()
         .to_buffered(&mut buf)
         .map_err(|e| DermaError::image(path, e.to_string()))?;
-    write_atomic(path, buf.get_ref())
+    Ok(buf.into_inner())
 }
 
 /// The first valid layer of an EXR file, with all its channels and attributes.
@@ -147,6 +169,11 @@ pub fn read_exr_layer(
 /// Writes the film as a linear float EXR with channels R, G, B (linear sRGB) and, if `with_xyz`,
 /// X, Y, Z.
 pub fn write_exr(path: &Path, film: &Film, with_xyz: bool) -> Result<()> {
+    write_atomic(path, &film_exr_bytes(path, film, with_xyz)?)
+}
+
+/// The bytes [`write_exr`] writes (`path` labels errors).
+pub fn film_exr_bytes(path: &Path, film: &Film, with_xyz: bool) -> Result<Vec<u8>> {
     let mut channels = rgb_channels(film);
     if with_xyz {
         for (c, n) in ["X", "Y", "Z"].iter().enumerate() {
@@ -156,7 +183,7 @@ pub fn write_exr(path: &Path, film: &Film, with_xyz: bool) -> Result<()> {
             ));
         }
     }
-    write_exr_channels(
+    exr_bytes(
         path,
         (film.width, film.height),
         channels,
@@ -178,6 +205,11 @@ pub fn spectral_channel_name(b: usize) -> String {
 /// R, G, B for viewers that do not read spectra. The values are spectral radiance relative to
 /// the white reference (Y = Σ S·ȳ·5 nm, 1 for a white diffuser under the scene's light).
 pub fn write_spectral_exr(path: &Path, film: &Film) -> Result<()> {
+    write_atomic(path, &spectral_exr_bytes(path, film)?)
+}
+
+/// The bytes [`write_spectral_exr`] writes (`path` labels errors).
+pub fn spectral_exr_bytes(path: &Path, film: &Film) -> Result<Vec<u8>> {
     let spec = film.spectral.as_ref().ok_or_else(|| {
         DermaError::image(
             path,
@@ -191,7 +223,7 @@ pub fn write_spectral_exr(path: &Path, film: &Film) -> Result<()> {
             spec.iter().map(|p| p[b] as f32).collect(),
         ));
     }
-    write_exr_channels(
+    exr_bytes(
         path,
         (film.width, film.height),
         channels,
@@ -221,6 +253,30 @@ impl ExrImage {
             .iter()
             .find(|(n, _)| n == name)
             .map(|(_, v)| v.as_slice())
+    }
+}
+
+impl ExrImage {
+    /// The film's linear sRGB and XYZ as channels R, G, B, X, Y, Z: what [`write_exr`] writes,
+    /// without the file, for [`crate::compare`].
+    pub fn from_film(film: &Film) -> ExrImage {
+        let rgb = film.linear_srgb();
+        let mut channels: Vec<(String, Vec<f32>)> = ["R", "G", "B"]
+            .iter()
+            .enumerate()
+            .map(|(c, n)| (n.to_string(), rgb.iter().map(|p| p[c] as f32).collect()))
+            .collect();
+        for (c, n) in ["X", "Y", "Z"].iter().enumerate() {
+            channels.push((
+                n.to_string(),
+                film.xyz.iter().map(|p| p[c] as f32).collect(),
+            ));
+        }
+        ExrImage {
+            width: film.width,
+            height: film.height,
+            channels,
+        }
     }
 }
 

@@ -12,6 +12,7 @@ mod oracle;
 mod preview;
 mod reference;
 mod render;
+mod serve;
 mod slab;
 mod study;
 
@@ -186,6 +187,12 @@ enum Command {
         after_help = "Outputs, in --out: report.md, runs.csv, error-vs-time.png, study.toml and renders/."
     )]
     Study(study::StudyArgs),
+    /// A live viewer in the browser: watch the render converge, change the skin and the set-up,
+    /// click a pixel for its spectrum.
+    #[command(
+        after_help = "Outputs: none on disk; the page offers the PNG, EXR, spectral EXR and scene TOML of the image shown as downloads."
+    )]
+    Serve(serve::Args),
 }
 
 /// Exit status of a PPM render stopped by Ctrl-C or SIGTERM after writing its image and
@@ -235,6 +242,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Merge(a) => merge::run(&a),
         Command::Reference(a) => reference::run_reference(&a),
         Command::Study(a) => study::run_study(&a),
+        Command::Serve(a) => serve::run(&a),
     }
 }
 

@@ -269,12 +269,7 @@ impl SceneConfig {
         if sets.is_empty() {
             return Self::parse(name, text);
         }
-        let mut doc: toml::Table = toml::from_str(text)
-            .map_err(|e| Error::Invalid(format!("{name}: {}", toml_error(text, &e))))?;
-        for s in sets {
-            let (k, v) = split_assignment(s).map_err(|e| Error::Invalid(format!("--set {e}")))?;
-            set_path(&mut doc, k, v).map_err(|e| Error::Invalid(format!("--set {e}")))?;
-        }
+        let doc = Self::apply_sets(name, text, sets)?;
         let cfg = SceneConfig::deserialize(toml::Value::Table(doc)).map_err(|e| {
             Error::Invalid(format!(
                 "{name} with --set {}: {}",
@@ -285,6 +280,18 @@ impl SceneConfig {
         cfg.validate()
             .map_err(|e| Error::Invalid(format!("{name}: {e}")))?;
         Ok(cfg)
+    }
+
+    /// The scene text's TOML table with `KEY=VALUE` overrides applied, not yet checked: what
+    /// [`Self::parse_with`] reads, and what the viewer offers as the scene of its settings.
+    pub fn apply_sets(name: &str, text: &str, sets: &[String]) -> Result<toml::Table> {
+        let mut doc: toml::Table = toml::from_str(text)
+            .map_err(|e| Error::Invalid(format!("{name}: {}", toml_error(text, &e))))?;
+        for s in sets {
+            let (k, v) = split_assignment(s).map_err(|e| Error::Invalid(format!("--set {e}")))?;
+            set_path(&mut doc, k, v).map_err(|e| Error::Invalid(format!("--set {e}")))?;
+        }
+        Ok(doc)
     }
 
     /// A hash of everything that determines a render except the PPM pass count: what a
