@@ -400,7 +400,7 @@ mod tests {
         .to_string();
         assert_eq!(e, file);
         assert!(err(Controls {
-            width: Some(100_000),
+            width: Some(2000),
             ..Default::default()
         })
         .contains("ceiling of 1280"));
