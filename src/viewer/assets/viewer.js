@@ -105,7 +105,7 @@ async function poll() {
     $("pass").textContent = s.pass;
     $("passes").textContent = s.passes;
     const last = s.history[s.history.length - 1];
-    $("rate").textContent = last ? `${fmt(last.photons_per_s / 1e6, 2)} M photons/s` : "–";
+    $("rate").textContent = last ? `${fmt(last.photons_per_s / 1e3, 1)} k photons emitted/s` : "–";
     $("radius").textContent = last && last.mean_radius_mm ? `${fmt(last.mean_radius_mm, 3)} mm` : "–";
     $("eta").textContent = s.eta_s === null ? "–" : `${fmt(s.eta_s, 0)} s`;
     if (s.status === "error") $("error").textContent = s.error;
