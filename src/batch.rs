@@ -18,6 +18,9 @@ use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// Most jobs a manifest may expand to (explicit jobs and every sweep's product together).
+pub const MAX_JOBS: usize = 100_000;
+
 #[derive(Deserialize, Default, Clone)]
 #[serde(deny_unknown_fields)]
 struct Defaults {
@@ -165,10 +168,18 @@ impl Manifest {
                 return Err(bad(format!("{what}: `{k}` has no values")));
             }
             let keys: Vec<&String> = s.over.keys().collect();
-            let total: usize = s.over.values().map(Vec::len).product();
-            if total > 100_000 {
-                return Err(bad(format!("{what}: {total} jobs is too many")));
-            }
+            let total = s
+                .over
+                .values()
+                .try_fold(1usize, |t, v| t.checked_mul(v.len()))
+                .filter(|t| jobs.len() + t <= MAX_JOBS)
+                .ok_or_else(|| {
+                    let product: f64 = s.over.values().map(|v| v.len() as f64).product();
+                    bad(format!(
+                        "{what}: {product:.0} jobs (with the {} before it) is more than a manifest may hold ({MAX_JOBS})",
+                        jobs.len()
+                    ))
+                })?;
             let scene = scene_of(&s.scene, &what)?;
             for idx in 0..total {
                 // Mixed-radix digits, last key fastest.
@@ -211,7 +222,7 @@ impl Manifest {
 
     /// Reads and parses a manifest file.
     pub fn load(path: &Path) -> Result<Manifest> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::output::read_input_text(path, crate::output::MAX_TEXT_INPUT, "manifest")?;
         let base = path.parent().unwrap_or(Path::new("."));
         let m = Self::parse(&path.display().to_string(), &text, base)?;
         // A missing scene is the manifest's mistake: say so before any job runs.

@@ -272,6 +272,7 @@ pub fn heatmap_rgb8(
 
 /// Reads a mask PNG: a pixel is inside when it is not black.
 pub fn read_mask(path: &Path, width: u32, height: u32) -> Result<Vec<bool>> {
+    crate::output::check_input(path, crate::output::MAX_IMAGE_INPUT, "mask")?;
     let img = image::open(path)
         .map_err(|e| Error::Invalid(format!("{}: cannot read mask: {e}", path.display())))?
         .to_luma8();

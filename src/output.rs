@@ -7,6 +7,59 @@ use crate::spectrum::cie;
 use std::io::Cursor;
 use std::path::Path;
 
+/// Most bytes of a text input: a scene, a manifest, a layer stack.
+pub const MAX_TEXT_INPUT: u64 = 16 << 20;
+
+/// Most bytes of a geometry input: an OBJ mesh or a height map.
+pub const MAX_GEOMETRY_INPUT: u64 = 2 << 30;
+
+/// Most bytes of an image or state input: an EXR, a mask, a checkpoint.
+pub const MAX_IMAGE_INPUT: u64 = 16 << 30;
+
+/// Checks that `path` is a regular file of at most `max_bytes` (a `what`), so a device, a pipe,
+/// a directory or an oversized file is refused before anything is read.
+pub fn check_input(path: &Path, max_bytes: u64, what: &str) -> Result<()> {
+    let meta = std::fs::metadata(path).map_err(|e| DermaError::io(path, e))?;
+    if !meta.is_file() {
+        return Err(DermaError::Invalid(format!(
+            "{}: not a regular file (a {what} is read from a file)",
+            path.display()
+        )));
+    }
+    if meta.len() > max_bytes {
+        return Err(DermaError::Invalid(format!(
+            "{}: {} bytes, more than a {what} may have ({max_bytes})",
+            path.display(),
+            meta.len()
+        )));
+    }
+    Ok(())
+}
+
+/// Reads an input file (a `what`) of at most `max_bytes`, after [`check_input`]; reading stops
+/// past the limit even if the file grows.
+pub fn read_input(path: &Path, max_bytes: u64, what: &str) -> Result<Vec<u8>> {
+    use std::io::Read;
+    check_input(path, max_bytes, what)?;
+    let mut buf = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(max_bytes + 1).read_to_end(&mut buf))
+        .map_err(|e| DermaError::io(path, e))?;
+    if buf.len() as u64 > max_bytes {
+        return Err(DermaError::Invalid(format!(
+            "{}: more than a {what} may have ({max_bytes} bytes)",
+            path.display()
+        )));
+    }
+    Ok(buf)
+}
+
+/// [`read_input`] of UTF-8 text.
+pub fn read_input_text(path: &Path, max_bytes: u64, what: &str) -> Result<String> {
+    String::from_utf8(read_input(path, max_bytes, what)?)
+        .map_err(|_| DermaError::Invalid(format!("{}: not UTF-8 text (a {what})", path.display())))
+}
+
 /// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = path
@@ -155,6 +208,7 @@ pub fn read_exr_layer(
     if !path.exists() {
         return Err(DermaError::image(path, "file not found"));
     }
+    check_input(path, MAX_IMAGE_INPUT, "EXR image")?;
     let img = read()
         .no_deep_data()
         .largest_resolution_level()

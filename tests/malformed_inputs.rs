@@ -40,6 +40,64 @@ fn surface(spec: &str) -> Option<String> {
     )
 }
 
+/// The forearm preset's relief as a `[model.relief]` table, with `field = value` in place of
+/// that field's preset value (or added, for an unknown field).
+fn relief_with(field: &str, value: &str) -> String {
+    let preset = [
+        ("primary_depth_mm", "0.04"),
+        ("primary_width_mm", "0.03"),
+        ("primary_spacing_mm", "0.45"),
+        ("primary_orientations_deg", "[30.0, -35.0]"),
+        ("orientation_jitter_deg", "8.0"),
+        ("secondary_depth_mm", "0.01"),
+        ("secondary_width_mm", "0.012"),
+        ("secondary_spacing_mm", "0.15"),
+        ("pore_density_per_mm2", "0.0"),
+        ("pore_radius_mm", "0.05"),
+        ("pore_depth_mm", "0.0"),
+        ("roughness_rms_mm", "0.002"),
+        ("roughness_length_mm", "0.03"),
+    ];
+    let mut t = String::from("[model.relief]\n");
+    for (k, v) in preset {
+        t += &format!("{k} = {}\n", if k == field { value } else { v });
+    }
+    t
+}
+
+/// The base scene with one relief field replaced, on a `size_mm` patch.
+fn relief(field: &str, value: &str, size_mm: &str) -> Option<String> {
+    Some(format!(
+        "{}\n{}",
+        base().replacen("size_mm = 2.0", &format!("size_mm = {size_mm}"), 1),
+        relief_with(field, value)
+    ))
+}
+
+/// A manifest of one sweep over `keys` fields of `values` values each.
+fn sweep_manifest(keys: usize, values: usize) -> Vec<u8> {
+    let fields = [
+        "pm.nearest",
+        "pm.photons",
+        "pm.spp",
+        "render.seed",
+        "model.seed",
+        "camera.width",
+        "camera.height",
+        "pm.hero_wavelengths",
+    ];
+    let list = (1..=values)
+        .map(|v| v.to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
+    let over = fields[..keys]
+        .iter()
+        .map(|k| format!("\"{k}\" = [{list}]"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!("[defaults]\nscene = \"s.toml\"\n[[sweep]]\nname = \"j{{render.seed}}\"\nover = {{ {over} }}\n").into_bytes()
+}
+
 fn render() -> Vec<&'static str> {
     vec!["render", "{scene}", "--out", "{dir}/out.png"]
 }
@@ -126,6 +184,31 @@ fn cases() -> Vec<Case> {
         c("unknown layer", add("[model.layer.epidermiss]\nmelanin = 0.1"), vec!["epidermiss"]),
         c("saturation above 1", add("[model.layer.papillary_dermis]\nsaturation = 1.5"), vec!["saturation"]),
         c("n below 1", add("[render]\nn_above = 0.5"), vec!["n_above"]),
+        // The synthetic relief and the junction: every field in range, and no more features
+        // than the builder can hold in memory and build in seconds.
+        c("relief nan depth", relief("primary_depth_mm", "nan", "2.0"), vec!["model.relief.primary_depth_mm", "NaN"]),
+        c("relief inf width", relief("primary_width_mm", "inf", "2.0"), vec!["model.relief.primary_width_mm"]),
+        c("relief zero width", relief("primary_width_mm", "0.0", "2.0"), vec!["model.relief.primary_width_mm"]),
+        c("relief zero spacing", relief("primary_spacing_mm", "0.0", "2.0"), vec!["model.relief.primary_spacing_mm"]),
+        c("relief negative secondary depth", relief("secondary_depth_mm", "-0.01", "2.0"), vec!["model.relief.secondary_depth_mm"]),
+        c("relief zero secondary width", relief("secondary_width_mm", "0.0", "2.0"), vec!["model.relief.secondary_width_mm"]),
+        c("relief nan orientation", relief("primary_orientations_deg", "[30.0, nan]", "2.0"), vec!["model.relief.primary_orientations_deg"]),
+        c("relief nine furrow families", relief("primary_orientations_deg", "[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]", "2.0"), vec!["primary_orientations_deg", "at most 8"]),
+        c("relief jitter 180", relief("orientation_jitter_deg", "180.0", "2.0"), vec!["model.relief.orientation_jitter_deg"]),
+        c("relief zero pore radius", relief("pore_radius_mm", "0.0", "2.0"), vec!["model.relief.pore_radius_mm"]),
+        c("relief absurd pore density", relief("pore_density_per_mm2", "1e9", "2.0"), vec!["model.relief.pore_density_per_mm2"]),
+        c("relief negative roughness", relief("roughness_rms_mm", "-1.0", "2.0"), vec!["model.relief.roughness_rms_mm"]),
+        c("relief inf roughness length", relief("roughness_length_mm", "inf", "2.0"), vec!["model.relief.roughness_length_mm"]),
+        c("relief missing field", Some(format!("{}\n[model.relief]\nprimary_depth_mm = 0.04\n", base())), vec!["relief", "missing field"]),
+        c("relief unknown field", Some(format!("{}\n{}furrow_colour = 3\n", base(), relief_with("", ""))), vec!["furrow_colour"]),
+        c("relief furrows beyond the work bound", relief("primary_spacing_mm", "0.001", "50.0"), vec!["model.relief", "evaluations"]),
+        c("relief pores beyond the work bound", relief("pore_density_per_mm2", "1e4", "50.0"), vec!["model.relief", "evaluations"]),
+        c("relief secondary cells beyond memory", relief("secondary_spacing_mm", "0.001", "50.0"), vec!["model.relief.secondary_spacing_mm", "cells across"]),
+        c("relief roughness lattice beyond memory", relief("roughness_length_mm", "0.001", "50.0"), vec!["model.relief.roughness_length_mm", "cells across"]),
+        c("periodic relief too many furrows", Some(format!("{}\n{}", with("site = \"forearm\"", "site = \"forearm\"\nlateral = \"periodic\"").unwrap(), relief_with("primary_spacing_mm", "0.004"))), vec!["primary_spacing_mm", "periodic"]),
+        c("junction papillae beyond memory", Some(base().replacen("size_mm = 2.0", "size_mm = 50.0\njunction = { amplitude_mm = 0.02, period_mm = 0.001, jitter = 0.3 }", 1)), vec!["model.junction.period_mm", "papillae"]),
+        c("junction nan amplitude", with("size_mm = 2.0", "size_mm = 2.0\njunction = { amplitude_mm = nan, period_mm = 0.1, jitter = 0.3 }"), vec!["junction.amplitude_mm"]),
+        Case { name: "set relief field without the table", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "model.relief.primary_width_mm=0"], want: vec!["relief", "missing field"] },
         // Command-line overrides.
         Case { name: "set without =", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearest"], want: vec!["KEY=VALUE"] },
         Case { name: "set unknown key", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--set", "pm.nearst=3"], want: vec!["nearst"] },
@@ -138,6 +221,11 @@ fn cases() -> Vec<Case> {
         // An output's format follows its name.
         Case { name: "render --out not png", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.exr"], want: vec!["--out", "sRGB PNG", ".png"] },
         Case { name: "render --exr not exr", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--exr", "{dir}/out.png"], want: vec!["--exr", ".exr"] },
+        Case { name: "render --exr and --spectral one file", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--exr", "{dir}/o.exr", "--spectral", "{dir}/./o.exr"], want: vec!["--exr and --spectral", "same file"] },
+        Case { name: "render --exr over its reference", scene: None, files: vec![("r.exr", plain_exr())], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--exr", "{dir}/r.exr", "--reference", "{dir}/r.exr"], want: vec!["--exr", "input"] },
+        Case { name: "render --out and --plot one file", scene: None, files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--log", "{dir}/l.csv", "--plot", "{dir}/out.png"], want: vec!["--out and --plot", "same file"] },
+        Case { name: "merge --partial over its input", scene: None, files: vec![("p.exr", plain_exr())], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png", "--partial", "{dir}/p.exr"], want: vec!["--partial", "input"] },
+        Case { name: "merge --out and --stats one file", scene: None, files: vec![("p.exr", plain_exr())], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/m.png", "--exr", "{dir}/m.exr", "--stats", "{dir}/m.json", "--spectral", "{dir}/m.exr"], want: vec!["--exr and --spectral"] },
         Case { name: "merge --out not png", scene: None, files: vec![], args: vec!["merge", "{dir}/part.exr", "--out", "{dir}/merged.exr"], want: vec!["--out", ".png"] },
         // Meshes.
         f("missing obj", "{ source = \"obj\", path = \"none.obj\" }", vec![], vec!["none.obj"]),
@@ -154,6 +242,18 @@ fn cases() -> Vec<Case> {
         f("text map nan", "{ source = \"text\", path = \"h.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("h.txt", obj("0 0 0\n0 nan 0\n0 0 0\n"))], vec!["h.txt"]),
         f("text map ragged", "{ source = \"text\", path = \"r.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("r.txt", obj("0 0 0\n0 0\n0 0 0\n"))], vec!["r.txt"]),
         f("text map words", "{ source = \"text\", path = \"w.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("w.txt", obj("a b c\n"))], vec!["w.txt"]),
+        // Inputs that are not regular files, or too large to read.
+        Case { name: "scene is a device", scene: None, files: vec![], args: vec!["render", "/dev/zero", "--out", "{dir}/out.png"], want: vec!["/dev/zero", "not a regular file"] },
+        Case { name: "scene is a directory", scene: None, files: vec![], args: vec!["render", "{dir}", "--out", "{dir}/out.png"], want: vec!["not a regular file"] },
+        Case { name: "oversized scene", scene: None, files: vec![("big.toml", vec![b'#'; (16 << 20) + 1])], args: vec!["render", "{dir}/big.toml", "--out", "{dir}/out.png"], want: vec!["big.toml", "more than a scene file may have"] },
+        f("obj surface is a device", "{ source = \"obj\", path = \"/dev/zero\" }", vec![], vec!["/dev/zero", "not a regular file"]),
+        f("height map is a device", "{ source = \"heightmap\", path = \"/dev/urandom\", pixel_pitch_mm = 0.1, height_scale_mm = 1e-5 }", vec![], vec!["/dev/urandom", "not a regular file"]),
+        f("text height map is a directory", "{ source = \"text\", path = \".\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![], vec!["not a regular file"]),
+        Case { name: "manifest is a device", scene: None, files: vec![], args: vec!["batch", "/dev/zero"], want: vec!["/dev/zero", "not a regular file"] },
+        Case { name: "compare a device", scene: None, files: vec![("b.exr", plain_exr())], args: vec!["compare", "/dev/zero", "{dir}/b.exr"], want: vec!["/dev/zero", "not a regular file"] },
+        Case { name: "compare with a device as mask", scene: None, files: vec![("a.exr", plain_exr()), ("b.exr", plain_exr())], args: vec!["compare", "{dir}/a.exr", "{dir}/b.exr", "--mask", "/dev/zero"], want: vec!["/dev/zero", "not a regular file"] },
+        Case { name: "resume from a device", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--resume", "/dev/zero"], want: vec!["/dev/zero", "not a regular file"] },
+        Case { name: "merge a device", scene: None, files: vec![], args: vec!["merge", "/dev/zero", "--out", "{dir}/out.png"], want: vec!["/dev/zero", "not a regular file"] },
         // Images for compare.
         Case { name: "compare missing file", scene: None, files: vec![], args: vec!["compare", "{dir}/a.exr", "{dir}/b.exr"], want: vec!["a.exr"] },
         Case { name: "compare not an exr", scene: None, files: vec![("a.exr", obj("hello")), ("b.exr", obj("hello"))], args: vec!["compare", "{dir}/a.exr", "{dir}/b.exr"], want: vec!["a.exr"] },
@@ -165,6 +265,8 @@ fn cases() -> Vec<Case> {
         b("manifest duplicate names", "[defaults]\nscene = \"s.toml\"\n[[job]]\nname = \"a\"\n[[job]]\nname = \"a\"\n", vec![], vec!["m.toml", "named `a`"]),
         b("manifest missing scene", "[[job]]\nname = \"a\"\nscene = \"nope.toml\"\n", vec![], vec!["m.toml", "nope.toml"]),
         b("manifest job out of range", "[defaults]\nscene = \"s.toml\"\n[[job]]\nname = \"a\"\n", vec!["--job", "5"], vec!["--job 5"]),
+        Case { name: "manifest sweep product overflows", scene: None, files: vec![("m.toml", sweep_manifest(8, 400))], args: vec!["batch", "{dir}/m.toml"], want: vec!["m.toml", "more than a manifest may hold"] },
+        Case { name: "manifest sweep beyond the job limit", scene: None, files: vec![("m.toml", sweep_manifest(2, 400))], args: vec!["batch", "{dir}/m.toml"], want: vec!["m.toml", "160000 jobs", "100000"] },
         b("manifest wrong type", "[defaults]\nscene = 3\n[[job]]\nname = \"a\"\n", vec![], vec!["m.toml", "scene"]),
         // Partial renders and pass ranges.
         Case { name: "merge garbage partial", scene: None, files: vec![("p.exr", obj("garbage"))], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr"] },
@@ -185,7 +287,7 @@ fn cases() -> Vec<Case> {
 #[test]
 fn every_malformed_input_gets_one_clear_error_and_no_output() {
     let cases = cases();
-    assert!(cases.len() >= 40, "{} cases", cases.len());
+    assert!(cases.len() >= 117, "{} cases", cases.len());
     let mut failures = Vec::new();
     for case in &cases {
         let d = tempfile::tempdir().unwrap();

@@ -21,6 +21,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if let Some(p) = &a.partial {
         super::check_extension("--partial", p, "exr", "a partial render (OpenEXR)")?;
     }
+    let mut outputs = a.img.named();
+    outputs.push(("--partial", a.partial.as_deref()));
+    let inputs: Vec<&std::path::Path> = a.parts.iter().map(|p| p.as_path()).collect();
+    super::check_distinct(&outputs, &inputs)?;
     let mut parts = Vec::new();
     for p in &a.parts {
         parts.push((p.display().to_string(), partial::read(p)?));

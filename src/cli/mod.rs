@@ -53,7 +53,39 @@ pub fn check_extension(flag: &str, path: &Path, ext: &str, what: &str) -> anyhow
     Ok(())
 }
 
+/// Refuses two outputs of one command at one path (the second would overwrite the first) and
+/// an output at the path of one of its inputs. Paths are compared made absolute, not resolved.
+pub fn check_distinct(outputs: &[(&str, Option<&Path>)], inputs: &[&Path]) -> anyhow::Result<()> {
+    let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let given: Vec<(&str, PathBuf)> = outputs
+        .iter()
+        .filter_map(|(f, p)| p.map(|p| (*f, abs(p))))
+        .collect();
+    for (i, (f, p)) in given.iter().enumerate() {
+        if let Some((g, _)) = given[..i].iter().find(|(_, q)| q == p) {
+            anyhow::bail!("{g} and {f} name the same file {}", p.display());
+        }
+        if let Some(input) = inputs.iter().find(|q| abs(q) == *p) {
+            anyhow::bail!(
+                "{f} {}: that is an input of this command; write the output elsewhere",
+                input.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 impl ImageOutputs {
+    /// The outputs given, by flag (the sidecar only when named).
+    pub fn named(&self) -> Vec<(&'static str, Option<&Path>)> {
+        vec![
+            ("--out", Some(self.out.as_path())),
+            ("--exr", self.exr.as_deref()),
+            ("--spectral", self.spectral.as_deref()),
+            ("--stats", self.stats.as_deref()),
+        ]
+    }
+
     /// Refuses names whose extension is not the format written there: `--out` .png (sRGB),
     /// `--exr` and `--spectral` .exr, `--stats` .json.
     pub fn check(&self) -> anyhow::Result<()> {

@@ -279,6 +279,16 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if let Some(p) = &a.log {
         super::check_extension("--log", p, "csv", "the per-pass CSV log")?;
     }
+    let mut outputs = a.img.named();
+    outputs.extend([
+        ("--partial", a.partial.as_deref()),
+        ("--plot", a.plot.as_deref()),
+        ("--log", a.log.as_deref()),
+        ("--checkpoint", a.checkpoint.as_deref()),
+    ]);
+    let mut inputs = vec![a.scene.as_path()];
+    inputs.extend(a.reference.as_deref());
+    super::check_distinct(&outputs, &inputs)?;
     let mut cfg = SceneConfig::load_with(&a.scene, &a.set)?;
     if let Some(m) = a.method {
         cfg.render.method = m;

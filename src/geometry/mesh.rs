@@ -136,7 +136,7 @@ pub fn load_obj(path: &Path) -> Result<TriMesh> {
     if !path.exists() {
         return Err(Error::mesh(path, "file not found"));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::output::read_input(path, crate::output::MAX_GEOMETRY_INPUT, "mesh")?;
     parse_obj(path, &bytes)
 }
 

@@ -60,7 +60,7 @@ pub fn save(
 pub fn load(path: &Path, scene_hash: u64, points: &mut [Point]) -> Result<Restored> {
     let name = path.display().to_string();
     let bad = |m: &str| Error::data(&name, format!("not a usable checkpoint: {m}"));
-    let b = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let b = crate::output::read_input(path, crate::output::MAX_IMAGE_INPUT, "checkpoint")?;
     if b.len() < 44 || &b[..8] != MAGIC {
         return Err(bad("wrong magic or too short"));
     }

@@ -63,7 +63,8 @@ pub fn pm_vs_ppm(
         ),
     ];
     // The estimate sizes go through a scene copy with the experiment's settings.
-    let text = std::fs::read_to_string(&a.scene).map_err(|e| Error::io(&a.scene, e))?;
+    let text =
+        crate::output::read_input_text(&a.scene, crate::output::MAX_TEXT_INPUT, "scene file")?;
     let mut cfg: toml::Table = toml::from_str(&text).map_err(|e| Error::Invalid(e.to_string()))?;
     let set = |t: &mut toml::Table, sec: &str, k: &str, v: toml::Value| {
         let e = t

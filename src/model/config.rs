@@ -285,6 +285,27 @@ impl ModelConfig {
             chk("junction.amplitude_mm", j.amplitude_mm, 0.0, 1.0)?;
             chk("junction.period_mm", j.period_mm, 1e-3, 10.0)?;
             chk("junction.jitter", j.jitter, 0.0, 0.5)?;
+            let across = (self.size_mm + 2.0 * j.period_mm) / j.period_mm + 1.0;
+            if across > super::relief::MAX_CELLS_ACROSS {
+                return Err(Error::Invalid(format!(
+                    "model.junction.period_mm = {} mm gives {across:.0} papillae across the {} mm patch (at most {}): use a larger period or a smaller patch",
+                    j.period_mm,
+                    self.size_mm,
+                    super::relief::MAX_CELLS_ACROSS
+                )));
+            }
+        }
+        if self.surface == SurfaceSource::Synthetic {
+            let relief = self.relief.clone().unwrap_or(self.site.preset().relief);
+            relief.validate().map_err(Error::Invalid)?;
+            let periodic = self.lateral == Lateral::Periodic || self.tiles > 1;
+            let size = self.size_mm / f64::from(self.tiles.max(1));
+            let n = ((size / self.mesh_resolution_mm).round() as usize).max(1) + 1;
+            relief
+                .check_work(size, n, periodic)
+                .map_err(Error::Invalid)?;
+        } else if let Some(r) = &self.relief {
+            r.validate().map_err(Error::Invalid)?;
         }
         if !(1..=16).contains(&self.tiles) {
             return Err(Error::Invalid(format!(

@@ -312,7 +312,7 @@ pub fn load_png(path: &Path, pixel_pitch_mm: f64, height_scale_mm: f64) -> Resul
     if !path.exists() {
         return Err(Error::data(&name, "file not found"));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::output::read_input(path, crate::output::MAX_GEOMETRY_INPUT, "height map")?;
     decode_png(&name, &bytes, pixel_pitch_mm, height_scale_mm)
 }
 
@@ -380,7 +380,8 @@ pub fn load_text(
     height_scale_mm: f64,
 ) -> Result<HeightField> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text =
+        crate::output::read_input_text(path, crate::output::MAX_GEOMETRY_INPUT, "height map")?;
     parse_text(
         &name,
         &text,

@@ -44,6 +44,106 @@ pub struct ReliefSpec {
     pub roughness_length_mm: f64,
 }
 
+/// Most grid cells of the secondary network or the roughness lattice across a patch, and most
+/// papillae across it: each is one stored site, so this bounds their memory (16 B each).
+pub const MAX_CELLS_ACROSS: f64 = 4000.0;
+
+/// Most feature evaluations (mesh vertices × furrows and pores) a synthetic relief may take:
+/// about ten seconds of building.
+pub const MAX_EVALUATIONS: f64 = 1e10;
+
+/// Most primary furrows across a periodic tile (each closed furrow's direction is searched
+/// among (1.5 × this)² lattice directions).
+pub const MAX_PERIODIC_FURROWS: f64 = 400.0;
+
+impl ReliefSpec {
+    /// Checks every field against its range (docs/SCENE.md): lengths finite and positive where
+    /// they divide, depths and densities finite and not negative.
+    pub fn validate(&self) -> Result<(), String> {
+        let chk = |what: &str, v: f64, lo: f64, hi: f64| -> Result<(), String> {
+            if !v.is_finite() || v < lo || v > hi {
+                return Err(format!("model.relief.{what} = {v} is outside [{lo}, {hi}]"));
+            }
+            Ok(())
+        };
+        chk("primary_depth_mm", self.primary_depth_mm, 0.0, 0.5)?;
+        chk("primary_width_mm", self.primary_width_mm, 1e-4, 1.0)?;
+        chk("primary_spacing_mm", self.primary_spacing_mm, 1e-3, 100.0)?;
+        if self.primary_orientations_deg.len() > 8 {
+            return Err(format!(
+                "model.relief.primary_orientations_deg has {} entries (at most 8 furrow families)",
+                self.primary_orientations_deg.len()
+            ));
+        }
+        for &o in &self.primary_orientations_deg {
+            chk("primary_orientations_deg", o, -360.0, 360.0)?;
+        }
+        chk(
+            "orientation_jitter_deg",
+            self.orientation_jitter_deg,
+            0.0,
+            90.0,
+        )?;
+        chk("secondary_depth_mm", self.secondary_depth_mm, 0.0, 0.5)?;
+        chk("secondary_width_mm", self.secondary_width_mm, 1e-4, 1.0)?;
+        chk(
+            "secondary_spacing_mm",
+            self.secondary_spacing_mm,
+            1e-3,
+            100.0,
+        )?;
+        chk("pore_density_per_mm2", self.pore_density_per_mm2, 0.0, 1e4)?;
+        chk("pore_radius_mm", self.pore_radius_mm, 1e-4, 1.0)?;
+        chk("pore_depth_mm", self.pore_depth_mm, 0.0, 0.5)?;
+        chk("roughness_rms_mm", self.roughness_rms_mm, 0.0, 0.1)?;
+        chk("roughness_length_mm", self.roughness_length_mm, 1e-3, 100.0)
+    }
+
+    /// Refuses a relief whose features on a `size_mm` patch (a periodic tile if `periodic`),
+    /// evaluated on `n × n` mesh vertices, would exceed the builder's memory or time bounds
+    /// ([`MAX_CELLS_ACROSS`], [`MAX_EVALUATIONS`], [`MAX_PERIODIC_FURROWS`]).
+    pub fn check_work(&self, size_mm: f64, n: usize, periodic: bool) -> Result<(), String> {
+        let across = |what: &str, spacing: f64| -> Result<(), String> {
+            let k = size_mm / spacing.max(1e-3) + 3.0;
+            if k > MAX_CELLS_ACROSS {
+                return Err(format!(
+                    "model.relief.{what} = {spacing} mm gives {k:.0} cells across the {size_mm} mm patch (at most {MAX_CELLS_ACROSS}): use a larger spacing or a smaller patch"
+                ));
+            }
+            Ok(())
+        };
+        across("secondary_spacing_mm", self.secondary_spacing_mm)?;
+        across("roughness_length_mm", self.roughness_length_mm)?;
+        let furrows = if self.primary_depth_mm > 0.0 {
+            let per_family = size_mm / self.primary_spacing_mm;
+            if periodic && per_family > MAX_PERIODIC_FURROWS {
+                return Err(format!(
+                    "model.relief.primary_spacing_mm = {} mm gives {per_family:.0} furrows across the {size_mm} mm periodic tile (at most {MAX_PERIODIC_FURROWS})",
+                    self.primary_spacing_mm
+                ));
+            }
+            // Lines cover the patch's diagonal and a margin, at spacings down to 0.6×.
+            (size_mm * std::f64::consts::SQRT_2 + 2.0 * self.primary_spacing_mm)
+                / (0.6 * self.primary_spacing_mm)
+                * self.primary_orientations_deg.len() as f64
+        } else {
+            0.0
+        };
+        let pores = if self.pore_density_per_mm2 > 0.0 {
+            self.pore_density_per_mm2 * (size_mm + 0.2).powi(2)
+        } else {
+            0.0
+        };
+        let evaluations = (n as f64).powi(2) * (furrows + pores + 1.0);
+        if evaluations > MAX_EVALUATIONS {
+            return Err(format!(
+                "model.relief: {furrows:.0} furrows and {pores:.0} pores on {n} × {n} mesh vertices need {evaluations:.1e} evaluations (at most {MAX_EVALUATIONS:.0e}): fewer features, a coarser model.mesh_resolution_mm or a smaller patch"
+            ));
+        }
+        Ok(())
+    }
+}
+
 struct Line {
     /// Unit normal of the line (across the furrow).
     nx: f64,

@@ -260,7 +260,8 @@ impl SceneConfig {
     /// Reads a scene file and applies `KEY=VALUE` overrides (dotted keys, as `--set` and batch
     /// sweeps give them) before checking it: unknown keys and bad values are refused as in the file.
     pub fn load_with(path: &Path, sets: &[String]) -> Result<SceneConfig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::output::read_input_text(path, crate::output::MAX_TEXT_INPUT, "scene file")?;
         Self::parse_with(&path.display().to_string(), &text, sets)
     }
 

@@ -49,7 +49,7 @@ impl Server {
         let (name, text, base_dir) = match &o.scene {
             Some(p) => (
                 p.display().to_string(),
-                std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?,
+                crate::output::read_input_text(p, crate::output::MAX_TEXT_INPUT, "scene file")?,
                 crate::scene::Scene::base_of(p),
             ),
             None => (

@@ -43,7 +43,8 @@ struct LayersFile {
 impl SlabLayer {
     /// The layers of a TOML file of `[[layer]]` tables (mua, mus, g, n, thickness).
     pub fn read_file(path: &std::path::Path) -> Result<Vec<SlabLayer>> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::output::read_input_text(path, crate::output::MAX_TEXT_INPUT, "layer stack")?;
         let f: LayersFile = toml::from_str(&text).map_err(|e| {
             Error::Invalid(format!(
                 "{}: {}",
