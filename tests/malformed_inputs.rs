@@ -242,6 +242,18 @@ fn cases() -> Vec<Case> {
         f("text map nan", "{ source = \"text\", path = \"h.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("h.txt", obj("0 0 0\n0 nan 0\n0 0 0\n"))], vec!["h.txt"]),
         f("text map ragged", "{ source = \"text\", path = \"r.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("r.txt", obj("0 0 0\n0 0\n0 0 0\n"))], vec!["r.txt"]),
         f("text map words", "{ source = \"text\", path = \"w.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("w.txt", obj("a b c\n"))], vec!["w.txt"]),
+        // Renders that would not fit in memory, refused before anything is built.
+        c("film beyond memory", with("width = 8\nheight = 6", "width = 16384\nheight = 16384"), vec!["needs about", "memory limit of 4.00 GiB", "DERMA_MEMORY_LIMIT"]),
+        c("pm photons beyond memory", with("photons = 2000", "photons = 1_000_000_000"), vec!["needs about", "photon map"]),
+        c("ppm photons per pass beyond memory", add("[render]\nmethod = \"ppm\"\n[ppm]\nphotons_per_pass = 500_000_000"), vec!["needs about", "photon map of a pass"]),
+        c("ppm sample points beyond memory", Some(base().replace("width = 8\nheight = 6", "width = 8192\nheight = 8192").replace("[pm]", "[render]\nmethod = \"ppm\"\n[ppm]\nspp = 16\n[pm]")), vec!["needs about", "sample points"]),
+        c("meshes beyond memory", with("mesh_resolution_mm = 0.04", "mesh_resolution_mm = 0.0003"), vec!["needs about", "interface meshes"]),
+        Case { name: "spectral film beyond memory", scene: with("width = 8\nheight = 6", "width = 6000\nheight = 4000"), files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--spectral", "{dir}/s.exr"], want: vec!["needs about", "film spectra"] },
+        Case { name: "slab photons beyond the ceiling", scene: None, files: vec![], args: vec!["slab", "--mua", "1", "--mus", "9", "--g", "0.75", "--n", "1", "--thickness", "0.2", "--photons", "100000000000000"], want: vec!["photons", "1e10"] },
+        Case { name: "slab radial bins beyond the ceiling", scene: None, files: vec![], args: vec!["slab", "--mua", "1", "--mus", "9", "--g", "0.75", "--n", "1", "--thickness", "0.2", "--radial-bins", "100000000000", "--dr", "0.01"], want: vec!["radial bins", "100000"] },
+        Case { name: "slab angular bins beyond the ceiling", scene: None, files: vec![], args: vec!["slab", "--mua", "1", "--mus", "9", "--g", "0.75", "--n", "1", "--thickness", "0.2", "--angular-bins", "100000000000"], want: vec!["exit-angle bins", "10000"] },
+        Case { name: "slab spectrum photons beyond the ceiling", scene: None, files: vec![], args: vec!["slab", "--site", "forearm", "--spectrum", "--photons", "100000000000000", "--stack-json", "{dir}/out.png"], want: vec!["photons", "1e10"] },
+        Case { name: "slab nan radial width", scene: None, files: vec![], args: vec!["slab", "--mua", "1", "--mus", "9", "--g", "0.75", "--n", "1", "--thickness", "0.2", "--radial-bins", "10", "--dr", "nan"], want: vec!["--dr"] },
         // Inputs that are not regular files, or too large to read.
         Case { name: "scene is a device", scene: None, files: vec![], args: vec!["render", "/dev/zero", "--out", "{dir}/out.png"], want: vec!["/dev/zero", "not a regular file"] },
         Case { name: "scene is a directory", scene: None, files: vec![], args: vec!["render", "{dir}", "--out", "{dir}/out.png"], want: vec!["not a regular file"] },
@@ -287,7 +299,7 @@ fn cases() -> Vec<Case> {
 #[test]
 fn every_malformed_input_gets_one_clear_error_and_no_output() {
     let cases = cases();
-    assert!(cases.len() >= 117, "{} cases", cases.len());
+    assert!(cases.len() >= 128, "{} cases", cases.len());
     let mut failures = Vec::new();
     for case in &cases {
         let d = tempfile::tempdir().unwrap();
@@ -305,8 +317,10 @@ fn every_malformed_input_gets_one_clear_error_and_no_output() {
                     .replace("{dir}", &dir)
             })
             .collect();
+        // The same memory limit on every machine.
         let o = Command::new(env!("CARGO_BIN_EXE_derma"))
             .args(&args)
+            .env("DERMA_MEMORY_LIMIT", "4G")
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
@@ -347,6 +361,23 @@ fn every_malformed_input_gets_one_clear_error_and_no_output() {
 /// A light that cannot reach the skin ends its first photon pass after the probe with one clear
 /// error, for PM and PPM, instead of emitting photons forever (each case is killed as a hang
 /// after 60 s).
+#[test]
+fn a_memory_limit_that_is_not_a_size_is_an_error() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("s.toml");
+    std::fs::write(&scene, base()).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args(["render", scene.to_str().unwrap(), "--out"])
+        .arg(d.path().join("out.png"))
+        .env("DERMA_MEMORY_LIMIT", "lots")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("DERMA_MEMORY_LIMIT=lots: not a size"), "{err}");
+    assert!(!d.path().join("out.png").exists());
+}
+
 #[test]
 fn a_light_that_misses_the_skin_is_an_error_not_a_hang() {
     use std::time::{Duration, Instant};

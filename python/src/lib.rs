@@ -516,6 +516,7 @@ fn slab(
     let pool = pool(threads)?;
     py.detach(|| {
         in_pool(&pool, || {
+            setup.check_run(photons)?;
             let (skin, notes) =
                 setup.skin_for(phase, capture(weighted, mcml_exits), surface_roughness)?;
             let t = std::time::Instant::now();
@@ -619,6 +620,7 @@ fn slab_spectrum(
                 voxel_um * 1e-3,
                 angular_bins,
             )?;
+            setup.check_run(photons)?;
             let (skin, notes) = setup.skin_for(phase, capture(weighted, false), 0.0)?;
             let t = std::time::Instant::now();
             let spectrum = lab_slab::spectrum::run_spectrum(&skin, &setup, photons, seed);

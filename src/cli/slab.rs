@@ -143,6 +143,7 @@ fn run_spectrum(a: &Args) -> anyhow::Result<()> {
         a.voxel_um * 1e-3,
         a.angular_bins,
     )?;
+    setup.check_run(a.photons)?;
     let n_below = setup.n_below;
     if let Some(p) = &a.stack_json {
         let layers: Vec<serde_json::Value> = setup
@@ -240,6 +241,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         radial: (a.radial_bins, a.dr),
         angular: a.angular_bins,
     };
+    setup.check_run(a.photons)?;
     let (skin, notes) = skin_for(&setup, a)?;
     let t = Instant::now();
     let tally = slab::run(&skin, &setup, a.photons, a.seed, 0);

@@ -58,6 +58,10 @@ impl<'a> Session<'a> {
     /// Starts a render of `scene` (PPM: runs the eye pass).
     pub fn new(scene: &'a Scene, o: SessionOptions) -> Result<Session<'a>> {
         let cfg = &scene.config;
+        if o.spectral {
+            crate::scene::memory::MemoryEstimate::of(cfg, true)
+                .check(&crate::scene::memory::MemoryLimit::from_env()?)?;
+        }
         let engine = match cfg.render.method {
             Method::Pm => {
                 if o.first_pass != 0 {

@@ -1,5 +1,6 @@
 //! Scene files (TOML): the model, light, camera and method settings of a render. Every field is
 //! documented in `docs/SCENE.md`; unknown keys are rejected and parse errors give line and column.
+pub mod memory;
 pub mod toml_util;
 
 pub use toml_util::{set_path, split_assignment, toml_error};
@@ -447,6 +448,7 @@ impl Scene {
 
     /// [`Scene::build`] with photons weighted as `capture` says (the oracle's implicit capture).
     pub fn build_with(config: SceneConfig, base: &Path, capture: Capture) -> Result<Scene> {
+        memory::MemoryEstimate::of(&config, false).check(&memory::MemoryLimit::from_env()?)?;
         let model = SkinModel::build(&config.model, base)?;
         let skin = Skin::new(
             &model,

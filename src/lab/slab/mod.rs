@@ -88,6 +88,16 @@ pub struct SlabSetup {
 /// Side of the slab's lateral cell [mm] (periodic, so any side gives the same tallies).
 const SLAB_CELL_MM: f64 = 1.0;
 
+/// Most photons of one slab run (its block tallies take 1 byte per ~13 photons; at a million
+/// photons per second this is hours).
+pub const MAX_PHOTONS: u64 = 10_000_000_000;
+
+/// Most radial reflectance bins.
+pub const MAX_RADIAL_BINS: usize = 100_000;
+
+/// Most exit-angle bins.
+pub const MAX_ANGULAR_BINS: usize = 10_000;
+
 impl SlabSetup {
     /// One homogeneous layer in air (n = 1 above and below), no radial bins: the usual
     /// validation and benchmark case.
@@ -155,6 +165,35 @@ impl SlabSetup {
     /// [`Self::skin_with`] the default [`Self::skin_options`].
     pub fn skin(&self) -> Result<(Skin, Vec<String>)> {
         self.skin_with(&self.skin_options())
+    }
+
+    /// Refuses a run of `photons` whose tallies could not fit or finish: at most
+    /// [`MAX_PHOTONS`] photons, [`MAX_RADIAL_BINS`] radial bins of a finite positive width and
+    /// [`MAX_ANGULAR_BINS`] exit-angle bins.
+    pub fn check_run(&self, photons: u64) -> Result<()> {
+        if photons == 0 || photons > MAX_PHOTONS {
+            return Err(Error::Invalid(format!(
+                "{photons} photons: a slab traces 1 to {MAX_PHOTONS:.0e} photons"
+            )));
+        }
+        let (bins, dr) = self.radial;
+        if bins > MAX_RADIAL_BINS {
+            return Err(Error::Invalid(format!(
+                "{bins} radial bins: at most {MAX_RADIAL_BINS}"
+            )));
+        }
+        if bins > 0 && !(dr.is_finite() && dr > 0.0) {
+            return Err(Error::Invalid(format!(
+                "radial bin width {dr} mm must be finite and > 0"
+            )));
+        }
+        if self.angular > MAX_ANGULAR_BINS {
+            return Err(Error::Invalid(format!(
+                "{} exit-angle bins: at most {MAX_ANGULAR_BINS}",
+                self.angular
+            )));
+        }
+        Ok(())
     }
 
     /// The slab's skin with a phase model (`Layered` keeps the exact phase function in the layers
