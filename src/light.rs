@@ -63,6 +63,14 @@ pub struct Emission {
     pub scale: f64,
 }
 
+/// Smallest light power [W] or irradiance [W/mm²].
+pub const MIN_POWER: f64 = 1e-20;
+/// Largest light power [W] or irradiance [W/mm²].
+pub const MAX_POWER: f64 = 1e20;
+/// Farthest a light or camera may be from the origin [mm] (1 km: far beyond any patch, and
+/// well inside f32 geometry).
+pub const MAX_COORD_MM: f64 = 1e6;
+
 impl Light {
     /// A light with the D65 spectral shape scaled to the configured power.
     pub fn new(config: LightConfig) -> crate::Result<Light> {
@@ -75,9 +83,22 @@ impl Light {
                 ..
             } => *irradiance_w_per_mm2,
         };
-        if !(total.is_finite() && total > 0.0) {
+        // Images are scaled to a white reflector under the same light, so the power only
+        // has to stay far from f64's limits (1e-300 underflows, 1e300 overflows, on the way).
+        if !(total.is_finite() && (MIN_POWER..=MAX_POWER).contains(&total)) {
             return Err(crate::Error::Invalid(format!(
-                "light power must be > 0, got {total}"
+                "light power (power_w or irradiance_w_per_mm2) = {total:?} must be in [{MIN_POWER:e}, {MAX_POWER:e}]"
+            )));
+        }
+        let far = |v: &[f64]| v.iter().any(|c| !c.is_finite() || c.abs() > MAX_COORD_MM);
+        let coords: Vec<f64> = match &config {
+            LightConfig::Point { position_mm, .. } => position_mm.to_vec(),
+            LightConfig::Collimated { target_mm, .. } => target_mm.to_vec(),
+            LightConfig::Directional { .. } => Vec::new(),
+        };
+        if far(&coords) {
+            return Err(crate::Error::Invalid(format!(
+                "light position {coords:?} must be finite and within {MAX_COORD_MM:e} mm of the origin"
             )));
         }
         let dirs: Option<[f64; 3]> = match &config {

@@ -242,6 +242,17 @@ fn cases() -> Vec<Case> {
         f("text map nan", "{ source = \"text\", path = \"h.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("h.txt", obj("0 0 0\n0 nan 0\n0 0 0\n"))], vec!["h.txt"]),
         f("text map ragged", "{ source = \"text\", path = \"r.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("r.txt", obj("0 0 0\n0 0\n0 0 0\n"))], vec!["r.txt"]),
         f("text map words", "{ source = \"text\", path = \"w.txt\", pixel_pitch_mm = 0.1, height_scale_mm = 1.0 }", vec![("w.txt", obj("a b c\n"))], vec!["w.txt"]),
+        // Set-ups that can only make a black or a wrong image.
+        c("camera below the skin", with("position_mm = [0.0, -2.0, 6.0]", "position_mm = [0.0, -2.0, -0.5]"), vec!["camera.position_mm", "not above the skin"]),
+        c("camera looking away", with("position_mm = [0.0, -2.0, 6.0]\nlook_at_mm = [0.0, 0.0, 0.0]", "position_mm = [0.0, 0.0, 6.0]\nlook_at_mm = [0.0, 0.0, 60.0]"), vec!["camera sees no skin"]),
+        Case { name: "ppm camera looking away", scene: Some(base().replace("position_mm = [0.0, -2.0, 6.0]\nlook_at_mm = [0.0, 0.0, 0.0]", "position_mm = [0.0, 0.0, 6.0]\nlook_at_mm = [0.0, 0.0, 60.0]").replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![], args: render(), want: vec!["camera sees no skin"] },
+        c("camera beyond f32", with("position_mm = [0.0, -2.0, 6.0]", "position_mm = [0.0, -1e39, 1e39]"), vec!["camera.position_mm", "1e6 mm"]),
+        c("light beyond f32", with("position_mm = [0.0, 0.0, 10.0]", "position_mm = [0.0, 0.0, 1e39]"), vec!["light position", "1e6 mm"]),
+        c("light power near the f64 maximum", with("type = \"point\"", "type = \"point\"\npower_w = 1e300"), vec!["light power", "1e300"]),
+        c("light power near the f64 minimum", with("type = \"point\"", "type = \"point\"\npower_w = 1e-300"), vec!["light power", "1e-300"]),
+        c("directional irradiance overflows", with("type = \"point\"\nposition_mm = [0.0, 0.0, 10.0]", "type = \"directional\"\ndirection = [0.0, 0.0, -1.0]\nirradiance_w_per_mm2 = 1e300"), vec!["light power", "irradiance"]),
+        c("collimated target beyond f32", with("type = \"point\"\nposition_mm = [0.0, 0.0, 10.0]", "type = \"collimated\"\ntarget_mm = [1e39, 0.0]\ndirection = [0.0, 0.0, -1.0]"), vec!["light position"]),
+        c("ppm alpha underflows the radius", add("[ppm]\nalpha = 1e-300"), vec!["ppm.alpha", "1e-300", "0.01"]),
         // Renders that would not fit in memory, refused before anything is built.
         c("film beyond memory", with("width = 8\nheight = 6", "width = 16384\nheight = 16384"), vec!["needs about", "memory limit of 4.00 GiB", "DERMA_MEMORY_LIMIT"]),
         c("pm photons beyond memory", with("photons = 2000", "photons = 1_000_000_000"), vec!["needs about", "photon map"]),
@@ -299,7 +310,7 @@ fn cases() -> Vec<Case> {
 #[test]
 fn every_malformed_input_gets_one_clear_error_and_no_output() {
     let cases = cases();
-    assert!(cases.len() >= 128, "{} cases", cases.len());
+    assert!(cases.len() >= 138, "{} cases", cases.len());
     let mut failures = Vec::new();
     for case in &cases {
         let d = tempfile::tempdir().unwrap();

@@ -232,9 +232,12 @@ fn sigint_stops_a_pass_in_progress() {
         .replace("photons_per_pass = 8000", "photons_per_pass = 1000000000");
     std::fs::write(&scene, text).unwrap();
     let out = d.path().join("int.png");
+    // Such a pass's photon map would need about 120 GiB: the memory estimate is lifted, as the
+    // pass is stopped long before it holds more than a few MiB.
     let mut child = Command::new(env!("CARGO_BIN_EXE_derma"))
         .args(["render", scene.to_str().unwrap(), "--out"])
         .arg(&out)
+        .env("DERMA_MEMORY_LIMIT", "1T")
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();

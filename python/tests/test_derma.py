@@ -170,6 +170,8 @@ def test_a_raising_callback_stops_the_render_and_reraises(scene):
 
 
 LONG = {"ppm.photons_per_pass": 10**9}  # a pass of hours: only abandoning it ends it soon
+# Its photon map would need about 120 GiB; the pass is abandoned long before it holds a few MiB.
+NO_MEMORY_LIMIT = {"DERMA_MEMORY_LIMIT": "1T"}
 
 
 def test_ctrl_c_abandons_the_pass_in_progress(tmp_path):
@@ -188,15 +190,17 @@ def test_ctrl_c_abandons_the_pass_in_progress(tmp_path):
             print("interrupted", s.passes_done, s.total_passes)
         """
     )
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, **NO_MEMORY_LIMIT})
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["interrupted", "0", "5"], r.stdout
     assert (tmp_path / "k.ckpt").exists()
 
 
-def test_cancel_from_another_thread_abandons_the_pass(scene):
+def test_cancel_from_another_thread_abandons_the_pass(scene, monkeypatch):
     import threading
 
+    monkeypatch.setenv(*next(iter(NO_MEMORY_LIMIT.items())))
     s = derma.Session(scene.with_overrides(LONG))
     threading.Timer(1.0, s.cancel).start()
     img = s.run()

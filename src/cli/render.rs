@@ -416,6 +416,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         film.mean_y(),
         wrote.join(", ")
     );
+    if film.rejected > 0 {
+        eprintln!(
+            "derma: warning: {} contributions were not finite and were left out (the sidecar's rejected_contributions): the image is darker than it should be where they fell",
+            film.rejected
+        );
+    }
     if signalled {
         return Err(crate::cli::Exit {
             code: crate::cli::EXIT_INTERRUPTED,

@@ -10,6 +10,9 @@ use crate::scene::{Method, Scene};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// Why a render whose eye rays found no skin is refused: its image would be black.
+const NO_SKIN_IN_VIEW: &str = "the camera sees no skin: no eye ray enters it (is the camera looking away from the patch, or past its sides?)";
+
 /// What a session is asked to produce besides the image.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct SessionOptions {
@@ -91,6 +94,11 @@ impl<'a> Session<'a> {
                 )))
             }
         };
+        if let Engine::Ppm(p) = &engine {
+            if p.stats.sample_points == 0 {
+                return Err(Error::Invalid(NO_SKIN_IN_VIEW.into()));
+            }
+        }
         Ok(Session {
             scene,
             engine,
@@ -213,6 +221,9 @@ impl<'a> Session<'a> {
                         mean_radius_mm: f64::NAN,
                         starved: s.starved,
                     };
+                    if s.sample_points == 0 && !s.starved {
+                        return Err(Error::Invalid(NO_SKIN_IN_VIEW.into()));
+                    }
                     *done = Some((film, s));
                     row
                 }

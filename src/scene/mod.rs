@@ -320,6 +320,16 @@ impl SceneConfig {
         if !finite(&c.position_mm) || !finite(&c.look_at_mm) || !finite(&c.up) {
             return Err(Error::Invalid("camera vectors must be finite".into()));
         }
+        let far = crate::light::MAX_COORD_MM;
+        if c.position_mm
+            .iter()
+            .chain(&c.look_at_mm)
+            .any(|x| x.abs() > far)
+        {
+            return Err(Error::Invalid(format!(
+                "camera.position_mm and look_at_mm must be within {far:e} mm of the origin"
+            )));
+        }
         if c.position_mm == c.look_at_mm {
             return Err(Error::Invalid(
                 "camera.position_mm equals camera.look_at_mm".into(),
@@ -450,6 +460,14 @@ impl Scene {
     pub fn build_with(config: SceneConfig, base: &Path, capture: Capture) -> Result<Scene> {
         memory::MemoryEstimate::of(&config, false).check(&memory::MemoryLimit::from_env()?)?;
         let model = SkinModel::build(&config.model, base)?;
+        if let Some(top) = model.interfaces.first().map(|i| i.field.range().1) {
+            let z = config.camera.position_mm[2];
+            if z <= f64::from(top) {
+                return Err(Error::Invalid(format!(
+                    "camera.position_mm z = {z} mm is not above the skin (its surface reaches z = {top:.4} mm): the camera must look from above it"
+                )));
+            }
+        }
         let skin = Skin::new(
             &model,
             &config.skin_options(model.modelled_layers(), capture),

@@ -168,8 +168,10 @@ impl PpmSettings {
                 self.photons_per_pass
             ));
         }
-        if !(self.alpha > 0.0 && self.alpha < 1.0) {
-            return bad(format!("ppm.alpha = {} must be in (0, 1)", self.alpha));
+        // Below 0.01 the radius falls by hundreds of orders of magnitude in the first passes
+        // and underflows f32: a black image.
+        if !(self.alpha >= 0.01 && self.alpha < 1.0) {
+            return bad(format!("ppm.alpha = {:?} must be in [0.01, 1)", self.alpha));
         }
         if self.initial_nearest == 0 || self.initial_nearest > 100_000 {
             return bad(format!(
