@@ -253,6 +253,25 @@ fn cases() -> Vec<Case> {
         c("directional irradiance overflows", with("type = \"point\"\nposition_mm = [0.0, 0.0, 10.0]", "type = \"directional\"\ndirection = [0.0, 0.0, -1.0]\nirradiance_w_per_mm2 = 1e300"), vec!["light power", "irradiance"]),
         c("collimated target beyond f32", with("type = \"point\"\nposition_mm = [0.0, 0.0, 10.0]", "type = \"collimated\"\ntarget_mm = [1e39, 0.0]\ndirection = [0.0, 0.0, -1.0]"), vec!["light position"]),
         c("ppm alpha underflows the radius", add("[ppm]\nalpha = 1e-300"), vec!["ppm.alpha", "1e-300", "0.01"]),
+        c("n below nan", add("[render]\nn_below = nan"), vec!["s.toml", "render.n_below"]),
+        c("tiles zero", with("size_mm = 2.0", "size_mm = 2.0\ntiles = 0"), vec!["model.tiles"]),
+        c("unknown projection", with("vfov_deg = 25.0", "projection = \"fisheye\"\nvfov_deg = 25.0"), vec!["camera.projection", "fisheye"]),
+        c("zero interactions", add("[render]\nmax_interactions = 0"), vec!["render.max_interactions"]),
+        c("zero eye step", with("nearest = 10", "nearest = 10\nstep_mm = 0.0"), vec!["pm.step_mm"]),
+        c("ppm cutoff 2", add("[ppm]\ncutoff = 2.0"), vec!["ppm.cutoff"]),
+        c("surface roughness 5", add("[render]\nsurface_roughness = 5.0"), vec!["render.surface_roughness"]),
+        c("voxel offset beyond the voxel", with("voxel_mm = 0.02", "voxel_mm = 0.02\nvoxel_offset = [0.0, 0.0, 0.9]"), vec!["model.voxel_offset"]),
+        c("negative exposure", add("[render]\nexposure = -1.0"), vec!["render.exposure"]),
+        c("corneum of zero thickness", add("[model.layer.stratum_corneum]\nthickness_mm = 0.0"), vec!["stratum_corneum", "thickness_mm"]),
+        Case { name: "oracle of a finite patch", scene: None, files: vec![], args: vec!["oracle", "{scene}", "--view-deg", "10,0"], want: vec!["periodic"] },
+        // The viewer refuses what it cannot serve before it listens.
+        Case { name: "serve a device", scene: None, files: vec![], args: vec!["serve", "/dev/zero", "--port", "0"], want: vec!["/dev/zero", "not a regular file"] },
+        Case { name: "serve a missing scene", scene: None, files: vec![], args: vec!["serve", "{dir}/nope.toml", "--port", "0"], want: vec!["nope.toml"] },
+        Case { name: "serve a bad scene", scene: with("size_mm = 2.0", "size_mm = -2.0"), files: vec![], args: vec!["serve", "{scene}", "--port", "0"], want: vec!["s.toml", "size_mm"] },
+        Case { name: "serve a scene above its ceilings", scene: with("width = 8\nheight = 6", "width = 4000\nheight = 6"), files: vec![], args: vec!["serve", "{scene}", "--port", "0"], want: vec!["camera.width", "ceiling"] },
+        Case { name: "serve a missing reference", scene: None, files: vec![], args: vec!["serve", "{scene}", "--port", "0", "--reference", "{dir}/nope.exr"], want: vec!["nope.exr"] },
+        Case { name: "serve on a port beyond 65535", scene: None, files: vec![], args: vec!["serve", "{scene}", "--port", "99999"], want: vec!["99999"] },
+        Case { name: "serve on a host that is not an address", scene: None, files: vec![], args: vec!["serve", "{scene}", "--host", "localhost:80"], want: vec!["localhost:80"] },
         // Renders that would not fit in memory, refused before anything is built.
         c("film beyond memory", with("width = 8\nheight = 6", "width = 16384\nheight = 16384"), vec!["needs about", "memory limit of 4.00 GiB", "DERMA_MEMORY_LIMIT"]),
         c("pm photons beyond memory", with("photons = 2000", "photons = 1_000_000_000"), vec!["needs about", "photon map"]),
@@ -310,7 +329,7 @@ fn cases() -> Vec<Case> {
 #[test]
 fn every_malformed_input_gets_one_clear_error_and_no_output() {
     let cases = cases();
-    assert!(cases.len() >= 138, "{} cases", cases.len());
+    assert!(cases.len() >= 156, "{} cases", cases.len());
     let mut failures = Vec::new();
     for case in &cases {
         let d = tempfile::tempdir().unwrap();

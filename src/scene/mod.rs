@@ -363,6 +363,11 @@ impl SceneConfig {
                 r.n_above
             )));
         }
+        if let Some(n) = r.n_below.filter(|n| !(1.0..=3.0).contains(n)) {
+            return Err(Error::Invalid(format!(
+                "render.n_below = {n} must be in [1, 3]"
+            )));
+        }
         if r.max_interactions == 0 {
             return Err(Error::Invalid("render.max_interactions must be ≥ 1".into()));
         }
