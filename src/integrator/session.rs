@@ -305,9 +305,9 @@ impl<'a> Session<'a> {
         }
     }
 
-    /// The JSON sidecar's fields for `film` (this session's image): settings, seed, threads,
-    /// photons, times, memory, mean colour and PPM's per-pass log.
-    /// Callers add what they ran and wrote (command line, outputs, build time).
+    /// The sidecar's JSON object for `film` (this session's image): the settings, seed, thread
+    /// count, photon counts, timings, memory, mean colour and, for PPM, one row per pass.
+    /// Callers add the command line, the outputs and the build time.
     pub fn report(&self, film: &Film) -> serde_json::Map<String, serde_json::Value> {
         let cfg = &self.scene.config;
         let mut stats = self.stats();

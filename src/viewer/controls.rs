@@ -200,12 +200,7 @@ impl Controls {
             };
             let t = match self.light_angle_deg {
                 Some(deg) => angle("light_angle_deg", deg)?,
-                None => match base {
-                    L::Point { position_mm: p, .. } => (p[0].hypot(p[1])).atan2(p[2]),
-                    L::Directional { direction: d, .. } | L::Collimated { direction: d, .. } => {
-                        (d[0].hypot(d[1])).atan2(-d[2])
-                    }
-                },
+                None => light_tilt(base),
             };
             let table = match kind {
                 "point" => {
@@ -274,11 +269,12 @@ impl Controls {
         let find = |n: &str| layers.iter().find(|l| l.name == n);
         let c = &cfg.camera;
         let v: [f64; 3] = std::array::from_fn(|i| c.position_mm[i] - c.look_at_mm[i]);
-        let (light, light_angle) = match &cfg.light {
-            L::Point { position_mm: p, .. } => ("point", p[0].hypot(p[1]).atan2(p[2])),
-            L::Directional { direction: d, .. } => ("directional", d[0].hypot(d[1]).atan2(-d[2])),
-            L::Collimated { direction: d, .. } => ("collimated", d[0].hypot(d[1]).atan2(-d[2])),
+        let light = match &cfg.light {
+            L::Point { .. } => "point",
+            L::Directional { .. } => "directional",
+            L::Collimated { .. } => "collimated",
         };
+        let light_angle = light_tilt(&cfg.light);
         Controls {
             site: Some(cfg.model.site.name().to_string()),
             melanin: find("living_epidermis").map(|l| l.melanin),
@@ -296,6 +292,17 @@ impl Controls {
             width: Some(cfg.camera.width),
             height: Some(cfg.camera.height),
             seed: Some(cfg.render.seed),
+        }
+    }
+}
+
+/// The light's angle from the vertical [rad]: of its position (point) or its direction.
+fn light_tilt(l: &crate::light::LightConfig) -> f64 {
+    use crate::light::LightConfig as L;
+    match l {
+        L::Point { position_mm: p, .. } => p[0].hypot(p[1]).atan2(p[2]),
+        L::Directional { direction: d, .. } | L::Collimated { direction: d, .. } => {
+            d[0].hypot(d[1]).atan2(-d[2])
         }
     }
 }

@@ -127,7 +127,7 @@ fn required<T: std::str::FromStr>(q: &[(&str, &str)], key: &str) -> Result<T, Re
 }
 
 fn exposure(viewer: &Renderer, q: &[(&str, &str)]) -> Result<f64, Reply> {
-    let e = param::<f64>(q, "exposure")?.unwrap_or(viewer.published().exposure);
+    let e = param::<f64>(q, "exposure")?.unwrap_or_else(|| viewer.exposure());
     if !e.is_finite() || !(1e-3..=1e3).contains(&e) {
         return Err(Reply::error(
             400,
@@ -281,18 +281,21 @@ fn colour_json(xyz: [f64; 3], spectrum: Option<[f64; N_BINS]>, e: f64) -> serde_
     })
 }
 
-fn pixel(viewer: &Renderer, q: &[(&str, &str)]) -> Result<Reply, Reply> {
-    let film = need_film(viewer.film(), "image")?;
-    let (x, y): (u32, u32) = (required(q, "x")?, required(q, "y")?);
+/// Refuses a pixel `(x, y)` outside the film, naming `what` was asked for.
+fn inside(film: &Film, x: u32, y: u32, what: &str) -> Result<(), Reply> {
     if x >= film.width || y >= film.height {
         return Err(Reply::error(
             400,
-            format!(
-                "pixel ({x}, {y}) is outside the {}×{} image",
-                film.width, film.height
-            ),
+            format!("{what} is outside the {}×{} image", film.width, film.height),
         ));
     }
+    Ok(())
+}
+
+fn pixel(viewer: &Renderer, q: &[(&str, &str)]) -> Result<Reply, Reply> {
+    let film = need_film(viewer.film(), "image")?;
+    let (x, y): (u32, u32) = (required(q, "x")?, required(q, "y")?);
+    inside(&film, x, y, &format!("pixel ({x}, {y})"))?;
     let i = film.index(x, y);
     let spectrum = film.spectral.as_ref().map(|s| s[i]);
     let mut v = colour_json(film.xyz[i], spectrum, exposure(viewer, q)?);
@@ -311,15 +314,7 @@ fn region(viewer: &Renderer, q: &[(&str, &str)]) -> Result<Reply, Reply> {
     ];
     let (x0, x1) = (c[0].min(c[2]), c[0].max(c[2]));
     let (y0, y1) = (c[1].min(c[3]), c[1].max(c[3]));
-    if x1 >= film.width || y1 >= film.height {
-        return Err(Reply::error(
-            400,
-            format!(
-                "box ({x0}, {y0})–({x1}, {y1}) is outside the {}×{} image",
-                film.width, film.height
-            ),
-        ));
-    }
+    inside(&film, x1, y1, &format!("box ({x0}, {y0})–({x1}, {y1})"))?;
     let mut xyz = [0.0; 3];
     let mut spec = [0.0; N_BINS];
     let mut n = 0u64;
@@ -377,8 +372,8 @@ fn diff(viewer: &Renderer, png: bool) -> Result<Reply, Reply> {
             .map_err(|e| Reply::error(500, e));
     }
     let c = crate::compare::compare(&ea, &eb, None).map_err(|e| Reply::error(500, e))?;
-    let (_, scale) =
-        crate::compare::heatmap_rgb8(&ea, &eb, None, None).map_err(|e| Reply::error(500, e))?;
+    // The heatmap's full scale is the largest |ΔY|, as compare measures it.
+    let scale = c.channel("Y").map_or(0.0, |y| y.max_abs);
     let mut v = serde_json::to_value(c).unwrap_or_default();
     v["heatmap_full_scale_y"] = scale.into();
     Ok(Reply::json(&v))

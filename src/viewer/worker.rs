@@ -112,7 +112,6 @@ impl Shared {
 pub struct Renderer {
     name: String,
     text: String,
-    base_dir: PathBuf,
     limits: Limits,
     reference: Option<PathBuf>,
     shared: Arc<Shared>,
@@ -173,7 +172,6 @@ impl Renderer {
         let r = Renderer {
             name: name.to_string(),
             text: text.to_string(),
-            base_dir: base_dir.to_path_buf(),
             limits,
             reference,
             shared,
@@ -191,11 +189,6 @@ impl Renderer {
     /// The ceilings.
     pub fn limits(&self) -> &Limits {
         &self.limits
-    }
-
-    /// The folder the base scene's relative paths resolve against.
-    pub fn base_dir(&self) -> &Path {
-        &self.base_dir
     }
 
     /// Whether a reference file was given.
@@ -230,6 +223,11 @@ impl Renderer {
         let mut st = self.shared.lock();
         st.pending = None;
         st.cancel.store(true, Ordering::SeqCst);
+    }
+
+    /// The exposure of the render shown.
+    pub fn exposure(&self) -> f64 {
+        self.shared.lock().published.exposure
     }
 
     /// What the page polls.
@@ -322,14 +320,10 @@ fn work(shared: &Shared, base_dir: &Path, reference: Option<&Path>) {
                 st = shared.wake.wait(st).unwrap_or_else(|e| e.into_inner());
             }
         };
-        let generation = job.generation;
         let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             render(shared, job, &cancel, base_dir, reference)
         }));
         let mut st = shared.lock();
-        if st.published.shown != generation {
-            continue;
-        }
         let p = &mut st.published;
         match run {
             Ok(Ok(Outcome::Finished)) => p.status = Status::Done,
