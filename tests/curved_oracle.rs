@@ -178,12 +178,12 @@ fn cheek_mesh_matches_the_oracle() {
     });
 }
 
-/// Voxel mode renders this case 6 % below its own transport (0.1565 against the oracle's
-/// 0.1667 ± 0.0013). The error grows with the light's and the view's obliquity on the voxel
-/// staircase, whatever the site (the forearm at these angles: −4.8 %); its cause is open:
-/// docs/PHYSICS.md, "Ground truth on curved skin".
+/// Voxel mode renders this case 4.6 % below its own transport (0.1590 against the oracle's
+/// 0.1667 ± 0.0013; the tolerance is 4.4 %). The error follows the light's obliquity on the
+/// voxel staircase and stays with symmetric face normals; its cause is open: docs/PHYSICS.md,
+/// "Ground truth on curved skin".
 #[test]
-#[ignore = "voxel-mode render under oblique light and view is 5-6 % below its transport; open"]
+#[ignore = "voxel-mode render under oblique light is 4-5 % below its transport; open"]
 fn cheek_voxel_matches_the_oracle() {
     check(Case {
         site: "cheek",

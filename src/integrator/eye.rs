@@ -8,7 +8,7 @@ use crate::medium::SkinMedium;
 use crate::model::{bulk_medium, AIR};
 use crate::optics::microfacet::{ggx_reflect, rough_transmission};
 use crate::spectrum::{Spectrum, N_BINS};
-use crate::transport::{cross_boundary, transmit, Boundaries, Skin, SURFACE_EPS};
+use crate::transport::{cross_adjoint, Boundaries, Skin, SURFACE_EPS};
 use glam::DVec3;
 
 /// Settings of the eye march.
@@ -170,6 +170,8 @@ pub fn trace_eye(
     };
     // Where and with which normals the ray meets the skin (and, in voxel mode, in which voxel).
     let mut voxels = None;
+    // The face an eye ray enters a surface voxel by (voxel mode).
+    let mut entry_face = None;
     let (x, ng, ns) = match skin.boundaries() {
         Boundaries::Mesh { .. } => {
             let Some(h) = acc.intersect(ray, 0.0, f32::INFINITY) else {
@@ -181,8 +183,9 @@ pub fn trace_eye(
             (o + d * h.t as f64, h.ng.as_dvec3(), h.ns.as_dvec3())
         }
         Boundaries::Voxel(med) => match voxel_surface(skin, med, o, d) {
-            Some((x, n, c)) => {
+            Some((x, n, c, face)) => {
                 voxels = Some((med, c));
+                entry_face = Some(face);
                 (x, DVec3::Z, n)
             }
             None => return out,
@@ -190,7 +193,8 @@ pub fn trace_eye(
     };
     out.hit = true;
     let n0 = skin.n_of(Some(0));
-    let ns = if ns.dot(d) < 0.0 { ns } else { ng };
+    // The highlight's and the rough surface's normal, facing the ray.
+    let nh = if ns.dot(d) < 0.0 { ns } else { ng };
     // A rough skin surface (`Skin::surface_alpha`) is one microsurface for the highlight, the
     // photons and the refracted eye ray; otherwise the highlight has its own lobe.
     let rough = skin.surface_microfacets(true, skin.n_above(), n0);
@@ -202,28 +206,57 @@ pub fn trace_eye(
             d: wi.as_vec3(),
         };
         if wi.dot(ng) > 0.0 && !acc.occluded(&shadow, 0.0, (dist - 1e-3).min(1e30) as f32) {
-            let f = ggx_reflect(ns, wi, -d, alpha, skin.n_above(), n0);
-            let k = f * ns.dot(wi).max(0.0) * factor;
+            let f = ggx_reflect(nh, wi, -d, alpha, skin.n_above(), n0);
+            let k = f * nh.dot(wi).max(0.0) * factor;
             out.specular = light.spectrum * k;
         }
     }
     // Refraction into the skin: about the smooth normal, or about a visible microfacet normal
     // of the rough surface with weight (1 − F)·G1 (its mean is the transmitted fraction).
-    let refracted = if rough.is_some() {
+    // The face the ray enters by: a voxel's top or riser, or the triangle.
+    let face = entry_face.unwrap_or(ng);
+    let mut rng = crate::rng::Sampler::seeded(s.branch_seed ^ ENTRY_STREAM);
+    if rough.is_some() {
         let (u1, u2) = s.facet;
-        rough_transmission(d, ns, skin.n_above(), n0, alpha, u1, u2)
-            .filter(|(dir, _)| dir.dot(ng) < 0.0)
-    } else {
-        transmit(d, ns, skin.n_above(), n0)
-    };
-    if let Some((dir, w)) = refracted {
-        match voxels {
-            Some((med, c)) => march_voxel(skin, med, s, x, dir, c, w, &mut visit),
-            None => march(skin, s, x - ng * SURFACE_EPS, dir, 0, w, &mut visit),
+        let refracted = rough_transmission(d, nh, skin.n_above(), n0, alpha, u1, u2)
+            .filter(|(dir, _)| dir.dot(face) < 0.0);
+        if let Some((dir, w)) = refracted {
+            match voxels {
+                Some((med, c)) => march_voxel(skin, med, s, x, dir, c, w, &mut visit),
+                None => march(skin, s, x - ng * SURFACE_EPS, dir, 0, w, &mut visit),
+            }
         }
+        return out;
+    }
+    // The photons' crossing reversed: the light that leaves along −d. Reflected, it is light
+    // that left the skin elsewhere, followed over a voxel relief only (mesh mode's eye rays
+    // refract by expected value, as before).
+    let across_only = voxels.is_none() || skin.surface_is_exit();
+    let n12 = (skin.n_above(), n0);
+    let Some((b, w)) = cross_adjoint(d, ns, face, n12, across_only, &mut rng) else {
+        return out;
+    };
+    match voxels {
+        Some((med, c)) if b.transmitted => march_voxel(skin, med, s, x, b.dir, c, w, &mut visit),
+        Some((med, c)) => {
+            // Light that left the skin elsewhere and is reflected here towards the eye.
+            let air = [
+                c[0] + face.x as i64,
+                c[1] + face.y as i64,
+                c[2] + face.z as i64,
+            ];
+            if let Some((p, dir, cell, k)) = reenter_voxel(skin, med, x, b.dir, air, &mut rng) {
+                march_voxel(skin, med, s, p, dir, cell, w * k, &mut visit);
+            }
+        }
+        None if b.transmitted => march(skin, s, x - ng * SURFACE_EPS, b.dir, 0, w, &mut visit),
+        None => {}
     }
     out
 }
+
+/// Mixed into the branch seed for the draw at the surface, apart from the march's draws.
+const ENTRY_STREAM: u64 = 0x0005_eed0_fe7e_e7e5;
 
 /// The bin whose extinction places the points within their strata (555 nm, the peak of ȳ).
 const REFERENCE_BIN: usize = (555 - 380) / 5;
@@ -334,10 +367,14 @@ fn march(
         let n2 = skin.n_of(to);
         let hp = pos + dir * h.t as f64;
         let side = if up { 1.0 } else { -1.0 };
-        // Reflected with probability R, refracted otherwise, on the shading normal as photons
-        // cross (`transport::cross_boundary`): the reflected branch is light too, and total
-        // internal reflection sends the ray on.
-        let b = cross_boundary(dir, h.ns.as_dvec3(), ng, n1, n2, &mut rng);
+        // Photons' crossing reversed (`transport::cross_adjoint`): reflected or refracted on the
+        // shading normal, the reflected branch is light too, and total internal reflection
+        // sends the ray on.
+        let Some((b, k)) = cross_adjoint(dir, h.ns.as_dvec3(), ng, (n1, n2), false, &mut rng)
+        else {
+            return;
+        };
+        boundary_w *= k;
         dir = b.dir;
         if !b.transmitted {
             pos = hp - ng * (side * SURFACE_EPS);
@@ -346,8 +383,9 @@ fn march(
         let Some(to) = to else {
             // Out through the surface: over a relief the ray may meet the skin again.
             match reenter_mesh(skin, hp + ng * SURFACE_EPS, dir, &mut rng) {
-                Some((p, d)) => {
+                Some((p, d, k)) => {
                     (pos, dir, layer) = (p, d, 0);
+                    boundary_w *= k;
                     continue;
                 }
                 None => return,
@@ -359,14 +397,14 @@ fn march(
 }
 
 /// An eye ray that left through the surface at `pos` along `dir` (mesh mode): where it meets the
-/// surface again from above and is refracted in (position just inside, direction), or `None`
-/// when it flies off or is reflected there (that branch would be another facet's highlight).
+/// surface again from above and is refracted in (position just inside, direction, weight), or
+/// `None` when it flies off or is reflected there.
 fn reenter_mesh(
     skin: &Skin,
     pos: DVec3,
     dir: DVec3,
     rng: &mut crate::rng::Sampler,
-) -> Option<(DVec3, DVec3)> {
+) -> Option<(DVec3, DVec3, f64)> {
     let r = Ray {
         o: pos.as_vec3(),
         d: dir.as_vec3(),
@@ -377,15 +415,9 @@ fn reenter_mesh(
         return None;
     }
     let hp = pos + dir * h.t as f64;
-    let b = cross_boundary(
-        dir,
-        h.ns.as_dvec3(),
-        ng,
-        skin.n_above(),
-        skin.n_of(Some(0)),
-        rng,
-    );
-    b.transmitted.then(|| (hp - ng * SURFACE_EPS, b.dir))
+    let n12 = (skin.n_above(), skin.n_of(Some(0)));
+    let (b, k) = cross_adjoint(dir, h.ns.as_dvec3(), ng, n12, true, rng)?;
+    b.transmitted.then(|| (hp - ng * SURFACE_EPS, b.dir, k))
 }
 
 /// Russian roulette for an eye ray whose transmittance has fallen below the cut-off at every
@@ -422,7 +454,7 @@ fn march_voxel(
     mut pos: DVec3,
     mut dir: DVec3,
     cell: [i64; 3],
-    boundary_w: f64,
+    mut boundary_w: f64,
     visit: &mut impl FnMut(&SamplePoint),
 ) {
     let grid = &med.grid;
@@ -490,7 +522,10 @@ fn march_voxel(
             } else {
                 face
             };
-            let b = cross_boundary(dir, ns, face, n1, n2, &mut rng);
+            let Some((b, k)) = cross_adjoint(dir, ns, face, (n1, n2), false, &mut rng) else {
+                return;
+            };
+            boundary_w *= k;
             dir = b.dir;
             if !b.transmitted {
                 into = last;
@@ -498,10 +533,11 @@ fn march_voxel(
         }
         if into != last && next == AIR {
             // Out through the surface: through the air to where the ray meets the skin again.
-            let Some((p, d, c)) = reenter_voxel(skin, med, pos, dir, into, &mut rng) else {
+            let Some((p, d, c, k)) = reenter_voxel(skin, med, pos, dir, into, &mut rng) else {
                 return;
             };
             (pos, dir, into) = (p, d, c);
+            boundary_w *= k;
         }
         w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(into));
     }
@@ -523,17 +559,19 @@ fn column_normal(med: &SkinMedium, cell: [i64; 3]) -> DVec3 {
 }
 
 /// Voxel mode: an eye ray that left the skin into air voxel `cell` at `pos` along `dir` flies
-/// through the air until it meets a skin voxel again, and is refracted in there (position,
-/// direction, the voxel) or reflected away (`None`, as when it leaves the grid).
+/// through the air until it meets a skin voxel again and is refracted in there (position,
+/// direction, the voxel, the weight [`cross_adjoint`] gives); reflected there, it flies on.
+/// `None` when it leaves the grid.
 fn reenter_voxel(
     skin: &Skin,
     med: &SkinMedium,
-    pos: DVec3,
-    dir: DVec3,
-    cell: [i64; 3],
+    mut pos: DVec3,
+    mut dir: DVec3,
+    mut cell: [i64; 3],
     rng: &mut crate::rng::Sampler,
-) -> Option<(DVec3, DVec3, [i64; 3])> {
+) -> Option<(DVec3, DVec3, [i64; 3], f64)> {
     let grid = &med.grid;
+    let mut weight = 1.0;
     let mut w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(cell));
     loop {
         let c = w.advance();
@@ -541,31 +579,32 @@ fn reenter_voxel(
             return None;
         }
         let id = grid.data[w.index(grid)];
-        if id != AIR {
-            let at = pos + dir * c.t;
-            let face = face_normal(c.axis, c.sign);
-            let n2 = skin.table().n[id as usize] as f64;
-            let b = cross_boundary(
-                dir,
-                column_normal(med, w.cell),
-                face,
-                skin.n_above(),
-                n2,
-                rng,
-            );
-            return b.transmitted.then_some((at, b.dir, w.cell));
+        if id == AIR {
+            cell = w.cell;
+            continue;
         }
+        let at = pos + dir * c.t;
+        let face = face_normal(c.axis, c.sign);
+        let n2 = skin.table().n[id as usize] as f64;
+        let ns = column_normal(med, w.cell);
+        let (b, k) = cross_adjoint(dir, ns, face, (skin.n_above(), n2), false, rng)?;
+        weight *= k;
+        if b.transmitted {
+            return Some((at, b.dir, w.cell, weight));
+        }
+        (pos, dir) = (at, b.dir);
+        w = crate::medium::VoxelWalk::new(grid, pos, dir, Some(cell));
     }
 }
 
-/// Voxel mode: where a ray from above first enters a skin voxel, with the surface voxel's normal
-/// and the voxel.
+/// Voxel mode: where a ray from above first enters a skin voxel, with the surface voxel's normal,
+/// the voxel and the normal of the face it enters by.
 fn voxel_surface(
     skin: &Skin,
     med: &SkinMedium,
     o: DVec3,
     d: DVec3,
-) -> Option<(DVec3, DVec3, [i64; 3])> {
+) -> Option<(DVec3, DVec3, [i64; 3], DVec3)> {
     let grid = &med.grid;
     let top = grid.upper().z;
     if d.z >= 0.0 {
@@ -581,6 +620,7 @@ fn voxel_surface(
         return None;
     }
     let mut w = crate::medium::VoxelWalk::new(grid, p, d, None);
+    let mut face = DVec3::Z;
     loop {
         if !w.inside() {
             return None;
@@ -590,9 +630,11 @@ fn voxel_surface(
             let x = p + d * w.t_enter;
             let i = w.cell[0] as usize;
             let j = w.cell[1] as usize;
-            return Some((x, med.surface_normal[j * grid.n[0] + i].as_dvec3(), w.cell));
+            let n = med.surface_normal[j * grid.n[0] + i].as_dvec3();
+            return Some((x, n, w.cell, face));
         }
-        w.advance();
+        let c = w.advance();
+        face = face_normal(c.axis, c.sign);
     }
 }
 

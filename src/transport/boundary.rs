@@ -1,7 +1,7 @@
 //! Smooth dielectric boundaries, as photons and eye rays meet them: Fresnel's choice between
 //! reflection and refraction on the shading normal (falling back to the geometric one where the
 //! shading normal would send the ray to the wrong side), both outcomes at once for crossings by
-//! expected value, and the eye ray's weighted refraction. Formulas: `docs/PHYSICS.md`.
+//! expected value, and the eye ray's crossing as the photons' rule reversed. Formulas: `docs/PHYSICS.md`.
 use crate::optics::fresnel::{fresnel, reflect, refract};
 use crate::rng::Sampler;
 use glam::DVec3;
@@ -158,6 +158,204 @@ pub fn cross_boundary(
     }
 }
 
+/// The factor by which the radiance carried back along an eye ray that turned from `before` to
+/// `after` about normal `n` at a boundary with geometric normal `ng` differs from the smooth
+/// boundary's (1 − R or R, with the n² law): 1 when `n` is `ng`. Photons crossing by the same
+/// rule conserve their flux through the boundary's area (projected on `ng`), while the
+/// solid angles map by Snell's (or the mirror's) law about `n`, so the radiance leaving is
+/// |ω_in·n_g|·|ω_out·n| / (|ω_out·n_g|·|ω_in·n|) times the smooth boundary's, ω the photon's
+/// directions (−`after` and −`before`). The shading normal's transport is not symmetric
+/// (Veach 1997, §5.3): without this factor eye rays do not see what photons carry.
+#[inline]
+fn shading_factor(before: DVec3, after: DVec3, n: DVec3, ng: DVec3) -> f64 {
+    let num = after.dot(ng).abs() * before.dot(n).abs();
+    let den = before.dot(ng).abs() * after.dot(n).abs();
+    if den > 0.0 {
+        num / den
+    } else {
+        0.0
+    }
+}
+
+/// Which of [`cross_boundary`]'s outcomes: about the shading normal (`shading`) or the
+/// geometric one, reflected or transmitted.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+struct Outcome {
+    shading: bool,
+    reflected: bool,
+}
+
+/// The probability that [`cross_boundary`] sends a photon along `dir` (from index `n1` into
+/// `n2`) to `want`: the measure of the uniforms that lead there through its attempts (the
+/// shading normal, then the geometric one on the uniforms the first left undecided).
+fn outcome_probability(dir: DVec3, ns: DVec3, ng: DVec3, n1: f64, n2: f64, want: Outcome) -> f64 {
+    let (n, ng) = facing_normals(dir, ns, ng);
+    let first_is_shading = n != ng;
+    // Uniforms in [0, 1) not yet decided, as at most two intervals.
+    let mut open: Vec<(f64, f64)> = vec![(0.0, 1.0)];
+    let mut p = 0.0;
+    for (m, shading) in [(n, first_is_shading), (ng, false)] {
+        let Some(f) = Smooth::new(dir, m, n1, n2) else {
+            continue;
+        };
+        let reflect_ok = f.reflected().dot(ng) > 0.0;
+        let transmit_ok = f.r < 1.0 && f.transmitted().dot(ng) < 0.0;
+        let mut still = Vec::with_capacity(2);
+        for &(a, b) in &open {
+            let (ra, rb) = (a, b.min(f.r));
+            let (ta, tb) = (a.max(f.r), b);
+            if rb > ra {
+                if reflect_ok {
+                    if want
+                        == (Outcome {
+                            shading,
+                            reflected: true,
+                        })
+                    {
+                        p += rb - ra;
+                    }
+                } else {
+                    still.push((ra, rb));
+                }
+            }
+            if tb > ta {
+                if transmit_ok {
+                    if want
+                        == (Outcome {
+                            shading,
+                            reflected: false,
+                        })
+                    {
+                        p += tb - ta;
+                    }
+                } else {
+                    still.push((ta, tb));
+                }
+            }
+        }
+        open = still;
+    }
+    p
+}
+
+/// The eye's crossing of a boundary that photons cross by [`cross_boundary`]: an eye ray along
+/// `dir` in the medium of index `n1` (across: `n2`) meets the boundary, and the radiance it
+/// carries back is the sum, over every outcome of the photons' rule that ends along −`dir`, of
+/// that outcome's probability for the photon's direction times its [`shading_factor`]. One
+/// outcome is drawn in proportion to its share: the eye goes on along the photon's direction
+/// reversed, weighted by the sum (`Boundary::transmitted`: the eye went across). With the
+/// shading normal on both sides valid this is Fresnel's split (weights R and 1 − R); where the
+/// photons' rule falls back to the geometric normal (on a voxel's riser, a photon turned back
+/// about the column's normal leaves through the face instead) the eye sees that light too.
+/// `across_only` leaves the reflected outcomes out (their light is not wanted, as at a flat
+/// surface whose reflection leaves the skin): the weight is then the transmitted outcomes'.
+/// `None`: no photon leaves along −`dir`.
+pub(crate) fn cross_adjoint(
+    dir: DVec3,
+    ns: DVec3,
+    ng: DVec3,
+    (n1, n2): (f64, f64),
+    across_only: bool,
+    rng: &mut Sampler,
+) -> Option<(Boundary, f64)> {
+    if n1 == n2 {
+        let b = Boundary {
+            dir,
+            transmitted: true,
+        };
+        return Some((b, 1.0));
+    }
+    let (mut cand, mut count) = adjoint_outcomes(dir, ns, ng, n1, n2);
+    if across_only {
+        let mut kept = 0;
+        for i in 0..count {
+            if cand[i].1 {
+                cand[kept] = cand[i];
+                kept += 1;
+            }
+        }
+        count = kept;
+    }
+    let total: f64 = cand[..count].iter().map(|c| c.2).sum();
+    if total <= 0.0 {
+        return None;
+    }
+    // One draw only where there is a choice, so a flat surface's eye rays stay deterministic.
+    let pick = if count == 1 {
+        &cand[0]
+    } else {
+        let mut u = rng.uniform() * total;
+        cand[..count]
+            .iter()
+            .find(|c| {
+                u -= c.2;
+                u < 0.0
+            })
+            .unwrap_or(&cand[count - 1])
+    };
+    let b = Boundary {
+        dir: pick.0,
+        transmitted: pick.1,
+    };
+    Some((b, total))
+}
+
+/// [`cross_adjoint`]'s outcomes: the eye's new direction, whether across, and the weight
+/// (probability × [`shading_factor`]), the first `count` of them.
+fn adjoint_outcomes(
+    dir: DVec3,
+    ns: DVec3,
+    ng: DVec3,
+    n1: f64,
+    n2: f64,
+) -> ([(DVec3, bool, f64); 4], usize) {
+    let (n, ngf) = facing_normals(dir, ns, ng);
+    let mut cand = [(DVec3::ZERO, false, 0.0); 4];
+    let mut count = 0;
+    let normals = [(n, true), (ngf, false)];
+    let normals = if n != ngf {
+        &normals[..]
+    } else {
+        &normals[1..]
+    };
+    for &(m, shading) in normals {
+        let Some(f) = Smooth::new(dir, m, n1, n2) else {
+            continue;
+        };
+        // Reflected about m: the photon came along the eye's side, reversed.
+        let after = f.reflected();
+        if after.dot(ngf) > 0.0 {
+            let want = Outcome {
+                shading,
+                reflected: true,
+            };
+            let p = outcome_probability(-after, ns, ng, n1, n2, want);
+            let k = p * shading_factor(dir, after, m, ngf);
+            if k > 0.0 {
+                cand[count] = (after, false, k);
+                count += 1;
+            }
+        }
+        // Transmitted about m: the photon came from across.
+        if f.r < 1.0 {
+            let after = f.transmitted();
+            if after.dot(ngf) < 0.0 {
+                let want = Outcome {
+                    shading,
+                    reflected: false,
+                };
+                let p = outcome_probability(-after, ns, ng, n2, n1, want);
+                let k = p * shading_factor(dir, after, m, ngf);
+                if k > 0.0 {
+                    cand[count] = (after, true, k);
+                    count += 1;
+                }
+            }
+        }
+    }
+    (cand, count)
+}
+
 /// The shading and geometric normals of a boundary turned to face a ray along `dir`; the
 /// shading normal is replaced by the geometric one where it would face the other side.
 #[inline]
@@ -165,15 +363,6 @@ pub(super) fn facing_normals(dir: DVec3, ns: DVec3, ng: DVec3) -> (DVec3, DVec3)
     let ng = if dir.dot(ng) < 0.0 { ng } else { -ng };
     let n = if dir.dot(ns) < 0.0 { ns } else { -ns };
     (if n.dot(ng) <= 0.0 { ng } else { n }, ng)
-}
-
-/// An eye ray along `dir` refracted through a smooth boundary from index `n1` into `n2` whose
-/// normal `n` faces it, by expected value: the transmitted direction and its weight 1 − R;
-/// `None` under total internal reflection or when `n` does not face the ray.
-#[inline]
-pub(crate) fn transmit(dir: DVec3, n: DVec3, n1: f64, n2: f64) -> Option<(DVec3, f64)> {
-    let f = Smooth::new(dir, n, n1, n2)?;
-    (f.r < 1.0).then(|| (f.transmitted(), 1.0 - f.r))
 }
 
 #[cfg(test)]
@@ -237,7 +426,8 @@ mod tests {
             assert!(!b.transmitted);
             assert!(b.dir.z > 0.0);
         }
-        assert!(transmit(d, DVec3::Z, 1.4, 1.0).is_none());
+        let (b, w) = cross_adjoint(d, DVec3::Z, DVec3::Z, (1.4, 1.0), false, &mut rng).unwrap();
+        assert!(!b.transmitted && b.dir.z > 0.0 && (w - 1.0).abs() < 1e-12);
     }
 
     /// The random choice reflects with Fresnel's probability: 4σ of a binomial count.
@@ -256,9 +446,11 @@ mod tests {
             "{} vs {r}",
             reflected / n as f64
         );
-        let (t, w) = transmit(d, DVec3::Z, 1.0, 1.4).unwrap();
-        assert!((w - (1.0 - r)).abs() < 1e-15);
-        assert!(t.z < 0.0);
+        let (cand, count) = adjoint_outcomes(d, DVec3::Z, DVec3::Z, 1.0, 1.4);
+        assert_eq!(count, 2);
+        let t = cand[..count].iter().find(|c| c.1).unwrap();
+        assert!((t.2 - (1.0 - r)).abs() < 1e-12, "{} vs {}", t.2, 1.0 - r);
+        assert!(t.0.z < 0.0);
     }
 
     #[test]
@@ -300,5 +492,91 @@ mod tests {
         }
         let (n, g) = facing_normals(-d, ns, ng);
         assert!(n.dot(-d) < 0.0 && g.dot(-d) < 0.0);
+    }
+
+    /// The eye's crossing is the photons' rule reversed: photons with isotropic radiance on one
+    /// side of a voxel's top or riser face, whose column normal is tilted, cross by
+    /// [`cross_boundary`]; the radiance leaving into a 6° cone (counted) agrees with the
+    /// weights [`adjoint_outcomes`] gives eye rays from that cone (averaged over it), within 4σ
+    /// of the count. Without the fallback outcomes or the shading factor it does not.
+    #[test]
+    fn the_eye_sees_what_photons_carry_through_a_shading_normal() {
+        let tilt = 25f64.to_radians();
+        let ns = DVec3::new(0.0, -tilt.sin(), tilt.cos());
+        let (skin, air) = (1.45, 1.0);
+        let mut worst = 0.0f64;
+        for face in [DVec3::Z, DVec3::NEG_Y] {
+            // (photons' side index, eye side index, side sign: + is the face's outside).
+            for (nb, na, out) in [(skin, air, 1.0), (air, skin, -1.0), (air, air, 1.0)] {
+                let across = nb != na;
+                let mut rng = sampler(11);
+                let n_ph = 1_000_000;
+                // Cosine-weighted directions crossing the face from the photons' side.
+                let from = if across { out } else { -out };
+                let (t1, t2) = frame(face);
+                let cone = 6f64.to_radians().cos();
+                let views: Vec<DVec3> = [15.0f64, 40.0, 65.0]
+                    .iter()
+                    .map(|deg| {
+                        let (s, c) = deg.to_radians().sin_cos();
+                        (face * c + t1 * s) * out
+                    })
+                    .collect();
+                let mut hits = vec![0u64; views.len()];
+                let (photon_n1, photon_n2) = if across { (nb, na) } else { (na, skin) };
+                for _ in 0..n_ph {
+                    let (u1, u2) = (rng.uniform(), rng.uniform());
+                    let (c, s) = (u1.sqrt(), (1.0 - u1).sqrt());
+                    let phi = std::f64::consts::TAU * u2;
+                    let d = (face * c + (t1 * phi.cos() + t2 * phi.sin()) * s) * from;
+                    let b = cross_boundary(d, ns, face, photon_n1, photon_n2, &mut rng);
+                    for (h, v) in hits.iter_mut().zip(&views) {
+                        if b.dir.dot(*v) > cone && b.transmitted == across {
+                            *h += 1;
+                        }
+                    }
+                }
+                for (h, v) in hits.iter().zip(&views) {
+                    let omega = std::f64::consts::TAU * (1.0 - cone);
+                    let per = std::f64::consts::PI / n_ph as f64 / (omega * v.dot(face).abs());
+                    let counted = *h as f64 * per;
+                    let se = (*h as f64).sqrt() * per;
+                    // The eye's weights averaged over the cone, with the n² law across.
+                    let (a1, a2) = frame(*v);
+                    let mut sum = 0.0;
+                    let m = 4000;
+                    for i in 0..m {
+                        let u = (i as f64 + 0.5) / m as f64;
+                        let c = 1.0 - u * (1.0 - cone);
+                        let s = (1.0 - c * c).sqrt();
+                        let phi = 2.399963 * i as f64;
+                        let w = *v * c + (a1 * phi.cos() + a2 * phi.sin()) * s;
+                        let n_eye = if across { na } else { photon_n1 };
+                        let n_other = if across { nb } else { photon_n2 };
+                        let (cand, count) = adjoint_outcomes(-w, ns, face, n_eye, n_other);
+                        sum += cand[..count]
+                            .iter()
+                            .filter(|c| c.1 == across)
+                            .map(|c| c.2)
+                            .sum::<f64>();
+                    }
+                    let n2_law = if across { (na / nb).powi(2) } else { 1.0 };
+                    let want = sum / m as f64 * n2_law;
+                    worst = worst.max((counted - want).abs() / se);
+                    assert!(
+                        (counted - want).abs() <= 4.0 * se + 1e-3 * want,
+                        "face {face:?}, {nb}→{na}, view {v:?}: photons {counted:.4} ± {se:.4}, eye {want:.4}"
+                    );
+                }
+            }
+        }
+        eprintln!("worst {worst:.2} σ");
+    }
+
+    /// Two unit vectors completing `n` to an orthonormal frame.
+    fn frame(n: DVec3) -> (DVec3, DVec3) {
+        let a = if n.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
+        let t1 = n.cross(a).normalize();
+        (t1, n.cross(t1))
     }
 }

@@ -22,7 +22,7 @@ mod skin;
 mod walk_mesh;
 mod walk_voxel;
 
-pub(crate) use boundary::transmit;
+pub(crate) use boundary::cross_adjoint;
 pub(crate) use boundary::Outer;
 pub use boundary::{cross_boundary, Boundary};
 pub use interface::{Clearance, Interface, InterfaceBound};
