@@ -211,12 +211,12 @@ pub fn trace_eye(
             out.specular = light.spectrum * k;
         }
     }
-    // Refraction into the skin: about the smooth normal, or about a visible microfacet normal
-    // of the rough surface with weight (1 − F)·G1 (its mean is the transmitted fraction).
     // The face the ray enters by: a voxel's top or riser, or the triangle.
     let face = entry_face.unwrap_or(ng);
     let mut rng = crate::rng::Sampler::seeded(s.branch_seed ^ ENTRY_STREAM);
     if rough.is_some() {
+        // Refraction about a visible microfacet normal of the rough surface with weight
+        // (1 − F)·G1 (its mean is the transmitted fraction).
         let (u1, u2) = s.facet;
         let refracted = rough_transmission(d, nh, skin.n_above(), n0, alpha, u1, u2)
             .filter(|(dir, _)| dir.dot(face) < 0.0);
@@ -228,9 +228,9 @@ pub fn trace_eye(
         }
         return out;
     }
-    // The photons' crossing reversed: the light that leaves along −d. Reflected, it is light
-    // that left the skin elsewhere, followed over a voxel relief only (mesh mode's eye rays
-    // refract by expected value, as before).
+    // The photons' crossing reversed: the light that leaves along −d. Its reflected outcomes
+    // are light that left the skin elsewhere: followed over a voxel relief; on the mesh and on
+    // a flat surface the eye keeps the transmitted outcomes by expected value.
     let across_only = voxels.is_none() || skin.surface_is_exit();
     let n12 = (skin.n_above(), n0);
     let Some((b, w)) = cross_adjoint(d, ns, face, n12, across_only, &mut rng) else {
