@@ -191,8 +191,9 @@ struct Outcome {
 fn outcome_probability(dir: DVec3, ns: DVec3, ng: DVec3, n1: f64, n2: f64, want: Outcome) -> f64 {
     let (n, ng) = facing_normals(dir, ns, ng);
     let first_is_shading = n != ng;
-    // Uniforms in [0, 1) not yet decided, as at most two intervals.
-    let mut open: Vec<(f64, f64)> = vec![(0.0, 1.0)];
+    // Uniforms in [0, 1) not yet decided: after the first attempt at most two intervals (the
+    // second attempt's leftovers pass straight through, a measure-zero case).
+    let mut open: [(f64, f64); 2] = [(0.0, 1.0), (1.0, 1.0)];
     let mut p = 0.0;
     for (m, shading) in [(n, first_is_shading), (ng, false)] {
         let Some(f) = Smooth::new(dir, m, n1, n2) else {
@@ -200,36 +201,22 @@ fn outcome_probability(dir: DVec3, ns: DVec3, ng: DVec3, n1: f64, n2: f64, want:
         };
         let reflect_ok = f.reflected().dot(ng) > 0.0;
         let transmit_ok = f.r < 1.0 && f.transmitted().dot(ng) < 0.0;
-        let mut still = Vec::with_capacity(2);
+        let mut still = [(1.0, 1.0); 2];
+        let mut kept = 0;
         for &(a, b) in &open {
-            let (ra, rb) = (a, b.min(f.r));
-            let (ta, tb) = (a.max(f.r), b);
-            if rb > ra {
-                if reflect_ok {
-                    if want
-                        == (Outcome {
-                            shading,
-                            reflected: true,
-                        })
-                    {
-                        p += rb - ra;
-                    }
-                } else {
-                    still.push((ra, rb));
+            // The reflecting uniforms [0, r), then the transmitting ones [r, 1).
+            for (lo, hi, ok, reflected) in [
+                (a, b.min(f.r), reflect_ok, true),
+                (a.max(f.r), b, transmit_ok, false),
+            ] {
+                if hi <= lo {
+                    continue;
                 }
-            }
-            if tb > ta {
-                if transmit_ok {
-                    if want
-                        == (Outcome {
-                            shading,
-                            reflected: false,
-                        })
-                    {
-                        p += tb - ta;
-                    }
-                } else {
-                    still.push((ta, tb));
+                if !ok {
+                    still[kept.min(1)] = (lo, hi);
+                    kept += 1;
+                } else if want == (Outcome { shading, reflected }) {
+                    p += hi - lo;
                 }
             }
         }
