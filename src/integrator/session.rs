@@ -305,7 +305,7 @@ impl<'a> Session<'a> {
         }
     }
 
-    /// The sidecar's JSON object for `film` (this session's image): the settings, seed, thread
+    /// The sidecar's JSON object for `film` (this render's image): the settings, seed, thread
     /// count, photon counts, timings, memory, mean colour and, for PPM, one row per pass.
     /// Callers add the command line, the outputs and the build time.
     pub fn report(&self, film: &Film) -> serde_json::Map<String, serde_json::Value> {
