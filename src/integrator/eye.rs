@@ -168,11 +168,10 @@ pub fn trace_eye(
         specular: Spectrum::default(),
         hit: false,
     };
-    // Where and with which normals the ray meets the skin (and, in voxel mode, in which voxel).
+    // Where and with which normals the ray meets the skin, the face it enters by (a voxel's top
+    // or riser, or the triangle) and, in voxel mode, in which voxel.
     let mut voxels = None;
-    // The face an eye ray enters a surface voxel by (voxel mode).
-    let mut entry_face = None;
-    let (x, ng, ns) = match skin.boundaries() {
+    let (x, ng, ns, face) = match skin.boundaries() {
         Boundaries::Mesh { .. } => {
             let Some(h) = acc.intersect(ray, 0.0, f32::INFINITY) else {
                 return out;
@@ -180,13 +179,13 @@ pub fn trace_eye(
             if h.geom_id != 0 || d.dot(h.ng.as_dvec3()) >= 0.0 {
                 return out;
             }
-            (o + d * h.t as f64, h.ng.as_dvec3(), h.ns.as_dvec3())
+            let ng = h.ng.as_dvec3();
+            (o + d * h.t as f64, ng, h.ns.as_dvec3(), ng)
         }
         Boundaries::Voxel(med) => match voxel_surface(skin, med, o, d) {
             Some((x, n, c, face)) => {
                 voxels = Some((med, c));
-                entry_face = Some(face);
-                (x, DVec3::Z, n)
+                (x, DVec3::Z, n, face)
             }
             None => return out,
         },
@@ -211,9 +210,6 @@ pub fn trace_eye(
             out.specular = light.spectrum * k;
         }
     }
-    // The face the ray enters by: a voxel's top or riser, or the triangle.
-    let face = entry_face.unwrap_or(ng);
-    let mut rng = crate::rng::Sampler::seeded(s.branch_seed ^ ENTRY_STREAM);
     if rough.is_some() {
         // Refraction about a visible microfacet normal of the rough surface with weight
         // (1 − F)·G1 (its mean is the transmitted fraction).
@@ -233,6 +229,7 @@ pub fn trace_eye(
     // a flat surface the eye keeps the transmitted outcomes by expected value.
     let across_only = voxels.is_none() || skin.surface_is_exit();
     let n12 = (skin.n_above(), n0);
+    let mut rng = crate::rng::Sampler::seeded(s.branch_seed ^ ENTRY_STREAM);
     let Some((b, w)) = cross_adjoint(d, ns, face, n12, across_only, &mut rng) else {
         return out;
     };

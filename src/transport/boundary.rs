@@ -252,17 +252,7 @@ pub(crate) fn cross_adjoint(
         };
         return Some((b, 1.0));
     }
-    let (mut cand, mut count) = adjoint_outcomes(dir, ns, ng, n1, n2);
-    if across_only {
-        let mut kept = 0;
-        for i in 0..count {
-            if cand[i].1 {
-                cand[kept] = cand[i];
-                kept += 1;
-            }
-        }
-        count = kept;
-    }
+    let (cand, count) = adjoint_outcomes(dir, ns, ng, (n1, n2), across_only);
     let total: f64 = cand[..count].iter().map(|c| c.2).sum();
     if total <= 0.0 {
         return None;
@@ -287,14 +277,15 @@ pub(crate) fn cross_adjoint(
     Some((b, total))
 }
 
-/// [`cross_adjoint`]'s outcomes: the eye's new direction, whether across, and the weight
-/// (probability × [`shading_factor`]), the first `count` of them.
+/// [`cross_adjoint`]'s outcomes (only the transmitted ones when `across_only`): the eye's new
+/// direction, whether across, and the weight (probability × [`shading_factor`]), the first
+/// `count` of them.
 fn adjoint_outcomes(
     dir: DVec3,
     ns: DVec3,
     ng: DVec3,
-    n1: f64,
-    n2: f64,
+    (n1, n2): (f64, f64),
+    across_only: bool,
 ) -> ([(DVec3, bool, f64); 4], usize) {
     let (n, ngf) = facing_normals(dir, ns, ng);
     let mut cand = [(DVec3::ZERO, false, 0.0); 4];
@@ -309,34 +300,20 @@ fn adjoint_outcomes(
         let Some(f) = Smooth::new(dir, m, n1, n2) else {
             continue;
         };
-        // Reflected about m: the photon came along the eye's side, reversed.
-        let after = f.reflected();
-        if after.dot(ngf) > 0.0 {
-            let want = Outcome {
-                shading,
-                reflected: true,
-            };
-            let p = outcome_probability(-after, ns, ng, n1, n2, want);
+        // Reflected about m, the photon came along the eye's side (indices n1 → n2); transmitted,
+        // from across (n2 → n1). Either way it left along the eye's new direction, reversed.
+        let reflected = (!across_only).then(|| (f.reflected(), true, (n1, n2)));
+        let transmitted = (f.r < 1.0).then(|| (f.transmitted(), false, (n2, n1)));
+        for (after, reflected, (p1, p2)) in [reflected, transmitted].into_iter().flatten() {
+            if (after.dot(ngf) > 0.0) != reflected {
+                continue;
+            }
+            let want = Outcome { shading, reflected };
+            let p = outcome_probability(-after, ns, ng, p1, p2, want);
             let k = p * shading_factor(dir, after, m, ngf);
             if k > 0.0 {
-                cand[count] = (after, false, k);
+                cand[count] = (after, !reflected, k);
                 count += 1;
-            }
-        }
-        // Transmitted about m: the photon came from across.
-        if f.r < 1.0 {
-            let after = f.transmitted();
-            if after.dot(ngf) < 0.0 {
-                let want = Outcome {
-                    shading,
-                    reflected: false,
-                };
-                let p = outcome_probability(-after, ns, ng, n2, n1, want);
-                let k = p * shading_factor(dir, after, m, ngf);
-                if k > 0.0 {
-                    cand[count] = (after, true, k);
-                    count += 1;
-                }
             }
         }
     }
@@ -433,7 +410,7 @@ mod tests {
             "{} vs {r}",
             reflected / n as f64
         );
-        let (cand, count) = adjoint_outcomes(d, DVec3::Z, DVec3::Z, 1.0, 1.4);
+        let (cand, count) = adjoint_outcomes(d, DVec3::Z, DVec3::Z, (1.0, 1.4), false);
         assert_eq!(count, 2);
         let t = cand[..count].iter().find(|c| c.1).unwrap();
         assert!((t.2 - (1.0 - r)).abs() < 1e-12, "{} vs {}", t.2, 1.0 - r);
@@ -540,7 +517,7 @@ mod tests {
                         let w = *v * c + (a1 * phi.cos() + a2 * phi.sin()) * s;
                         let n_eye = if across { na } else { photon_n1 };
                         let n_other = if across { nb } else { photon_n2 };
-                        let (cand, count) = adjoint_outcomes(-w, ns, face, n_eye, n_other);
+                        let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
                         sum += cand[..count]
                             .iter()
                             .filter(|c| c.1 == across)
@@ -551,7 +528,7 @@ mod tests {
                     let want = sum / m as f64 * n2_law;
                     worst = worst.max((counted - want).abs() / se);
                     assert!(
-                        (counted - want).abs() <= 4.0 * se + 1e-3 * want,
+                        (counted - want).abs() <= 4.0 * se,
                         "face {face:?}, {nb}→{na}, view {v:?}: photons {counted:.4} ± {se:.4}, eye {want:.4}"
                     );
                 }
