@@ -11,6 +11,7 @@ pub mod cli;
 pub mod compare;
 pub mod error;
 pub mod film;
+pub mod fit;
 #[doc(hidden)]
 pub mod fuzzing;
 pub mod geometry;

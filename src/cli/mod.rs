@@ -5,6 +5,7 @@ mod bench;
 mod child;
 mod compare;
 mod experiment;
+mod fit;
 mod merge;
 mod model;
 mod optics;
@@ -174,6 +175,11 @@ enum Command {
         after_help = "Outputs: a table, or JSON with --json, on standard output; with --plot a PNG, with --stack-json the stack as JSON."
     )]
     Slab(slab::Args),
+    /// Fit melanin, blood and oxygen saturation to a measured reflectance spectrum.
+    #[command(
+        after_help = "Outputs: the parameters with standard errors on standard output (JSON with --json); with --plot a PNG of measured and fitted spectra, with --scene-out the scene with the fitted chromophores. The forward model's path cache is kept in --cache."
+    )]
+    Fit(fit::Args),
     /// The transport-only ground truth of a periodic patch: radiance factor per view direction.
     #[command(after_help = "Outputs: a table, or JSON with --json, on standard output.")]
     Oracle(oracle::Args),
@@ -266,6 +272,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Model(a) => model::run(&a),
         Command::Slab(a) => slab::run(&a),
         Command::Oracle(a) => oracle::run(&a),
+        Command::Fit(a) => fit::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Experiment(a) => experiment::run(&a),

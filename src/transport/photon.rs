@@ -157,6 +157,10 @@ pub struct Exit {
 pub trait Visitor {
     /// A scattering event at `pos` in `layer`, the photon arriving along `dir_in`.
     fn scatter(&mut self, _p: &Photon, _layer: usize) {}
+    /// A straight piece of `dt` [mm] flown through medium `medium` (inside the skin; air is not
+    /// reported): the path lengths that white Monte Carlo reweights by absorption.
+    #[inline]
+    fn flight(&mut self, _medium: u8, _dt: f64) {}
     /// Under implicit capture: weight `w` (of the launched 1) absorbed in `layer` at a collision.
     fn deposit(&mut self, _layer: usize, _w: f64) {}
     /// Weight leaving the model: the whole photon when its path ends outside, and under

@@ -24,6 +24,7 @@ fn free_flight(
     layer: usize,
     tau: f64,
     t_lim: f64,
+    v: &mut impl Visitor,
 ) -> Option<(f64, u8)> {
     let table = skin.table();
     let Some(band) = skin.band(layer) else {
@@ -31,7 +32,9 @@ fn free_flight(
         let row = &table.sigma_t[bulk as usize];
         let s = tau / row[p.bin] as f64;
         let hit = s < t_lim;
-        p.travel(row, if hit { s } else { t_lim });
+        let dt = if hit { s } else { t_lim };
+        p.travel(row, dt);
+        v.flight(bulk, dt);
         return hit.then_some((s, bulk));
     };
     let mut w = band.walk(p.pos, p.dir);
@@ -45,9 +48,11 @@ fn free_flight(
         if acc + st * dt >= tau {
             let s = (tau - acc) / st;
             p.travel(row, s);
+            v.flight(id, s);
             return Some((t0 + s, id));
         }
         p.travel(row, dt);
+        v.flight(id, dt);
         acc += st * dt;
         if t1 >= t_lim {
             return None;
@@ -88,6 +93,7 @@ pub(super) fn trace(
                 };
                 if clear {
                     p.travel(row, s);
+                    v.flight(bulk_medium(l), s);
                     p.pos += p.dir * s;
                     room -= s;
                     if !collide(skin, p, bulk_medium(l), l, rng, v) {
@@ -147,7 +153,7 @@ pub(super) fn trace(
         };
         let (t_side, axis, sign) = skin.lateral_exit(p.pos, p.dir);
         let t_lim = t_hit.min(t_side);
-        if let Some((s, id)) = free_flight(skin, p, l, tau, t_lim) {
+        if let Some((s, id)) = free_flight(skin, p, l, tau, t_lim, v) {
             p.pos += p.dir * s;
             if !collide(skin, p, id, l, rng, v) {
                 return Fate::Absorbed(l);

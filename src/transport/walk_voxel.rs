@@ -92,6 +92,7 @@ pub(super) fn trace(
         if st > 0.0 && acc + st * (t1 - t0) >= tau {
             let s = t0 + (tau - acc) / st;
             p.travel(row, s - t0);
+            v.flight(id, s - t0);
             p.pos = origin + p.dir * s;
             let mut cell = w.cell;
             rewrap(med, p, &mut cell);
@@ -109,6 +110,7 @@ pub(super) fn trace(
         acc += st * (t1 - t0);
         if id != AIR {
             p.travel(row, t1 - t0);
+            v.flight(id, t1 - t0);
         }
         let old_cell = w.cell;
         let c = w.advance();

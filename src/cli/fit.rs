@@ -1,0 +1,211 @@
+//! `derma fit`: melanin, blood and saturation from a measured total reflectance spectrum.
+use crate::fit::{self, paths::CacheStatus, Absorption, Columns, Measured, PathCache};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `derma fit`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The spectrum: CSV of wavelength [nm] and total reflectance (0–1 or percent), optionally
+    /// a third column with its standard deviation; `#` lines are comments, a header row names
+    /// the columns.
+    pub spectrum: PathBuf,
+    /// The site whose stack is fitted.
+    #[arg(long, value_enum, default_value = "forearm")]
+    pub site: crate::model::Site,
+    /// Take the stack (site and layer overrides) from this scene instead of a preset; with
+    /// `--scene-out` it is also the scene the fitted chromophores are written into.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// The reflectance column, by header name (default: the second column).
+    #[arg(long)]
+    pub column: Option<String>,
+    /// The standard-deviation column, by header name (default: the third column of a
+    /// three-column file without `--column`).
+    #[arg(long)]
+    pub sd_column: Option<String>,
+    /// Photons per wavelength bin of the forward model's path cache.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub photons: u64,
+    /// Seed of the path cache.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The path cache file [default: $XDG_CACHE_HOME/derma or ~/.cache/derma, named by the
+    /// stack's key]; read when it holds exactly this stack, photon count and seed, else built
+    /// and written.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Build the path cache in memory and write no cache file.
+    #[arg(long, conflicts_with = "cache")]
+    pub no_cache: bool,
+    /// Print JSON (the default is a short table).
+    #[arg(long)]
+    pub json: bool,
+    /// Plot the measured and fitted spectra with the residual into this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Write the `--scene` with the fitted chromophores into this TOML file, ready to render.
+    #[arg(long, requires = "scene")]
+    pub scene_out: Option<PathBuf>,
+}
+
+fn default_cache(key: u64, site: &str) -> Option<PathBuf> {
+    let dir = std::env::var_os("XDG_CACHE_HOME")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
+    Some(
+        dir.join("derma")
+            .join(format!("paths-{site}-{key:016x}.bin")),
+    )
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    for (flag, p, ext, what) in [
+        ("--plot", &a.plot, "png", "a PNG plot"),
+        ("--scene-out", &a.scene_out, "toml", "a TOML scene"),
+    ] {
+        if let Some(p) = p {
+            super::check_extension(flag, p, ext, what)?;
+        }
+    }
+    let mut inputs = vec![a.spectrum.as_path()];
+    if let Some(s) = &a.scene {
+        inputs.push(s);
+    }
+    super::check_distinct(
+        &[
+            ("--plot", a.plot.as_deref()),
+            ("--scene-out", a.scene_out.as_deref()),
+            ("--cache", a.cache.as_deref()),
+        ],
+        &inputs,
+    )?;
+    let base = a
+        .scene
+        .as_ref()
+        .map(|p| crate::scene::SceneConfig::load(p))
+        .transpose()?;
+    let cfg = match &base {
+        Some(s) => s.model.clone(),
+        None => crate::model::ModelConfig {
+            site: a.site,
+            ..Default::default()
+        },
+    };
+    let measured = Measured::read(
+        &a.spectrum,
+        &Columns {
+            value: a.column.clone(),
+            sd: a.sd_column.clone(),
+        },
+    )?;
+    for n in &measured.notes {
+        eprintln!("note: {n}");
+    }
+    let absorption = Absorption::new(&cfg)?;
+    let t = Instant::now();
+    let key = fit::paths::cache_key(&absorption, a.photons, a.seed);
+    let site = cfg.site.name();
+    let file = if a.no_cache {
+        None
+    } else {
+        a.cache.clone().or_else(|| default_cache(key, site))
+    };
+    let (cache, status) = match &file {
+        Some(f) => {
+            let (c, s) = PathCache::load_or_build(&absorption, a.photons, a.seed, f)?;
+            (c, Some(s))
+        }
+        None => (PathCache::build(&absorption, a.photons, a.seed)?, None),
+    };
+    let cache_secs = t.elapsed().as_secs_f64();
+    let cache_line = match (&file, &status) {
+        (Some(f), Some(CacheStatus::Read)) => format!("read {}", f.display()),
+        (Some(f), Some(CacheStatus::Built)) => {
+            format!("built in {cache_secs:.1} s, written to {}", f.display())
+        }
+        (Some(f), Some(CacheStatus::Rebuilt(why))) => format!(
+            "{} was not usable ({why}): rebuilt in {cache_secs:.1} s",
+            f.display()
+        ),
+        _ => format!("built in {cache_secs:.1} s, not written"),
+    };
+    let t = Instant::now();
+    let result = fit::fit(&cache, &absorption, &measured)?;
+    let fit_secs = t.elapsed().as_secs_f64();
+    if let Some(p) = &a.plot {
+        result.plot(&measured, &absorption, p)?;
+    }
+    if let (Some(p), Some(b)) = (&a.scene_out, &base) {
+        let text = fit::report::scene_toml(b, &absorption, &result)?;
+        crate::output::write_atomic(p, text.as_bytes())?;
+    }
+    if a.json {
+        let mut j = result.json(&measured, &absorption);
+        if let Some(m) = j.as_object_mut() {
+            m.insert(
+                "path_cache".into(),
+                serde_json::json!({
+                    "file": file,
+                    "status": cache_line,
+                    "photons_per_bin": a.photons,
+                    "seed": a.seed,
+                    "cells": cache.cells(),
+                    "seconds": cache_secs,
+                }),
+            );
+            m.insert("fit_seconds".into(), serde_json::json!(fit_secs));
+        }
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        println!(
+            "{}: {} bins, {} stack ({})",
+            measured.source,
+            measured.bins.len(),
+            site,
+            if measured.sd.is_some() {
+                "weighted by the measured SD and the model's error"
+            } else {
+                "unit weights; errors scaled by the residual"
+            }
+        );
+        println!("path cache: {cache_line}");
+        let x = result.params.to_array();
+        for i in 0..3 {
+            let se = result.se[i].map_or("not determined".into(), |s| format!("± {s:.5}"));
+            let bound = if result.at_bound[i] {
+                "  (at its bound)"
+            } else {
+                ""
+            };
+            println!("  {:<11}{:>9.5} {se}{bound}", fit::PARAM_NAMES[i], x[i]);
+        }
+        let c = result.corr;
+        println!(
+            "correlations: melanin–blood {:.2}, melanin–saturation {:.2}, blood–saturation {:.2}",
+            c[0][1], c[0][2], c[1][2]
+        );
+        println!(
+            "residual RMS {:.5}, χ²/dof {:.3} ({} dof); {} after {} iterations, {} evaluations, {:.3} s",
+            result.rms,
+            result.chi2_dof(),
+            result.dof,
+            if result.converged { "converged" } else { "NOT converged" },
+            result.iterations,
+            result.evaluations,
+            fit_secs
+        );
+    }
+    if !result.converged {
+        anyhow::bail!(
+            "the fit did not converge in {} iterations; the best point is melanin {:.5}, blood {:.5}, saturation {:.4} (χ²/dof {:.3})",
+            fit::solve::MAX_ITERATIONS,
+            result.params.melanin,
+            result.params.blood,
+            result.params.saturation,
+            result.chi2_dof()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,331 @@
+//! The chromophore parameters a spectrum is fitted with, and the stack's absorption as a linear
+//! function of them: per layer l and bin b,
+//! μa = A_l,b + M·e_l·(μa,mel − μa,base)_b + f·b_l·(S·μa,HbO₂ + (1 − S)·μa,Hb − μa,base)_b,
+//! exactly [`LayerSpec::optics_with_melanin`]'s sum with the epidermal melanin M (the layer's
+//! mean, its basal share kept), the dermal blood fraction f (every layer's blood scaled by one
+//! factor) and one saturation S in every layer with blood.
+use crate::error::{Error, Result};
+use crate::lab::slab::spectrum::site_stack;
+use crate::model::config::LayerOverride;
+use crate::model::{site::LAYER_NAMES, ModelConfig};
+use crate::optics::{chromophores as chrom, LayerOptics, LayerSpec};
+use crate::spectrum::Spectrum;
+
+/// The name of the layer whose melanin is fitted.
+pub const MELANIN_LAYER: &str = LAYER_NAMES[crate::model::site::EPIDERMIS];
+
+/// Depth of the stack the fit models [mm]: the whole preset stack, as `derma slab --spectrum`.
+pub const STACK_DEPTH_MM: f64 = 20.0;
+
+/// The fitted parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    /// Mean melanosome volume fraction of the living epidermis.
+    pub melanin: f64,
+    /// Thickness-weighted mean whole-blood volume fraction of the dermal layers.
+    pub blood: f64,
+    /// Oxygen saturation of the blood (0..1).
+    pub saturation: f64,
+}
+
+impl Params {
+    /// As an array (melanin, blood, saturation).
+    pub fn to_array(self) -> [f64; 3] {
+        [self.melanin, self.blood, self.saturation]
+    }
+
+    /// From an array (melanin, blood, saturation).
+    pub fn from_array(a: [f64; 3]) -> Params {
+        Params {
+            melanin: a[0],
+            blood: a[1],
+            saturation: a[2],
+        }
+    }
+}
+
+/// Names of the parameters, in [`Params::to_array`] order.
+pub const PARAM_NAMES: [&str; 3] = ["melanin", "blood", "saturation"];
+
+/// One layer of the fitted stack.
+#[derive(Clone, Debug)]
+pub struct FitLayer {
+    /// Name (`LAYER:basal` for a basal band).
+    pub name: String,
+    /// Thickness [mm].
+    pub thickness_mm: f64,
+    /// Scattering optics (μa ignored).
+    pub optics: LayerOptics,
+    /// Absorption with no fitted melanin and no blood [1/mm].
+    pub mua_fixed: Spectrum,
+    /// Melanin fraction per unit of the fitted melanin.
+    pub melanin_per_unit: f64,
+    /// Blood fraction per unit of the fitted dermal blood fraction.
+    pub blood_per_unit: f64,
+}
+
+/// The site's stack with its absorption linear in [`Params`].
+#[derive(Clone, Debug)]
+pub struct Absorption {
+    /// The model the stack comes from (its other layers' parameters are kept).
+    pub config: ModelConfig,
+    /// Layers top to bottom.
+    pub layers: Vec<FitLayer>,
+    /// μa,mel − μa,base per bin [1/mm].
+    pub melanin: Spectrum,
+    /// μa of whole blood, fully oxygenated, minus μa,base [1/mm].
+    pub oxy: Spectrum,
+    /// μa of whole blood, deoxygenated, minus μa,base [1/mm].
+    pub deoxy: Spectrum,
+    /// The configured blood of every layer, by name.
+    blood0: Vec<(String, f64)>,
+    /// The configured dermal blood fraction that `blood_per_unit` scales from.
+    blood_dermal0: f64,
+    /// Largest melanin the composition allows (the basal band's fraction plus its water, blood
+    /// and fat at most 1).
+    pub melanin_max: f64,
+    /// Largest dermal blood fraction the composition allows.
+    pub blood_max: f64,
+}
+
+/// Whether a layer is dermal (its blood defines the fitted dermal blood fraction).
+fn dermal(name: &str) -> bool {
+    name.contains("dermis")
+}
+
+impl Absorption {
+    /// The stack of `cfg`'s layers ([`site_stack`] at [`STACK_DEPTH_MM`]).
+    pub fn new(cfg: &ModelConfig) -> Result<Absorption> {
+        let specs = cfg.layers()?;
+        let epi = specs
+            .iter()
+            .find(|l| l.name == MELANIN_LAYER)
+            .ok_or_else(|| Error::Invalid(format!("the model has no layer {MELANIN_LAYER}")))?;
+        // Give the epidermis melanin so that its basal band (if the model has one) is a layer
+        // of the stack whatever melanin is fitted.
+        let mut probe = cfg.clone();
+        probe.layer.entry(MELANIN_LAYER.into()).or_default().melanin = Some(epi.melanin.max(1e-3));
+        let stack = site_stack(&probe, STACK_DEPTH_MM)?;
+        let (t_derm, b_derm) = specs
+            .iter()
+            .filter(|l| dermal(&l.name))
+            .fold((0.0, 0.0), |(t, b), l| {
+                (t + l.thickness_mm, b + l.thickness_mm * l.blood)
+            });
+        let blood_dermal0 = if t_derm > 0.0 { b_derm / t_derm } else { 0.0 };
+        if blood_dermal0 <= 0.0 {
+            return Err(Error::Invalid(
+                "the model's dermis holds no blood: there is no blood fraction to fit".into(),
+            ));
+        }
+        let base = chrom::baseline();
+        let mut layers = Vec::new();
+        for (name, t, optics) in stack {
+            let (layer_name, basal) = match name.strip_suffix(":basal") {
+                Some(n) => (n, true),
+                None => (name.as_str(), false),
+            };
+            let spec = specs
+                .iter()
+                .find(|l| l.name == layer_name)
+                .ok_or_else(|| Error::Invalid(format!("no layer named {layer_name}")))?;
+            let fitted = spec.name == MELANIN_LAYER;
+            let melanin_per_unit = if fitted {
+                let unit = LayerSpec {
+                    melanin: 1.0,
+                    ..epi.clone()
+                };
+                let (hi, lo) = unit.melanin_fractions();
+                if basal {
+                    hi
+                } else {
+                    lo
+                }
+            } else {
+                0.0
+            };
+            // The melanin of a layer not fitted stays in the fixed part.
+            let fixed_melanin = if fitted {
+                0.0
+            } else {
+                let (hi, lo) = spec.melanin_fractions();
+                if basal {
+                    hi
+                } else {
+                    lo
+                }
+            };
+            let rest = 1.0 - fixed_melanin - spec.water - spec.fat;
+            let mua_fixed = chrom::melanosome() * fixed_melanin
+                + chrom::water() * spec.water
+                + chrom::fat() * spec.fat
+                + base * rest.max(0.0);
+            layers.push(FitLayer {
+                name,
+                thickness_mm: t,
+                optics,
+                mua_fixed,
+                melanin_per_unit,
+                blood_per_unit: spec.blood / blood_dermal0,
+            });
+        }
+        // Composition limits: in every layer melanin + blood + water + fat ≤ 1.
+        let mut melanin_max = 1.0f64;
+        let mut blood_max = f64::INFINITY;
+        for (l, spec) in layers.iter().zip(layers.iter().map(|l| {
+            let n = l.name.trim_end_matches(":basal");
+            specs.iter().find(|s| s.name == n)
+        })) {
+            let Some(spec) = spec else { continue };
+            let room = 1.0 - spec.water - spec.fat;
+            if l.melanin_per_unit > 0.0 {
+                melanin_max = melanin_max.min((room - spec.blood) / l.melanin_per_unit);
+            }
+            if l.blood_per_unit > 0.0 {
+                let mel = if l.melanin_per_unit > 0.0 {
+                    0.0
+                } else {
+                    spec.melanin_fractions().0
+                };
+                blood_max = blood_max.min((room - mel) / l.blood_per_unit);
+            }
+        }
+        let (oxy, deoxy) = (chrom::blood(1.0), chrom::blood(0.0));
+        Ok(Absorption {
+            config: cfg.clone(),
+            layers,
+            melanin: chrom::melanosome().zip(&base, |m, b| m - b),
+            oxy: oxy.zip(&base, |o, b| o - b),
+            deoxy: deoxy.zip(&base, |d, b| d - b),
+            blood0: specs.iter().map(|l| (l.name.clone(), l.blood)).collect(),
+            blood_dermal0,
+            melanin_max: melanin_max.max(0.0),
+            blood_max: blood_max.clamp(0.0, 1.0),
+        })
+    }
+
+    /// μa of layer `l` at bin `b` with parameters `p` [1/mm].
+    pub fn mua(&self, l: usize, b: usize, p: &Params) -> f64 {
+        let layer = &self.layers[l];
+        layer.mua_fixed[b]
+            + p.melanin * layer.melanin_per_unit * self.melanin[b]
+            + p.blood * layer.blood_per_unit * self.blood_excess(b, p.saturation)
+    }
+
+    /// μa of whole blood at saturation `s` minus the baseline's, at bin `b` [1/mm].
+    pub fn blood_excess(&self, b: usize, s: f64) -> f64 {
+        s * self.oxy[b] + (1.0 - s) * self.deoxy[b]
+    }
+
+    /// The configured parameters: the epidermis's melanin, the dermal blood fraction, and the
+    /// blood-weighted mean saturation.
+    pub fn configured(&self) -> Result<Params> {
+        let specs = self.config.layers()?;
+        let epi = specs.iter().find(|l| l.name == MELANIN_LAYER);
+        let (sb, b): (f64, f64) = specs.iter().fold((0.0, 0.0), |(sb, b), l| {
+            (sb + l.saturation * l.blood, b + l.blood)
+        });
+        Ok(Params {
+            melanin: epi.map_or(0.0, |l| l.melanin),
+            blood: self.blood_dermal0,
+            saturation: if b > 0.0 { sb / b } else { 0.6 },
+        })
+    }
+
+    /// Checks `p` against the composition limits.
+    pub fn check(&self, p: &Params) -> Result<()> {
+        for (name, v, hi) in [
+            ("melanin", p.melanin, self.melanin_max),
+            ("blood", p.blood, self.blood_max),
+            ("saturation", p.saturation, 1.0),
+        ] {
+            if !v.is_finite() || v < 0.0 || v > hi {
+                return Err(Error::Invalid(format!(
+                    "{name} = {v} is outside [0, {hi:.4}] (the model's composition limit)"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The layer overrides that give the model parameters `p`: the epidermis's melanin, every
+    /// layer's blood scaled, every blood layer's saturation.
+    pub fn overrides(&self, p: &Params) -> Vec<(String, LayerOverride)> {
+        let scale = p.blood / self.blood_dermal0;
+        self.blood0
+            .iter()
+            .map(|(name, b0)| {
+                let mut o = self.config.layer.get(name).cloned().unwrap_or_default();
+                if name == MELANIN_LAYER {
+                    o.melanin = Some(p.melanin);
+                }
+                if *b0 > 0.0 {
+                    o.blood = Some(b0 * scale);
+                    o.saturation = Some(p.saturation);
+                }
+                (name.clone(), o)
+            })
+            .filter(|(_, o)| *o != LayerOverride::default())
+            .collect()
+    }
+
+    /// The model with parameters `p` (for direct simulation and for rendering).
+    pub fn config_with(&self, p: &Params) -> ModelConfig {
+        let mut c = self.config.clone();
+        for (name, o) in self.overrides(p) {
+            c.layer.insert(name, o);
+        }
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Site;
+    use crate::spectrum::N_BINS;
+
+    /// The linear form reproduces the layer optics the renderer builds, for any parameters.
+    #[test]
+    fn the_linear_absorption_is_the_model_s() {
+        for site in [Site::Forearm, Site::Cheek] {
+            let cfg = ModelConfig {
+                site,
+                ..Default::default()
+            };
+            let a = Absorption::new(&cfg).unwrap();
+            for p in [
+                Params {
+                    melanin: 0.01,
+                    blood: 0.002,
+                    saturation: 0.4,
+                },
+                Params {
+                    melanin: 0.12,
+                    blood: 0.05,
+                    saturation: 0.95,
+                },
+                a.configured().unwrap(),
+            ] {
+                a.check(&p).unwrap();
+                let stack = site_stack(&a.config_with(&p), STACK_DEPTH_MM).unwrap();
+                assert_eq!(stack.len(), a.layers.len());
+                for (l, (name, t, o)) in stack.iter().enumerate() {
+                    assert_eq!(name, &a.layers[l].name);
+                    assert!((t - a.layers[l].thickness_mm).abs() < 1e-12);
+                    for b in 0..N_BINS {
+                        let want = o.mu_a[b];
+                        let got = a.mua(l, b, &p);
+                        assert!(
+                            (got - want).abs() <= 1e-9 * want.max(1.0),
+                            "{site:?} {name} bin {b}: {got} vs {want}"
+                        );
+                    }
+                }
+            }
+            let c = a.configured().unwrap();
+            assert!(c.melanin > 0.0 && c.blood > 0.0);
+            assert!(a.melanin_max > 0.1 && a.melanin_max < 1.0);
+        }
+    }
+}

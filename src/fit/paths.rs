@@ -1,0 +1,576 @@
+//! The forward model: white Monte Carlo (Kienle & Patterson 1996; Alerstam et al. 2008).
+//!
+//! At every wavelength bin, photons are traced through the stack with its scattering (μs, g, n)
+//! and only the absorption that is not fitted (A_l: baseline tissue, water, fat), by the
+//! renderer's own walk (mesh boundaries, exact Henyey–Greenstein, normal incidence from air,
+//! implicit capture with roulette, MCML's drawn exits so each photon leaves once; the specular
+//! share split off at entry is the same for every photon and kept apart). A photon that leaves
+//! through the top with weight w₀ and path length L_l in layer l contributes, for the fitted
+//! absorption, X = w₀·exp(−Σ_l Δμa_l·L_l) — the ratio of its path's density with and without
+//! it, since the scattering is the same. With [`Absorption`]'s linear μa that is
+//! X = w₀·exp(−x·L_mel − y·L_blood), L_mel = Σ_l e_l·L_l, L_blood = Σ_l b_l·L_l,
+//! x = M·(μa,mel − μa,base), y = f·(blood(S) − μa,base): each photon reduces to three numbers
+//! per bin, and the total reflectance (specular included) is the mean of X over all launched
+//! photons, with its derivatives in closed form.
+//!
+//! The photons are kept as a histogram over (L_mel, L_blood) in cells of ratio [`CELL_RATIO`]
+//! (plus one cell for lengths below [`L_MIN_MM`]), each cell holding Σw₀, Σw₀², and the
+//! w₀-weighted means and covariance of its lengths: a cell's photons' mean exponential is
+//! e^{−z̄}·(1 + Var(z)/2) for z = x·L_mel + y·L_blood, a third-order error (measured in the
+//! tests against the photon-by-photon sum).
+use super::absorption::{Absorption, Params};
+use crate::error::{Error, Result};
+use crate::lab::slab::SlabSetup;
+use crate::rng::{domain, Net, NET_BLOCK};
+use crate::spectrum::N_BINS;
+use crate::transport::{Capture, Exit, Fate, GeometryMode, Photon, Skin, Visitor};
+use glam::DVec3;
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// The cache's photons: weighted, each leaving once (MCML's drawn exits).
+const CAPTURE: Capture = Capture::Implicit {
+    expected_exits: false,
+};
+
+/// Ratio between the edges of a histogram cell in either length.
+pub const CELL_RATIO: f64 = 1.3;
+
+/// Lengths below this share the first cell [mm].
+pub const L_MIN_MM: f64 = 1e-5;
+
+/// Version of the cache's construction and file layout (a change rebuilds every cache).
+pub const VERSION: u32 = 2;
+
+/// Most photons per bin a cache is built with.
+pub const MAX_PHOTONS_PER_BIN: u64 = 100_000_000;
+
+/// One wavelength bin's photons as histogram cells.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BinCells {
+    /// w₀-weighted mean melanin length of each cell [mm].
+    pub l_mel: Vec<f32>,
+    /// w₀-weighted mean blood length of each cell [mm].
+    pub l_blood: Vec<f32>,
+    /// w₀-weighted (co)variances of the cell's lengths: (L_mel, L_mel·L_blood, L_blood) [mm²].
+    pub cov: Vec<[f32; 3]>,
+    /// Σ w₀ of the cell's photons.
+    pub w: Vec<f64>,
+    /// Σ w₀² of the cell's photons.
+    pub w2: Vec<f64>,
+    /// Photons stopped at the interaction cap (counted as not reflected).
+    pub capped: u64,
+    /// Reflectance split off at entry (specular), the same for every photon.
+    pub specular: f64,
+}
+
+/// A bin's reflectance at some parameters, with its Monte Carlo error and gradient.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reflectance {
+    /// Total reflectance (specular included).
+    pub r: f64,
+    /// Its standard error (from the photons' spread).
+    pub se: f64,
+    /// ∂R/∂(melanin, blood, saturation).
+    pub grad: [f64; 3],
+}
+
+/// The white Monte Carlo photons of a stack at all 81 bins.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PathCache {
+    /// Identifies the stack, the photon count and the seed (see [`cache_key`]).
+    pub key: u64,
+    /// Photons launched per bin.
+    pub photons: u64,
+    /// Per bin.
+    pub bins: Vec<BinCells>,
+}
+
+/// Per photon: its path length in each layer.
+struct Lengths {
+    layer_of: Vec<usize>,
+    l: Vec<f64>,
+    /// The exit through the top after entering: its weight.
+    exit: Option<f64>,
+    /// Weight split off at entry.
+    specular: f64,
+}
+
+impl Visitor for Lengths {
+    #[inline]
+    fn flight(&mut self, medium: u8, dt: f64) {
+        if let Some(&l) = self.layer_of.get(medium as usize) {
+            if l < self.l.len() {
+                self.l[l] += dt;
+            }
+        }
+    }
+    fn leave(&mut self, p: &Photon, e: &Exit) {
+        if !e.top {
+            return;
+        }
+        if !p.scattered && self.l.iter().all(|&l| l == 0.0) {
+            self.specular += e.w;
+        } else {
+            *self.exit.get_or_insert(0.0) += e.w;
+        }
+    }
+}
+
+/// Index of the histogram cell holding length `l`.
+#[inline]
+fn cell_of(l: f64) -> u16 {
+    if l < L_MIN_MM {
+        0
+    } else {
+        (1.0 + (l / L_MIN_MM).ln() / CELL_RATIO.ln()).min(u16::MAX as f64) as u16
+    }
+}
+
+/// The slab the cache traces: the stack's scattering with the absorption that is not fitted, air
+/// above, index-matched below the cut, mesh boundaries.
+pub fn scattering_setup(a: &Absorption) -> SlabSetup {
+    let layers = a
+        .layers
+        .iter()
+        .map(|l| {
+            let mut o = l.optics.clone();
+            o.mu_a = l.mua_fixed;
+            (l.name.clone(), l.thickness_mm, o)
+        })
+        .collect::<Vec<_>>();
+    let n_below = layers.last().map_or(1.0, |l| l.2.n);
+    SlabSetup {
+        layers,
+        n_above: 1.0,
+        n_below,
+        geometry: GeometryMode::Mesh,
+        voxel_mm: 0.0,
+        radial: (0, 0.0),
+        angular: 0,
+    }
+}
+
+/// A stable key of everything the cache's photons depend on: the version, the stack's
+/// thicknesses, indices, scattering and the fixed absorption with the chromophore weights, the
+/// photon count and the seed.
+pub fn cache_key(a: &Absorption, photons: u64, seed: u64) -> u64 {
+    let mut b = Vec::new();
+    let mut put = |x: f64| b.extend_from_slice(&x.to_le_bytes());
+    put(VERSION as f64);
+    put(photons as f64);
+    put(seed as f64);
+    for l in &a.layers {
+        put(l.thickness_mm);
+        put(l.optics.n);
+        put(l.melanin_per_unit);
+        put(l.blood_per_unit);
+        for s in [&l.optics.mu_s, &l.optics.g, &l.mua_fixed] {
+            for v in s.as_slice() {
+                put(*v);
+            }
+        }
+    }
+    crate::integrator::checkpoint::fnv1a(&b)
+}
+
+impl PathCache {
+    /// Traces `photons` photons per bin (seed `seed + 7919·bin`, as `derma slab --spectrum`).
+    pub fn build(a: &Absorption, photons: u64, seed: u64) -> Result<PathCache> {
+        if photons == 0 || photons > MAX_PHOTONS_PER_BIN {
+            return Err(Error::Invalid(format!(
+                "{photons} photons per bin: the path cache takes 1 to {MAX_PHOTONS_PER_BIN:.0e}"
+            )));
+        }
+        let setup = scattering_setup(a);
+        let (skin, _) = setup.skin_for(crate::scene::PhaseModel::Hg, CAPTURE, 0.0)?;
+        let bins = (0..N_BINS)
+            .map(|b| {
+                let (recs, capped, specular) =
+                    trace_records(a, &skin, photons, seed.wrapping_add(b as u64 * 7919), b);
+                bin_records(&recs, capped, specular, photons)
+            })
+            .collect();
+        Ok(PathCache {
+            key: cache_key(a, photons, seed),
+            photons,
+            bins,
+        })
+    }
+
+    /// Reflectance of bin `b` at parameters `p`, with its standard error and gradient.
+    pub fn reflectance(&self, a: &Absorption, b: usize, p: &Params) -> Reflectance {
+        let c = &self.bins[b];
+        let x = p.melanin * a.melanin[b];
+        let ex = a.blood_excess(b, p.saturation);
+        let y = p.blood * ex;
+        let (mut s, mut s2, mut gx, mut gy) = (0.0, 0.0, 0.0, 0.0);
+        for k in 0..c.w.len() {
+            let (lm, lb) = (c.l_mel[k] as f64, c.l_blood[k] as f64);
+            let [vm, cmb, vb] = c.cov[k].map(f64::from);
+            let e = (-(x * lm + y * lb)).exp();
+            let half_var = 0.5 * (x * x * vm + 2.0 * x * y * cmb + y * y * vb);
+            let we = c.w[k] * e;
+            s += we * (1.0 + half_var);
+            s2 += c.w2[k] * e * e;
+            gx += we * (-lm * (1.0 + half_var) + x * vm + y * cmb);
+            gy += we * (-lb * (1.0 + half_var) + x * cmb + y * vb);
+        }
+        let n = self.photons as f64;
+        let r = c.specular + s / n;
+        let diffuse = s / n;
+        let var = ((s2 / n - diffuse * diffuse) / n).max(0.0);
+        Reflectance {
+            r,
+            se: var.sqrt(),
+            grad: [
+                a.melanin[b] * gx / n,
+                ex * gy / n,
+                p.blood * (a.oxy[b] - a.deoxy[b]) * gy / n,
+            ],
+        }
+    }
+
+    /// All 81 bins at `p`.
+    pub fn spectrum(&self, a: &Absorption, p: &Params) -> Vec<Reflectance> {
+        (0..N_BINS).map(|b| self.reflectance(a, b, p)).collect()
+    }
+
+    /// Number of histogram cells over all bins.
+    pub fn cells(&self) -> usize {
+        self.bins.iter().map(|c| c.w.len()).sum()
+    }
+}
+
+const MAGIC: &[u8; 8] = b"DERMAPTH";
+
+/// Bytes per cell in the file.
+const CELL_BYTES: usize = 36;
+
+/// Largest cache file read [bytes].
+pub const MAX_CACHE_BYTES: u64 = 1 << 30;
+
+/// How a cache file was found ([`PathCache::load_or_build`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum CacheStatus {
+    /// Read and checked.
+    Read,
+    /// None there: built and written.
+    Built,
+    /// There but not usable (the reason): built again and replaced.
+    Rebuilt(String),
+}
+
+impl PathCache {
+    /// The cache as bytes: magic, version, key, photons, then per bin its capped count, specular
+    /// reflectance, cell count and cells (L_mel, L_blood, their three covariances as f32, Σw₀,
+    /// Σw₀² as f64), then an FNV-1a 64 checksum of everything before it.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(32 + self.cells() * CELL_BYTES + N_BINS * 20);
+        b.extend_from_slice(MAGIC);
+        b.extend_from_slice(&VERSION.to_le_bytes());
+        b.extend_from_slice(&self.key.to_le_bytes());
+        b.extend_from_slice(&self.photons.to_le_bytes());
+        b.extend_from_slice(&(self.bins.len() as u32).to_le_bytes());
+        for c in &self.bins {
+            b.extend_from_slice(&c.capped.to_le_bytes());
+            b.extend_from_slice(&c.specular.to_le_bytes());
+            b.extend_from_slice(&(c.w.len() as u32).to_le_bytes());
+            for k in 0..c.w.len() {
+                b.extend_from_slice(&c.l_mel[k].to_le_bytes());
+                b.extend_from_slice(&c.l_blood[k].to_le_bytes());
+                for v in c.cov[k] {
+                    b.extend_from_slice(&v.to_le_bytes());
+                }
+                b.extend_from_slice(&c.w[k].to_le_bytes());
+                b.extend_from_slice(&c.w2[k].to_le_bytes());
+            }
+        }
+        let h = crate::integrator::checkpoint::fnv1a(&b);
+        b.extend_from_slice(&h.to_le_bytes());
+        b
+    }
+
+    /// Parses [`Self::to_bytes`]; the error says why the bytes are not a cache of `key`.
+    pub fn from_bytes(bytes: &[u8], key: u64) -> std::result::Result<PathCache, String> {
+        if bytes.len() < 40 || &bytes[..8] != MAGIC {
+            return Err("not a derma path cache".into());
+        }
+        let (body, tail) = bytes.split_at(bytes.len() - 8);
+        let sum = u64::from_le_bytes(tail.try_into().map_err(|_| "truncated")?);
+        if crate::integrator::checkpoint::fnv1a(body) != sum {
+            return Err("checksum mismatch (truncated or corrupt)".into());
+        }
+        let mut at = 8usize;
+        let mut take = |n: usize| -> std::result::Result<&[u8], String> {
+            let s = body
+                .get(at..at + n)
+                .ok_or_else(|| "truncated".to_string())?;
+            at += n;
+            Ok(s)
+        };
+        let u32_of = |s: &[u8]| u32::from_le_bytes(s.try_into().unwrap_or_default());
+        let u64_of = |s: &[u8]| u64::from_le_bytes(s.try_into().unwrap_or_default());
+        let version = u32_of(take(4)?);
+        if version != VERSION {
+            return Err(format!("version {version}, this derma writes {VERSION}"));
+        }
+        let k = u64_of(take(8)?);
+        if k != key {
+            return Err(format!(
+                "made for another stack, photon count or seed (key {k:016x}, want {key:016x})"
+            ));
+        }
+        let photons = u64_of(take(8)?);
+        let nb = u32_of(take(4)?) as usize;
+        if nb != N_BINS {
+            return Err(format!("{nb} bins, want {N_BINS}"));
+        }
+        let mut bins = Vec::with_capacity(N_BINS);
+        for _ in 0..nb {
+            let capped = u64_of(take(8)?);
+            let specular = f64::from_le_bytes(take(8)?.try_into().unwrap_or_default());
+            let n = u32_of(take(4)?) as usize;
+            let cells = take(n.checked_mul(CELL_BYTES).ok_or("cell count overflows")?)?;
+            let mut c = BinCells {
+                capped,
+                specular,
+                l_mel: Vec::with_capacity(n),
+                l_blood: Vec::with_capacity(n),
+                cov: Vec::with_capacity(n),
+                w: Vec::with_capacity(n),
+                w2: Vec::with_capacity(n),
+            };
+            let f32_at = |r: &[u8], i: usize| {
+                f32::from_le_bytes(r[4 * i..4 * i + 4].try_into().unwrap_or_default())
+            };
+            for r in cells.chunks_exact(CELL_BYTES) {
+                c.l_mel.push(f32_at(r, 0));
+                c.l_blood.push(f32_at(r, 1));
+                c.cov.push([f32_at(r, 2), f32_at(r, 3), f32_at(r, 4)]);
+                c.w.push(f64::from_le_bytes(r[20..28].try_into().unwrap_or_default()));
+                c.w2.push(f64::from_le_bytes(r[28..36].try_into().unwrap_or_default()));
+            }
+            bins.push(c);
+        }
+        if at != body.len() {
+            return Err("trailing bytes".into());
+        }
+        Ok(PathCache { key, photons, bins })
+    }
+
+    /// The cache of `a` at `photons` per bin and `seed` from the file `path` when it holds
+    /// exactly that (checked: magic, version, key, checksum); otherwise built and written there.
+    pub fn load_or_build(
+        a: &Absorption,
+        photons: u64,
+        seed: u64,
+        path: &std::path::Path,
+    ) -> Result<(PathCache, CacheStatus)> {
+        let key = cache_key(a, photons, seed);
+        let status = match std::fs::metadata(path) {
+            Err(_) => CacheStatus::Built,
+            Ok(m) if m.len() > MAX_CACHE_BYTES => {
+                CacheStatus::Rebuilt(format!("larger than {MAX_CACHE_BYTES} bytes"))
+            }
+            Ok(_) => match std::fs::read(path) {
+                Err(e) => CacheStatus::Rebuilt(format!("unreadable: {e}")),
+                Ok(bytes) => match PathCache::from_bytes(&bytes, key) {
+                    Ok(c) => return Ok((c, CacheStatus::Read)),
+                    Err(why) => CacheStatus::Rebuilt(why),
+                },
+            },
+        };
+        let c = PathCache::build(a, photons, seed)?;
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir).map_err(|e| {
+                    Error::Invalid(format!("{}: cannot create: {e}", dir.display()))
+                })?;
+            }
+        }
+        crate::output::write_atomic(path, &c.to_bytes())?;
+        Ok((c, status))
+    }
+}
+
+/// One exiting photon of a bin: (w₀, L_mel, L_blood).
+pub(crate) type Record = (f64, f64, f64);
+
+/// One bin's photons traced (chunks in parallel, in chunk order: the records depend only on the
+/// seed): their exits through the top, the number capped, and Σ of the specular weight.
+pub(crate) fn trace_records(
+    a: &Absorption,
+    skin: &Skin,
+    photons: u64,
+    seed: u64,
+    bin: usize,
+) -> (Vec<Record>, u64, f64) {
+    let nl = a.layers.len();
+    let table = skin.table();
+    let layer_of: Vec<usize> = (0..table.layer.len())
+        .map(|id| if id == 0 { usize::MAX } else { table.layer[id] })
+        .collect();
+    let chunks: Vec<(Vec<Record>, u64, f64)> = (0..photons.div_ceil(NET_BLOCK))
+        .into_par_iter()
+        .map(|c| {
+            let mut recs = Vec::new();
+            let mut capped = 0;
+            let mut net = Net::new(seed, domain::SLAB, c * NET_BLOCK);
+            let mut v = Lengths {
+                layer_of: layer_of.clone(),
+                l: vec![0.0; nl],
+                exit: None,
+                specular: 0.0,
+            };
+            for i in c * NET_BLOCK..((c + 1) * NET_BLOCK).min(photons) {
+                let mut rng = net.stream(i);
+                let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, bin);
+                v.l.iter_mut().for_each(|x| *x = 0.0);
+                v.exit = None;
+                if skin.trace(&mut p, &mut rng, &mut v) == Fate::Capped {
+                    capped += 1;
+                }
+                if let Some(w) = v.exit {
+                    let (mut lm, mut lb) = (0.0, 0.0);
+                    for (l, layer) in a.layers.iter().enumerate() {
+                        lm += layer.melanin_per_unit * v.l[l];
+                        lb += layer.blood_per_unit * v.l[l];
+                    }
+                    recs.push((w, lm, lb));
+                }
+            }
+            (recs, capped, v.specular)
+        })
+        .collect();
+    let capped = chunks.iter().map(|c| c.1).sum();
+    let specular = chunks.iter().map(|c| c.2).sum();
+    (
+        chunks.into_iter().flat_map(|c| c.0).collect(),
+        capped,
+        specular,
+    )
+}
+
+/// Bins records into histogram cells (in record order, so the sums are reproducible).
+pub(crate) fn bin_records(recs: &[Record], capped: u64, specular: f64, photons: u64) -> BinCells {
+    let mut cells: HashMap<(u16, u16), [f64; 7]> = HashMap::new();
+    for &(w, lm, lb) in recs {
+        let e = cells.entry((cell_of(lm), cell_of(lb))).or_default();
+        for (k, v) in [
+            w,
+            w * w,
+            w * lm,
+            w * lb,
+            w * lm * lm,
+            w * lm * lb,
+            w * lb * lb,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            e[k] += v;
+        }
+    }
+    let mut keys: Vec<_> = cells.keys().copied().collect();
+    keys.sort_unstable();
+    let mut out = BinCells {
+        capped,
+        specular: specular / photons.max(1) as f64,
+        ..Default::default()
+    };
+    for k in keys {
+        let e = cells[&k];
+        if e[0] <= 0.0 {
+            continue;
+        }
+        let (m, b) = (e[2] / e[0], e[3] / e[0]);
+        out.w.push(e[0]);
+        out.w2.push(e[1]);
+        out.l_mel.push(m as f32);
+        out.l_blood.push(b as f32);
+        out.cov.push([
+            (e[4] / e[0] - m * m).max(0.0) as f32,
+            (e[5] / e[0] - m * b) as f32,
+            (e[6] / e[0] - b * b).max(0.0) as f32,
+        ]);
+    }
+    out
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::model::{ModelConfig, Site};
+
+    /// The histogram's reflectance against the photon-by-photon sum of the same photons, at
+    /// the corners of the parameter range: the cells' error is far below the photons' own.
+    #[test]
+    fn the_histogram_keeps_the_photons_reflectance() {
+        let cfg = ModelConfig {
+            site: Site::Forearm,
+            ..Default::default()
+        };
+        let a = Absorption::new(&cfg).unwrap();
+        let (skin, _) = scattering_setup(&a)
+            .skin_for(crate::scene::PhaseModel::Hg, CAPTURE, 0.0)
+            .unwrap();
+        let n = 20_000;
+        let mut worst = 0.0f64;
+        for b in [4, 36, 64] {
+            let (recs, capped, specular) = trace_records(&a, &skin, n, 11, b);
+            let cache = PathCache {
+                key: 0,
+                photons: n,
+                bins: (0..N_BINS)
+                    .map(|k| {
+                        if k == b {
+                            bin_records(&recs, capped, specular, n)
+                        } else {
+                            BinCells::default()
+                        }
+                    })
+                    .collect(),
+            };
+            assert!(
+                cache.bins[b].w.len() < recs.len() / 2,
+                "cells do not compress"
+            );
+            for p in [
+                Params {
+                    melanin: 0.005,
+                    blood: 0.002,
+                    saturation: 0.4,
+                },
+                Params {
+                    melanin: a.melanin_max,
+                    blood: 0.08,
+                    saturation: 1.0,
+                },
+                Params {
+                    melanin: 0.05,
+                    blood: 0.03,
+                    saturation: 0.0,
+                },
+            ] {
+                let h = cache.reflectance(&a, b, &p);
+                let x = p.melanin * a.melanin[b];
+                let y = p.blood * a.blood_excess(b, p.saturation);
+                let exact: f64 = (specular
+                    + recs
+                        .iter()
+                        .map(|&(w, lm, lb)| w * (-(x * lm + y * lb)).exp())
+                        .sum::<f64>())
+                    / n as f64;
+                worst = worst.max((h.r - exact).abs() / h.se);
+                assert!(
+                    (h.r - exact).abs() < 0.02 * h.se,
+                    "bin {b} {p:?}: cells {} vs photons {exact} (se {})",
+                    h.r,
+                    h.se
+                );
+            }
+        }
+        eprintln!("worst cell error {worst:.4} σ");
+    }
+}

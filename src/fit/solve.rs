@@ -1,0 +1,300 @@
+//! Weighted least squares of a measured spectrum against the forward model: Levenberg–Marquardt
+//! with the analytic Jacobian inside the composition's bounds, from a few starts; standard
+//! errors and correlations from the Jacobian at the optimum.
+use super::absorption::{Absorption, Params, PARAM_NAMES};
+use super::measured::Measured;
+use super::paths::PathCache;
+use crate::error::{Error, Result};
+
+/// Most iterations from one start.
+pub const MAX_ITERATIONS: usize = 200;
+
+/// The result of a fit.
+#[derive(Clone, Debug)]
+pub struct Fit {
+    /// The best parameters.
+    pub params: Params,
+    /// Their standard errors (None where the data do not determine the parameter).
+    pub se: [Option<f64>; 3],
+    /// Their correlations.
+    pub corr: [[f64; 3]; 3],
+    /// Which parameters ended on a bound of the composition.
+    pub at_bound: [bool; 3],
+    /// The model at the measured bins.
+    pub model: Vec<f64>,
+    /// The model's own Monte Carlo standard error there.
+    pub model_se: Vec<f64>,
+    /// Measured − model.
+    pub residual: Vec<f64>,
+    /// Root mean square of the residual (reflectance).
+    pub rms: f64,
+    /// χ² (with the measured standard deviations and the model's, or with unit weights).
+    pub chi2: f64,
+    /// Degrees of freedom (bins − parameters).
+    pub dof: usize,
+    /// Whether the best start converged.
+    pub converged: bool,
+    /// Iterations of the best start.
+    pub iterations: usize,
+    /// Forward evaluations over all starts.
+    pub evaluations: usize,
+}
+
+impl Fit {
+    /// χ² per degree of freedom.
+    pub fn chi2_dof(&self) -> f64 {
+        self.chi2 / self.dof.max(1) as f64
+    }
+}
+
+/// Residuals (weighted), their Jacobian, and the model at `p`.
+struct Eval {
+    r: Vec<f64>,
+    j: Vec<[f64; 3]>,
+    model: Vec<f64>,
+    model_se: Vec<f64>,
+    cost: f64,
+}
+
+fn evaluate(cache: &PathCache, a: &Absorption, m: &Measured, p: &Params) -> Eval {
+    let n = m.bins.len();
+    let mut e = Eval {
+        r: Vec::with_capacity(n),
+        j: Vec::with_capacity(n),
+        model: Vec::with_capacity(n),
+        model_se: Vec::with_capacity(n),
+        cost: 0.0,
+    };
+    for (k, &b) in m.bins.iter().enumerate() {
+        let f = cache.reflectance(a, b, p);
+        let sigma = match &m.sd {
+            Some(sd) => (sd[k] * sd[k] + f.se * f.se).sqrt().max(1e-6),
+            None => 1.0,
+        };
+        let r = (m.r[k] - f.r) / sigma;
+        e.cost += r * r;
+        e.r.push(r);
+        e.j.push([-f.grad[0] / sigma, -f.grad[1] / sigma, -f.grad[2] / sigma]);
+        e.model.push(f.r);
+        e.model_se.push(f.se);
+    }
+    e
+}
+
+/// Solves the 3×3 system `a·x = b` by Gaussian elimination with partial pivoting.
+fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
+    for c in 0..3 {
+        let piv = (c..3).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
+        if a[piv][c].abs() < 1e-300 {
+            return None;
+        }
+        a.swap(c, piv);
+        b.swap(c, piv);
+        for r in c + 1..3 {
+            let f = a[r][c] / a[c][c];
+            for k in c..3 {
+                a[r][k] -= f * a[c][k];
+            }
+            b[r] -= f * b[c];
+        }
+    }
+    let mut x = [0.0; 3];
+    for c in (0..3).rev() {
+        let s: f64 = (c + 1..3).map(|k| a[c][k] * x[k]).sum();
+        x[c] = (b[c] - s) / a[c][c];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+fn normal_equations(e: &Eval) -> ([[f64; 3]; 3], [f64; 3]) {
+    let mut a = [[0.0; 3]; 3];
+    let mut g = [0.0; 3];
+    for (r, j) in e.r.iter().zip(&e.j) {
+        for i in 0..3 {
+            g[i] += j[i] * r;
+            for k in 0..3 {
+                a[i][k] += j[i] * j[k];
+            }
+        }
+    }
+    (a, g)
+}
+
+/// One Levenberg–Marquardt descent from `start`: (best point, its evaluation, converged,
+/// iterations, evaluations).
+fn descend(
+    cache: &PathCache,
+    a: &Absorption,
+    m: &Measured,
+    start: Params,
+    hi: [f64; 3],
+) -> (Params, Eval, bool, usize, usize) {
+    let mut x = start.to_array();
+    let mut e = evaluate(cache, a, m, &start);
+    let mut evals = 1;
+    let mut lambda = 1e-3;
+    for it in 0..MAX_ITERATIONS {
+        let (jtj, g) = normal_equations(&e);
+        // A gradient that vanishes (or points out of the box) at every free coordinate is a
+        // stationary point of the bounded problem.
+        let scale: [f64; 3] = std::array::from_fn(|i| jtj[i][i].sqrt().max(1e-300));
+        let projected = (0..3)
+            .map(|i| {
+                let gi = g[i];
+                let blocked = (x[i] <= 0.0 && gi > 0.0) || (x[i] >= hi[i] && gi < 0.0);
+                if blocked {
+                    0.0
+                } else {
+                    gi / scale[i]
+                }
+            })
+            .fold(0.0f64, |s, v| s.max(v.abs()));
+        if projected <= 1e-9 * e.cost.sqrt().max(1e-12) {
+            return (Params::from_array(x), e, true, it, evals);
+        }
+        // Coordinates on a bound whose descent direction points out of the box are held
+        // there for this step (an active set), so the step is a descent for the free ones.
+        let active: [bool; 3] =
+            std::array::from_fn(|i| (x[i] <= 0.0 && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0));
+        let mut improved = false;
+        for _ in 0..30 {
+            let mut aa = jtj;
+            let mut rhs = g;
+            for i in 0..3 {
+                aa[i][i] += lambda * jtj[i][i].max(1e-30) + 1e-300;
+                if active[i] {
+                    for k in 0..3 {
+                        aa[i][k] = 0.0;
+                        aa[k][i] = 0.0;
+                    }
+                    aa[i][i] = 1.0;
+                    rhs[i] = 0.0;
+                }
+            }
+            let Some(d) = solve3(aa, rhs) else {
+                lambda *= 10.0;
+                continue;
+            };
+            // The step decreases Σr² for r = y − f: δ = (JᵀJ + λD)⁻¹ Jᵀ r with J = −∂f/∂θ
+            // stored as ∂r/∂θ, so θ moves by −δ.
+            let y: [f64; 3] = std::array::from_fn(|i| (x[i] - d[i]).clamp(0.0, hi[i]));
+            let ey = evaluate(cache, a, m, &Params::from_array(y));
+            evals += 1;
+            if ey.cost < e.cost {
+                let small = (0..3).all(|i| (y[i] - x[i]).abs() <= 1e-10 * (hi[i] + x[i].abs()));
+                let rel = (e.cost - ey.cost) / e.cost.max(1e-300);
+                x = y;
+                e = ey;
+                lambda = (lambda / 3.0).max(1e-12);
+                improved = true;
+                if small || rel < 1e-10 {
+                    return (Params::from_array(x), e, true, it + 1, evals);
+                }
+                break;
+            }
+            lambda *= 4.0;
+            if lambda > 1e16 {
+                break;
+            }
+        }
+        if !improved {
+            // No step lowers the cost: a minimum to the solver's precision.
+            return (Params::from_array(x), e, true, it + 1, evals);
+        }
+    }
+    (Params::from_array(x), e, false, MAX_ITERATIONS, evals)
+}
+
+/// Fits `m` with the model `a` (its photons in `cache`).
+pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
+    let n = m.bins.len();
+    if n < PARAM_NAMES.len() + 2 {
+        return Err(Error::Invalid(format!(
+            "{}: {n} model bins measured; fitting 3 parameters needs at least 5",
+            m.source
+        )));
+    }
+    let hi = [a.melanin_max, a.blood_max, 1.0];
+    let starts: [[f64; 3]; 4] = [
+        [0.02, 0.006, 0.7],
+        [0.10, 0.006, 0.7],
+        [0.02, 0.03, 0.5],
+        [0.005, 0.002, 0.9],
+    ];
+    let mut best: Option<(Params, Eval, bool, usize)> = None;
+    let mut evaluations = 0;
+    for s in starts {
+        let s: [f64; 3] = std::array::from_fn(|i| s[i].min(0.5 * hi[i]));
+        let (p, e, conv, it, ev) = descend(cache, a, m, Params::from_array(s), hi);
+        evaluations += ev;
+        if best.as_ref().map_or(true, |b| e.cost < b.1.cost) {
+            best = Some((p, e, conv, it));
+        }
+    }
+    let (params, e, converged, iterations) =
+        best.ok_or_else(|| Error::Invalid("no start".into()))?;
+    let dof = n - 3;
+    let weighted = m.sd.is_some();
+    // Covariance (JᵀJ)⁻¹, scaled by χ²/dof when the data give no uncertainty (unit weights).
+    let (jtj, _) = normal_equations(&e);
+    let s2 = if weighted { 1.0 } else { e.cost / dof as f64 };
+    let x = params.to_array();
+    let at_bound: [bool; 3] = std::array::from_fn(|i| x[i] <= 0.0 || x[i] >= hi[i]);
+    let mut cov = [[f64::NAN; 3]; 3];
+    for c in 0..3 {
+        let mut unit = [0.0; 3];
+        unit[c] = 1.0;
+        if let Some(col) = solve3(jtj, unit) {
+            for r in 0..3 {
+                cov[r][c] = col[r] * s2;
+            }
+        }
+    }
+    let se: [Option<f64>; 3] = std::array::from_fn(|i| {
+        let v = cov[i][i];
+        (v.is_finite() && v > 0.0 && jtj[i][i] > 1e-20 * (1.0 + e.cost)).then(|| v.sqrt())
+    });
+    let corr: [[f64; 3]; 3] = std::array::from_fn(|i| {
+        std::array::from_fn(|k| match (se[i], se[k]) {
+            (Some(a), Some(b)) => cov[i][k] / (a * b),
+            _ => f64::NAN,
+        })
+    });
+    let residual: Vec<f64> = m.r.iter().zip(&e.model).map(|(y, f)| y - f).collect();
+    let rms = (residual.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+    Ok(Fit {
+        params,
+        se,
+        corr,
+        at_bound,
+        model: e.model,
+        model_se: e.model_se,
+        residual,
+        rms,
+        chi2: e.cost,
+        dof,
+        converged,
+        iterations,
+        evaluations,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solves_a_small_system() {
+        let a = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]];
+        let x = solve3(a, [1.0, 2.0, 3.0]).unwrap();
+        for (i, row) in a.iter().enumerate() {
+            let b: f64 = row.iter().zip(&x).map(|(a, x)| a * x).sum();
+            assert!((b - [1.0, 2.0, 3.0][i]).abs() < 1e-12);
+        }
+        assert!(solve3(
+            [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]],
+            [1.0; 3]
+        )
+        .is_none());
+    }
+}
