@@ -310,6 +310,17 @@ fn cases() -> Vec<Case> {
         Case { name: "manifest sweep product overflows", scene: None, files: vec![("m.toml", sweep_manifest(8, 400))], args: vec!["batch", "{dir}/m.toml"], want: vec!["m.toml", "more than a manifest may hold"] },
         Case { name: "manifest sweep beyond the job limit", scene: None, files: vec![("m.toml", sweep_manifest(2, 400))], args: vec!["batch", "{dir}/m.toml"], want: vec!["m.toml", "160000 jobs", "100000"] },
         b("manifest wrong type", "[defaults]\nscene = 3\n[[job]]\nname = \"a\"\n", vec![], vec!["m.toml", "scene"]),
+        // Spectra to fit.
+        Case { name: "fit missing spectrum", scene: None, files: vec![], args: vec!["fit", "{dir}/none.csv", "--no-cache"], want: vec!["none.csv"] },
+        Case { name: "fit empty spectrum", scene: None, files: vec![("r.csv", obj(""))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "no data rows"] },
+        Case { name: "fit duplicate wavelength", scene: None, files: vec![("r.csv", obj("400,0.3\n400,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "must increase"] },
+        Case { name: "fit NaN reflectance", scene: None, files: vec![("r.csv", obj("400,nan\n405,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "NaN"] },
+        Case { name: "fit reflectance out of range", scene: None, files: vec![("r.csv", obj("400,0.3\n405,-2\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "outside"] },
+        Case { name: "fit too few points", scene: None, files: vec![("r.csv", obj("400,0.3\n405,0.3\n410,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "at least 5"] },
+        Case { name: "fit gap", scene: None, files: vec![("r.csv", obj("400,0.3\n405,0.3\n500,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "gap"] },
+        Case { name: "fit unknown column", scene: None, files: vec![("r.csv", obj("nm,a\n400,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--column", "b", "--no-cache"], want: vec!["r.csv", "no column"] },
+        Case { name: "fit plot not png", scene: None, files: vec![("r.csv", obj("400,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--plot", "{dir}/p.jpg", "--no-cache"], want: vec!["--plot", ".png"] },
+        Case { name: "fit zero photons", scene: None, files: vec![("r.csv", obj("400,0.3\n405,0.3\n410,0.3\n415,0.3\n420,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--photons", "0", "--no-cache"], want: vec!["photons"] },
         // Partial renders and pass ranges.
         Case { name: "merge garbage partial", scene: None, files: vec![("p.exr", obj("garbage"))], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr"] },
         Case { name: "merge plain exr", scene: None, files: vec![("p.exr", plain_exr())], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr", "not a derma partial"] },
@@ -329,7 +340,7 @@ fn cases() -> Vec<Case> {
 #[test]
 fn every_malformed_input_gets_one_clear_error_and_no_output() {
     let cases = cases();
-    assert!(cases.len() >= 156, "{} cases", cases.len());
+    assert!(cases.len() >= 166, "{} cases", cases.len());
     let mut failures = Vec::new();
     for case in &cases {
         let d = tempfile::tempdir().unwrap();

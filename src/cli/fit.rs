@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     pub sd_column: Option<String>,
     /// Photons per wavelength bin of the forward model's path cache.
-    #[arg(long, default_value_t = 1_000_000)]
+    #[arg(long, default_value_t = 50_000)]
     pub photons: u64,
     /// Seed of the path cache.
     #[arg(long, default_value_t = 1)]
@@ -103,6 +103,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     for n in &measured.notes {
         eprintln!("note: {n}");
     }
+    fit::solve::check_fittable(&measured)?;
     let absorption = Absorption::new(&cfg)?;
     let t = Instant::now();
     let key = fit::paths::cache_key(&absorption, a.photons, a.seed);
@@ -112,13 +113,31 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     } else {
         a.cache.clone().or_else(|| default_cache(key, site))
     };
+    let bar = indicatif::ProgressBar::new(crate::spectrum::N_BINS as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "path cache {bar:30} {pos}/{len} wavelength bins, {eta} left",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    let mut progress = |k: usize| {
+        if k == 1 {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+        }
+        bar.set_position(k as u64);
+    };
     let (cache, status) = match &file {
         Some(f) => {
-            let (c, s) = PathCache::load_or_build(&absorption, a.photons, a.seed, f)?;
+            let (c, s) =
+                PathCache::load_or_build(&absorption, a.photons, a.seed, f, &mut progress)?;
             (c, Some(s))
         }
-        None => (PathCache::build(&absorption, a.photons, a.seed)?, None),
+        None => (
+            PathCache::build_with(&absorption, a.photons, a.seed, &mut progress)?,
+            None,
+        ),
     };
+    bar.finish_and_clear();
     let cache_secs = t.elapsed().as_secs_f64();
     let cache_line = match (&file, &status) {
         (Some(f), Some(CacheStatus::Read)) => format!("read {}", f.display()),

@@ -177,6 +177,16 @@ pub fn cache_key(a: &Absorption, photons: u64, seed: u64) -> u64 {
 impl PathCache {
     /// Traces `photons` photons per bin (seed `seed + 7919·bin`, as `derma slab --spectrum`).
     pub fn build(a: &Absorption, photons: u64, seed: u64) -> Result<PathCache> {
+        Self::build_with(a, photons, seed, &mut |_| {})
+    }
+
+    /// [`Self::build`], calling `done(bins finished)` after each bin.
+    pub fn build_with(
+        a: &Absorption,
+        photons: u64,
+        seed: u64,
+        done: &mut dyn FnMut(usize),
+    ) -> Result<PathCache> {
         if photons == 0 || photons > MAX_PHOTONS_PER_BIN {
             return Err(Error::Invalid(format!(
                 "{photons} photons per bin: the path cache takes 1 to {MAX_PHOTONS_PER_BIN:.0e}"
@@ -188,6 +198,7 @@ impl PathCache {
             .map(|b| {
                 let (recs, capped, specular) =
                     trace_records(a, &skin, photons, seed.wrapping_add(b as u64 * 7919), b);
+                done(b + 1);
                 bin_records(&recs, capped, specular, photons)
             })
             .collect();
@@ -366,6 +377,7 @@ impl PathCache {
         photons: u64,
         seed: u64,
         path: &std::path::Path,
+        done: &mut dyn FnMut(usize),
     ) -> Result<(PathCache, CacheStatus)> {
         let key = cache_key(a, photons, seed);
         let status = match std::fs::metadata(path) {
@@ -381,7 +393,7 @@ impl PathCache {
                 },
             },
         };
-        let c = PathCache::build(a, photons, seed)?;
+        let c = PathCache::build_with(a, photons, seed, done)?;
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() {
                 std::fs::create_dir_all(dir).map_err(|e| {

@@ -205,15 +205,26 @@ fn descend(
     (Params::from_array(x), e, false, MAX_ITERATIONS, evals)
 }
 
-/// Fits `m` with the model `a` (its photons in `cache`).
-pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
+/// Fewest measured bins a fit takes (three parameters and two degrees of freedom).
+pub const MIN_BINS: usize = PARAM_NAMES.len() + 2;
+
+/// Refuses a spectrum with too few bins for the parameters.
+pub fn check_fittable(m: &Measured) -> Result<()> {
     let n = m.bins.len();
-    if n < PARAM_NAMES.len() + 2 {
+    if n < MIN_BINS {
         return Err(Error::Invalid(format!(
-            "{}: {n} model bins measured; fitting 3 parameters needs at least 5",
-            m.source
+            "{}: {n} model bins measured; fitting {} parameters needs at least {MIN_BINS}",
+            m.source,
+            PARAM_NAMES.len()
         )));
     }
+    Ok(())
+}
+
+/// Fits `m` with the model `a` (its photons in `cache`).
+pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
+    check_fittable(m)?;
+    let n = m.bins.len();
     let hi = [a.melanin_max, a.blood_max, 1.0];
     let starts: [[f64; 3]; 4] = [
         [0.02, 0.006, 0.7],
