@@ -181,3 +181,46 @@ fn the_nist_subjects_are_fitted() {
         a.check(&f.params).unwrap();
     }
 }
+
+/// The stated standard errors against the spread of the recovered parameters over independent
+/// direct simulations at one point (the cache fixed): run on demand, its figures are in
+/// docs/fit.md.
+#[test]
+#[ignore]
+fn the_stated_errors_match_the_spread_over_seeds() {
+    let (a, cache) = forearm();
+    let p = Params {
+        melanin: 0.03,
+        blood: 0.01,
+        saturation: 0.7,
+    };
+    let seeds = 8;
+    let mut got = Vec::new();
+    let mut stated = [0.0; 3];
+    for s in 0..seeds {
+        let d = direct(a, &p, 5000 + s);
+        let m = Measured {
+            source: format!("seed {s}"),
+            bins: (0..N_BINS).collect(),
+            r: d.iter().map(|x| x.0).collect(),
+            sd: Some(d.iter().map(|x| x.1).collect()),
+            notes: vec![],
+        };
+        let f = fit::fit(cache, a, &m).unwrap();
+        for k in 0..3 {
+            stated[k] += f.se[k].unwrap() / seeds as f64;
+        }
+        got.push(f.params.to_array());
+    }
+    for k in 0..3 {
+        let mean = got.iter().map(|g| g[k]).sum::<f64>() / seeds as f64;
+        let sd =
+            (got.iter().map(|g| (g[k] - mean).powi(2)).sum::<f64>() / (seeds - 1) as f64).sqrt();
+        eprintln!(
+            "{}: true {:.5}, mean recovered {mean:.5}, spread {sd:.5}, mean stated error {:.5}",
+            fit::PARAM_NAMES[k],
+            p.to_array()[k],
+            stated[k]
+        );
+    }
+}

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 /// Arguments of `derma bench`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Which workload: `transport`, `slabs` or `original`.
+    /// Which workload: `transport`, `slabs`, `original` or `fit`.
     #[arg(default_value = "transport")]
     pub what: String,
     /// `original`: passes (the paper's 100).

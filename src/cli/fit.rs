@@ -119,21 +119,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    let mut progress = |k: usize| {
-        if k == 1 {
-            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-        }
-        bar.set_position(k as u64);
-    };
+    let progress = |k: usize| bar.set_position(k as u64);
     let (cache, status) = match &file {
         Some(f) => {
-            let (c, s) =
-                PathCache::load_or_build(&absorption, a.photons, a.seed, f, &mut progress)?;
+            let (c, s) = PathCache::load_or_build(&absorption, a.photons, a.seed, f, &progress)?;
             (c, Some(s))
         }
         None => (
-            PathCache::build_with(&absorption, a.photons, a.seed, &mut progress)?,
+            PathCache::build_with(&absorption, a.photons, a.seed, &progress)?,
             None,
         ),
     };

@@ -177,15 +177,16 @@ pub fn cache_key(a: &Absorption, photons: u64, seed: u64) -> u64 {
 impl PathCache {
     /// Traces `photons` photons per bin (seed `seed + 7919·bin`, as `derma slab --spectrum`).
     pub fn build(a: &Absorption, photons: u64, seed: u64) -> Result<PathCache> {
-        Self::build_with(a, photons, seed, &mut |_| {})
+        Self::build_with(a, photons, seed, &|_| {})
     }
 
-    /// [`Self::build`], calling `done(bins finished)` after each bin.
+    /// [`Self::build`], calling `done(bins finished)` after each bin (bins are traced in
+    /// parallel, each with its own seed, so the cache does not depend on their order).
     pub fn build_with(
         a: &Absorption,
         photons: u64,
         seed: u64,
-        done: &mut dyn FnMut(usize),
+        done: &(dyn Fn(usize) + Sync),
     ) -> Result<PathCache> {
         if photons == 0 || photons > MAX_PHOTONS_PER_BIN {
             return Err(Error::Invalid(format!(
@@ -194,11 +195,13 @@ impl PathCache {
         }
         let setup = scattering_setup(a);
         let (skin, _) = setup.skin_for(crate::scene::PhaseModel::Hg, CAPTURE, 0.0)?;
+        let finished = std::sync::atomic::AtomicUsize::new(0);
         let bins = (0..N_BINS)
+            .into_par_iter()
             .map(|b| {
                 let (recs, capped, specular) =
                     trace_records(a, &skin, photons, seed.wrapping_add(b as u64 * 7919), b);
-                done(b + 1);
+                done(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 bin_records(&recs, capped, specular, photons)
             })
             .collect();
@@ -377,7 +380,7 @@ impl PathCache {
         photons: u64,
         seed: u64,
         path: &std::path::Path,
-        done: &mut dyn FnMut(usize),
+        done: &(dyn Fn(usize) + Sync),
     ) -> Result<(PathCache, CacheStatus)> {
         let key = cache_key(a, photons, seed);
         let status = match std::fs::metadata(path) {

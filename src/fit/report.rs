@@ -73,9 +73,10 @@ impl Fit {
                 .collect::<Vec<_>>()
         };
         let x = self.params.to_array();
+        // The file's name, not its directories.
+        let source = m.source.rsplit('/').next().unwrap_or(&m.source);
         let title = format!(
-            "{} — {} stack: melanin {:.4}, blood {:.4}, saturation {:.3}",
-            m.source,
+            "{source} — {}: melanin {:.4}, blood {:.4}, saturation {:.3}",
             a.config.site.name(),
             x[0],
             x[1],

@@ -254,6 +254,78 @@ fn run_original(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str
     )
 }
 
+/// The inverse fit: the path cache's build rate (photons per second in the forearm stack without
+/// its fitted absorption), one forward spectrum with its Jacobian, and one fit of a spectrum of
+/// the model itself (`a.photons / 100` photons per bin, at least 1000).
+fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
+    use crate::fit::{Absorption, Measured, Params, PathCache};
+    let absorption = Absorption::new(&ModelConfig {
+        site: Site::Forearm,
+        ..Default::default()
+    })?;
+    let photons = (a.photons / 100).max(1000);
+    let t = Instant::now();
+    let cache = PathCache::build(&absorption, photons, 1)?;
+    let build = t.elapsed().as_secs_f64();
+    let p = Params {
+        melanin: 0.03,
+        blood: 0.01,
+        saturation: 0.7,
+    };
+    let mut forward = Vec::new();
+    let mut fits = Vec::new();
+    let mut evaluations = 0;
+    for _ in 0..a.repeat {
+        let t = Instant::now();
+        let reps = 100;
+        for _ in 0..reps {
+            std::hint::black_box(cache.spectrum(&absorption, std::hint::black_box(&p)));
+        }
+        forward.push(t.elapsed().as_secs_f64() / reps as f64);
+        let spec = cache.spectrum(&absorption, &p);
+        let m = Measured {
+            source: "the model".into(),
+            bins: (0..crate::spectrum::N_BINS).collect(),
+            r: spec.iter().map(|r| r.r).collect(),
+            sd: Some(vec![0.002; crate::spectrum::N_BINS]),
+            notes: vec![],
+        };
+        let t = Instant::now();
+        let f = crate::fit::fit(&cache, &absorption, &m)?;
+        fits.push(t.elapsed().as_secs_f64());
+        evaluations = f.evaluations;
+    }
+    let rate = photons as f64 * crate::spectrum::N_BINS as f64 / build;
+    let (fwd, fit) = (median(forward), median(fits));
+    out(&format!(
+        "path cache: {photons} photons × 81 bins in {build:.1} s ({rate:.0} photons/s), {} cells",
+        cache.cells()
+    ));
+    out(&format!("forward spectrum + Jacobian: {:.3} ms", fwd * 1e3));
+    out(&format!(
+        "fit of a model spectrum: {:.1} ms ({evaluations} evaluations)",
+        fit * 1e3
+    ));
+    if let Some(p) = &a.json {
+        let j = serde_json::json!({
+            "photons_per_bin": photons,
+            "cache_build_seconds": build,
+            "cache_photons_per_second": rate,
+            "cells": cache.cells(),
+            "forward_seconds": fwd,
+            "fit_seconds": fit,
+            "fit_evaluations": evaluations,
+        });
+        crate::output::write_atomic(
+            p,
+            serde_json::to_string_pretty(&j)
+                .map_err(Error::invalid)?
+                .as_bytes(),
+        )?;
+    }
+    Ok(())
+}
+
 /// Runs the benchmark `a.what`, printing its table through `out`.
 pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) -> Result<()> {
     if a.photons == 0 || a.repeat == 0 {
@@ -264,6 +336,7 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
     match a.what.as_str() {
         "transport" => {}
         "slabs" => return run_slabs(a, out),
+        "fit" => return run_fit(a, out),
         "original" => {
             if a.passes == 0 {
                 return Err(Error::Invalid("--passes must be ≥ 1".to_string()));
@@ -272,7 +345,7 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
         }
         w => {
             return Err(Error::Invalid(format!(
-                "unknown benchmark {w:?} (available: transport, slabs, original)"
+                "unknown benchmark {w:?} (available: transport, slabs, original, fit)"
             )))
         }
     }
