@@ -224,3 +224,57 @@ fn the_stated_errors_match_the_spread_over_seeds() {
         );
     }
 }
+
+/// `derma fit` end to end: a spectrum of the model itself, percent, three columns; the JSON, the
+/// plot and a scene with the fitted chromophores that loads.
+#[test]
+fn the_command_line_fits_and_writes_a_scene_that_loads() {
+    let (a, cache) = forearm();
+    let p = Params {
+        melanin: 0.05,
+        blood: 0.008,
+        saturation: 0.8,
+    };
+    let spec = cache.spectrum(a, &p);
+    let mut csv = String::from("# a model spectrum\nwavelength_nm,R_percent,sd_percent\n");
+    for (b, r) in spec.iter().enumerate() {
+        csv.push_str(&format!(
+            "{},{},0.2\n",
+            derma::spectrum::lambda_nm(b),
+            100.0 * r.r
+        ));
+    }
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("r.csv"), csv).unwrap();
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/forearm.toml");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args([
+            "fit",
+            "r.csv",
+            "--photons",
+            "2000",
+            "--cache",
+            "c.bin",
+            "--json",
+        ])
+        .args(["--plot", "f.png", "--scene-out", "fitted.toml", "--scene"])
+        .arg(&scene)
+        .current_dir(d.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("percent"), "{err}");
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["converged"], true);
+    assert!(j["parameters"]["melanin"]["value"].as_f64().unwrap() > 0.0);
+    assert!(d.path().join("f.png").exists() && d.path().join("c.bin").exists());
+    let fitted = derma::scene::SceneConfig::load(&d.path().join("fitted.toml")).unwrap();
+    let m = j["parameters"]["melanin"]["value"].as_f64().unwrap();
+    let layers = fitted.model.layers().unwrap();
+    let epi = layers
+        .iter()
+        .find(|l| l.name == "living_epidermis")
+        .unwrap();
+    assert!((epi.melanin - m).abs() < 1e-12);
+}

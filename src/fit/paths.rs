@@ -588,4 +588,44 @@ pub(crate) mod tests {
         }
         eprintln!("worst cell error {worst:.4} σ");
     }
+
+    /// A cache file is used only when it is this stack's, whole and of this version.
+    #[test]
+    fn a_stale_or_damaged_cache_is_refused() {
+        let a = Absorption::new(&ModelConfig::default()).unwrap();
+        let c = PathCache::build(&a, 300, 3).unwrap();
+        let bytes = c.to_bytes();
+        assert_eq!(PathCache::from_bytes(&bytes, c.key).unwrap(), c);
+        let other = cache_key(&a, 301, 3);
+        assert!(PathCache::from_bytes(&bytes, other)
+            .unwrap_err()
+            .contains("another stack"));
+        let mut flipped = bytes.clone();
+        flipped[100] ^= 1;
+        assert!(PathCache::from_bytes(&flipped, c.key)
+            .unwrap_err()
+            .contains("checksum"));
+        assert!(PathCache::from_bytes(&bytes[..bytes.len() - 9], c.key).is_err());
+        assert!(PathCache::from_bytes(b"DERMAPTH", c.key).is_err());
+        // Another stack (more melanin per unit in the band: another basal share) has another key.
+        let mut cfg = ModelConfig::default();
+        cfg.layer
+            .entry("living_epidermis".into())
+            .or_default()
+            .melanin_basal_share = Some(0.3);
+        let b = Absorption::new(&cfg).unwrap();
+        assert_ne!(cache_key(&b, 300, 3), c.key);
+        // Through a file: written, read back, a damaged one rebuilt.
+        let d = tempfile::tempdir().unwrap();
+        let f = d.path().join("sub/c.bin");
+        let (c1, s1) = PathCache::load_or_build(&a, 300, 3, &f, &|_| {}).unwrap();
+        assert_eq!(s1, CacheStatus::Built);
+        let (c2, s2) = PathCache::load_or_build(&a, 300, 3, &f, &|_| {}).unwrap();
+        assert_eq!(s2, CacheStatus::Read);
+        assert_eq!(c1, c2);
+        std::fs::write(&f, &flipped).unwrap();
+        let (c3, s3) = PathCache::load_or_build(&a, 300, 3, &f, &|_| {}).unwrap();
+        assert!(matches!(s3, CacheStatus::Rebuilt(ref w) if w.contains("checksum")));
+        assert_eq!(c3, c1);
+    }
 }
