@@ -54,6 +54,17 @@ fn direct(a: &Absorption, p: &Params, seed: u64) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// A simulated spectrum as a measurement, its standard errors as the SD column.
+fn as_measured(source: String, d: &[(f64, f64)]) -> Measured {
+    Measured {
+        source,
+        bins: (0..N_BINS).collect(),
+        r: d.iter().map(|x| x.0).collect(),
+        sd: Some(d.iter().map(|x| x.1).collect()),
+        notes: vec![],
+    }
+}
+
 #[test]
 fn reweighted_spectra_match_direct_simulation_and_recover_the_chromophores() {
     let (a, cache) = forearm();
@@ -93,13 +104,7 @@ fn reweighted_spectra_match_direct_simulation_and_recover_the_chromophores() {
         // 81 bins: χ²/81 has SD 0.16; 1.65 is 4 SD above 1.
         assert!(chi2 / 81.0 < 1.65, "{p:?}: χ²/81 = {:.2}", chi2 / 81.0);
         // Recover the parameters from the direct spectrum, its errors as the SD column.
-        let m = Measured {
-            source: format!("direct simulation {i}"),
-            bins: (0..N_BINS).collect(),
-            r: d.iter().map(|x| x.0).collect(),
-            sd: Some(d.iter().map(|x| x.1).collect()),
-            notes: vec![],
-        };
+        let m = as_measured(format!("direct simulation {i}"), &d);
         let f = fit::fit(cache, a, &m).unwrap();
         assert!(f.converged);
         let got = f.params.to_array();
@@ -199,13 +204,7 @@ fn the_stated_errors_match_the_spread_over_seeds() {
     let mut stated = [0.0; 3];
     for s in 0..seeds {
         let d = direct(a, &p, 5000 + s);
-        let m = Measured {
-            source: format!("seed {s}"),
-            bins: (0..N_BINS).collect(),
-            r: d.iter().map(|x| x.0).collect(),
-            sd: Some(d.iter().map(|x| x.1).collect()),
-            notes: vec![],
-        };
+        let m = as_measured(format!("seed {s}"), &d);
         let f = fit::fit(cache, a, &m).unwrap();
         for k in 0..3 {
             stated[k] += f.se[k].unwrap() / seeds as f64;
