@@ -189,7 +189,8 @@ fn the_nist_subjects_are_fitted() {
 
 /// The stated standard errors against the spread of the recovered parameters over independent
 /// direct simulations at one point (the cache fixed): run on demand, its figures are in
-/// docs/fit.md.
+/// docs/fit.md. Eight fits give a sample SD whose ratio to the true one lies in [0.29, 1.86]
+/// with probability 0.998 (χ² with 7 degrees of freedom, 0.1 % and 99.9 % quantiles).
 #[test]
 #[ignore]
 fn the_stated_errors_match_the_spread_over_seeds() {
@@ -220,6 +221,12 @@ fn the_stated_errors_match_the_spread_over_seeds() {
             fit::PARAM_NAMES[k],
             p.to_array()[k],
             stated[k]
+        );
+        let ratio = sd / stated[k];
+        assert!(
+            (0.29..=1.86).contains(&ratio),
+            "{}: spread / stated error = {ratio:.2}",
+            fit::PARAM_NAMES[k]
         );
     }
 }

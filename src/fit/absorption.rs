@@ -120,6 +120,9 @@ impl Absorption {
         }
         let base = chrom::baseline();
         let mut layers = Vec::new();
+        // Composition limits: in every layer melanin + blood + water + fat ≤ 1.
+        let mut melanin_max = 1.0f64;
+        let mut blood_max = f64::INFINITY;
         for (name, t, optics) in stack {
             let (layer_name, basal) = match name.strip_suffix(":basal") {
                 Some(n) => (n, true),
@@ -129,66 +132,46 @@ impl Absorption {
                 .iter()
                 .find(|l| l.name == layer_name)
                 .ok_or_else(|| Error::Invalid(format!("no layer named {layer_name}")))?;
+            // This medium's share of its layer's melanin fractions (band or bulk).
+            let fraction = |l: &LayerSpec| {
+                let (band, bulk) = l.melanin_fractions();
+                if basal {
+                    band
+                } else {
+                    bulk
+                }
+            };
             let fitted = spec.name == MELANIN_LAYER;
-            let melanin_per_unit = if fitted {
+            let (melanin_per_unit, fixed_melanin) = if fitted {
                 let unit = LayerSpec {
                     melanin: 1.0,
                     ..epi.clone()
                 };
-                let (hi, lo) = unit.melanin_fractions();
-                if basal {
-                    hi
-                } else {
-                    lo
-                }
+                (fraction(&unit), 0.0)
             } else {
-                0.0
+                (0.0, fraction(spec))
             };
-            // The melanin of a layer not fitted stays in the fixed part.
-            let fixed_melanin = if fitted {
-                0.0
-            } else {
-                let (hi, lo) = spec.melanin_fractions();
-                if basal {
-                    hi
-                } else {
-                    lo
-                }
+            let blood_per_unit = spec.blood / blood_dermal0;
+            // The layer's own optics without the fitted chromophores.
+            let unfitted = LayerSpec {
+                blood: 0.0,
+                ..spec.clone()
             };
-            let rest = 1.0 - fixed_melanin - spec.water - spec.fat;
-            let mua_fixed = chrom::melanosome() * fixed_melanin
-                + chrom::water() * spec.water
-                + chrom::fat() * spec.fat
-                + base * rest.max(0.0);
+            let room = 1.0 - spec.water - spec.fat;
+            if melanin_per_unit > 0.0 {
+                melanin_max = melanin_max.min((room - spec.blood) / melanin_per_unit);
+            }
+            if blood_per_unit > 0.0 {
+                blood_max = blood_max.min((room - fixed_melanin) / blood_per_unit);
+            }
             layers.push(FitLayer {
                 name,
                 thickness_mm: t,
                 optics,
-                mua_fixed,
+                mua_fixed: unfitted.optics_with_melanin(fixed_melanin).mu_a,
                 melanin_per_unit,
-                blood_per_unit: spec.blood / blood_dermal0,
+                blood_per_unit,
             });
-        }
-        // Composition limits: in every layer melanin + blood + water + fat ≤ 1.
-        let mut melanin_max = 1.0f64;
-        let mut blood_max = f64::INFINITY;
-        for (l, spec) in layers.iter().zip(layers.iter().map(|l| {
-            let n = l.name.trim_end_matches(":basal");
-            specs.iter().find(|s| s.name == n)
-        })) {
-            let Some(spec) = spec else { continue };
-            let room = 1.0 - spec.water - spec.fat;
-            if l.melanin_per_unit > 0.0 {
-                melanin_max = melanin_max.min((room - spec.blood) / l.melanin_per_unit);
-            }
-            if l.blood_per_unit > 0.0 {
-                let mel = if l.melanin_per_unit > 0.0 {
-                    0.0
-                } else {
-                    spec.melanin_fractions().0
-                };
-                blood_max = blood_max.min((room - mel) / l.blood_per_unit);
-            }
         }
         let (oxy, deoxy) = (chrom::blood(1.0), chrom::blood(0.0));
         Ok(Absorption {

@@ -263,7 +263,7 @@ pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
     }
     let se: [Option<f64>; 3] = std::array::from_fn(|i| {
         let v = cov[i][i];
-        (v.is_finite() && v > 0.0 && jtj[i][i] > 1e-20 * (1.0 + e.cost)).then(|| v.sqrt())
+        (v.is_finite() && v > 0.0).then(|| v.sqrt())
     });
     let corr: [[f64; 3]; 3] = std::array::from_fn(|i| {
         std::array::from_fn(|k| match (se[i], se[k]) {
