@@ -78,6 +78,18 @@ impl RgbReference {
         }
     }
 
+    /// A 64-bit fingerprint of its pixels (never 0), so a resumed render can tell whether its
+    /// log was measured against the same reference.
+    pub fn fingerprint(&self) -> u64 {
+        let mut h = crate::integrator::checkpoint::Fnv1a::default();
+        for c in &self.rgb {
+            for v in c {
+                h.update(&v.to_bits().to_le_bytes());
+            }
+        }
+        h.finish().max(1)
+    }
+
     /// RMSE over the pixels' linear sRGB R, G and B (not luminance) of `film` against it.
     pub fn rmse_rgb(&self, film: &crate::film::Film) -> f64 {
         let rgb = film.linear_srgb();

@@ -1,5 +1,6 @@
-//! Interrupting a PPM render and resuming it gives exactly the uninterrupted image; truncated,
-//! corrupt or foreign checkpoints are refused with a clear error.
+//! Interrupting a PPM render and resuming it gives exactly the uninterrupted image, sidecar
+//! counts and pass log, and removes the checkpoint; truncated, corrupt or foreign checkpoints,
+//! and resumes whose options conflict with the checkpoint, are refused with a clear error.
 mod common;
 
 use std::path::Path;
@@ -27,6 +28,45 @@ fn exr(p: &Path) -> Vec<f32> {
     img.channels.iter().flat_map(|(_, v)| v.clone()).collect()
 }
 
+/// What must not depend on whether a render was interrupted: its sidecar's counts and the
+/// pass log's columns other than the timings.
+fn untimed(sidecar: &Path, log: &Path) -> (serde_json::Value, Vec<String>) {
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sidecar).unwrap()).unwrap();
+    let passes: Vec<serde_json::Value> = j["ppm"]["passes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            serde_json::json!([
+                r["pass"],
+                r["emitted"],
+                r["stored"],
+                r["mean_radius_mm"],
+                r["mean_y"],
+                r["rmse_rgb"]
+            ])
+        })
+        .collect();
+    let counts = serde_json::json!({
+        "emitted": j["photons_emitted"],
+        "stored": j["photons_stored"],
+        "ppm_emitted": j["ppm"]["emitted"],
+        "ppm_stored": j["ppm"]["stored"],
+        "mean_y": j["mean_y"],
+        "passes": passes,
+    });
+    let rows = std::fs::read_to_string(log)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            [&f[..3], &f[7..]].concat().join(",")
+        })
+        .collect();
+    (counts, rows)
+}
+
 #[test]
 fn resume_reproduces_the_uninterrupted_image() {
     let d = tempfile::tempdir().unwrap();
@@ -41,6 +81,8 @@ fn resume_reproduces_the_uninterrupted_image() {
         &p("full.png"),
         "--exr",
         &p("full.exr"),
+        "--spectral",
+        &p("full_s.exr"),
     ]);
     assert!(ok, "{e}");
     let (ok, e) = derma(&[
@@ -50,11 +92,27 @@ fn resume_reproduces_the_uninterrupted_image() {
         &p("part.png"),
         "--checkpoint",
         &p("c.ckpt"),
+        "--spectral",
+        &p("part_s.exr"),
         "--stop-after",
         "2",
     ]);
     assert!(ok, "{e}");
     assert!(e.contains("stopped after 2 passes"), "{e}");
+    let kept = std::fs::read(p("c.ckpt")).unwrap();
+    // More passes done than asked for, and per-pixel spectra the checkpoint does not hold,
+    // would be half applied: both are refused.
+    let (ok, e) = derma(&[
+        "render",
+        s,
+        "--passes",
+        "1",
+        "--out",
+        &p("x.png"),
+        "--resume",
+        &p("c.ckpt"),
+    ]);
+    assert!(!ok && e.contains("holds 2 passes, more than the 1"), "{e}");
     let (ok, e) = derma(&[
         "render",
         s,
@@ -62,6 +120,8 @@ fn resume_reproduces_the_uninterrupted_image() {
         &p("res.png"),
         "--exr",
         &p("res.exr"),
+        "--spectral",
+        &p("res_s.exr"),
         "--resume",
         &p("c.ckpt"),
     ]);
@@ -70,16 +130,57 @@ fn resume_reproduces_the_uninterrupted_image() {
         exr(Path::new(&p("full.exr"))),
         exr(Path::new(&p("res.exr")))
     );
+    assert_eq!(
+        exr(Path::new(&p("full_s.exr"))),
+        exr(Path::new(&p("res_s.exr")))
+    );
+    // The sidecar and the pass log are those of the uninterrupted run (timings aside), and the
+    // finished render removed its checkpoint.
+    assert_eq!(
+        untimed(Path::new(&p("full.json")), Path::new(&p("full.passes.csv"))),
+        untimed(Path::new(&p("res.json")), Path::new(&p("res.passes.csv")))
+    );
+    assert!(!Path::new(&p("c.ckpt")).exists(), "the checkpoint is stale");
+    assert!(e.contains("removed the checkpoint"), "{e}");
+    std::fs::write(p("c.ckpt"), &kept).unwrap();
 
-    // A truncated checkpoint, a corrupted one and one from another scene are refused.
-    let bytes = std::fs::read(p("c.ckpt")).unwrap();
+    // A checkpoint without spectra cannot continue a spectral render.
+    let (ok, e) = derma(&[
+        "render",
+        s,
+        "--out",
+        &p("n.png"),
+        "--checkpoint",
+        &p("n.ckpt"),
+        "--stop-after",
+        "1",
+    ]);
+    assert!(ok, "{e}");
+    let (ok, e) = derma(&[
+        "render",
+        s,
+        "--out",
+        &p("n2.png"),
+        "--spectral",
+        &p("n2_s.exr"),
+        "--resume",
+        &p("n.ckpt"),
+    ]);
+    assert!(!ok && e.contains("without per-pixel spectra"), "{e}");
+
+    // A truncated checkpoint, a corrupted one (in its points, in its pass count) and one from
+    // another scene are refused.
+    let bytes = kept;
     std::fs::write(p("trunc.ckpt"), &bytes[..bytes.len() / 2]).unwrap();
     let mut corrupt = bytes.clone();
-    corrupt[60] ^= 0xff;
+    corrupt[bytes.len() - 100] ^= 0xff;
     std::fs::write(p("corrupt.ckpt"), &corrupt).unwrap();
-    for (f, want) in [("trunc.ckpt", "checksum"), ("corrupt.ckpt", "checksum")] {
+    let mut count = bytes.clone();
+    count[24] ^= 0x01;
+    std::fs::write(p("count.ckpt"), &count).unwrap();
+    for f in ["trunc.ckpt", "corrupt.ckpt", "count.ckpt"] {
         let (ok, e) = derma(&["render", s, "--out", &p("x.png"), "--resume", &p(f)]);
-        assert!(!ok && e.contains(f) && e.contains(want), "{f}: {e}");
+        assert!(!ok && e.contains(f) && e.contains("checksum"), "{f}: {e}");
     }
     let other = d.path().join("o.toml");
     std::fs::write(
@@ -95,7 +196,10 @@ fn resume_reproduces_the_uninterrupted_image() {
         "--resume",
         &p("c.ckpt"),
     ]);
-    assert!(!ok && e.contains("another scene"), "{e}");
+    assert!(
+        !ok && e.contains("another scene") && e.contains("model.size_mm = 2.0 there, 2.5 here"),
+        "{e}"
+    );
     let (ok, e) = derma(&[
         "render",
         s,
@@ -105,6 +209,22 @@ fn resume_reproduces_the_uninterrupted_image() {
         &p("none.ckpt"),
     ]);
     assert!(!ok && e.contains("none.ckpt"), "{e}");
+    // A log measured against a reference continues only against the same one.
+    let (ok, e) = derma(&[
+        "render",
+        s,
+        "--out",
+        &p("r.png"),
+        "--reference",
+        &p("full.exr"),
+        "--checkpoint",
+        &p("r.ckpt"),
+        "--stop-after",
+        "1",
+    ]);
+    assert!(ok, "{e}");
+    let (ok, e) = derma(&["render", s, "--out", &p("r2.png"), "--resume", &p("r.ckpt")]);
+    assert!(!ok && e.contains("same --reference"), "{e}");
 }
 
 #[test]

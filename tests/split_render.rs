@@ -166,6 +166,26 @@ fn interrupted_part_resumes_to_the_same_sums() {
         "an unfinished part wrote its partial"
     );
     assert!(p("part.ckpt").exists());
+    // Every byte that decides a resume or a merge is under the checksum: its pass range too.
+    let bytes = std::fs::read(p("part.ckpt")).unwrap();
+    let at = bytes
+        .windows(10)
+        .position(|w| w == b"ranges=1-3")
+        .expect("the pass ranges in the partial's attribute");
+    let mut forged = bytes.clone();
+    forged[at + 9] = b'4';
+    std::fs::write(p("forged.ckpt"), &forged).unwrap();
+    let (good, err) = derma(&[
+        "render",
+        s(&scene),
+        "--passes",
+        "2..5",
+        "--resume",
+        s(&p("forged.ckpt")),
+        "--partial",
+        s(&p("y.exr")),
+    ]);
+    assert!(!good && err.contains("checksum"), "{err}");
     // Resuming a checkpoint of another range is refused.
     let (good, err) = derma(&[
         "render",
@@ -192,6 +212,20 @@ fn interrupted_part_resumes_to_the_same_sums() {
     let b = derma::integrator::partial::read(&p("part.exr")).unwrap();
     assert_eq!(a.sums, b.sums);
     assert_eq!(a.sums.ranges, vec![[1, 5]]);
+    // The resumed part's pass log is the uninterrupted one's (timings aside), and its stale
+    // checkpoint is gone.
+    let untimed = |q: &derma::integrator::partial::Partial| -> Vec<(u32, u64, u64, u64)> {
+        q.log
+            .iter()
+            .map(|r| (r.pass, r.emitted, r.stored, r.mean_y.to_bits()))
+            .collect()
+    };
+    assert_eq!(untimed(&a), untimed(&b));
+    assert_eq!(
+        b.log.iter().map(|r| r.pass).collect::<Vec<_>>(),
+        [2, 3, 4, 5]
+    );
+    assert!(!p("part.ckpt").exists());
 }
 
 #[test]

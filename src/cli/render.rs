@@ -148,6 +148,13 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
         session.run(&stop, |_, _| Ok(Control::Continue))?;
         return finish(session, false);
     }
+    if let Some(r) = &a.reference {
+        session.set_reference(crate::compare::RgbReference::load(
+            r,
+            scene.camera.width,
+            scene.camera.height,
+        )?);
+    }
     if let Some(r) = &a.resume {
         session.resume(r)?;
         eprintln!(
@@ -167,38 +174,19 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_position((session.passes_done() - first) as u64);
-    let reference = match &a.reference {
-        Some(r) => Some(crate::compare::RgbReference::load(
-            r,
-            scene.camera.width,
-            scene.camera.height,
-        )?),
-        None => None,
-    };
     let log_path = a
         .log
         .clone()
         .unwrap_or_else(|| a.img.out.with_extension("passes.csv"));
-    let mut csv = String::from(crate::integrator::ppm::PassLog::CSV_HEADER);
-    let mut curve: Vec<(f64, f64, f64)> = Vec::new();
     let t = Instant::now();
     let start_emitted = session.stats().emitted;
+    let mut wrote_ckpt = false;
     let outcome = session.run(&stop, |s, row| {
-        // The image only when something needs it: making it every pass costs a little.
-        let img = match reference {
-            Some(_) => Some(s.film()?),
-            None => None,
-        };
-        let mean_y = match &img {
-            Some(i) => i.mean_y(),
-            None => s.mean_y()?,
-        };
-        let rmse = reference
-            .as_ref()
-            .zip(img.as_ref())
-            .map(|(r, img)| r.rmse_rgb(img));
-        csv += &row.csv(mean_y, rmse);
-        curve.push((row.pass as f64, mean_y, rmse.unwrap_or(f64::NAN)));
+        // The whole log each pass, the resumed passes' rows included.
+        let rows = s.ppm_stats().map_or(&[][..], |p| &p.passes[..]);
+        let csv: String = std::iter::once(crate::integrator::ppm::PassLog::CSV_HEADER.to_string())
+            .chain(rows.iter().map(|r| r.csv()))
+            .collect();
         output::write_atomic(&log_path, csv.as_bytes())?;
         bar.set_position((s.passes_done() - first) as u64);
         bar.set_message(format!(
@@ -208,14 +196,11 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
         ));
         let unfinished = row.pass < end;
         if a.write_every > 0 && row.pass % a.write_every == 0 && unfinished && a.partial.is_none() {
-            let img = match img {
-                Some(i) => i,
-                None => s.film()?,
-            };
-            output::write_png(&a.img.out, &img, cfg.render.exposure)?;
+            output::write_png(&a.img.out, &s.film()?, cfg.render.exposure)?;
         }
         if a.checkpoint_every > 0 && row.pass % a.checkpoint_every == 0 && unfinished {
             s.save_checkpoint(&ckpt)?;
+            wrote_ckpt = true;
         }
         let asked = a.stop_after.is_some_and(|n| row.pass >= n);
         Ok(if asked {
@@ -240,12 +225,27 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
         });
     }
     bar.finish_and_clear();
-    if session.finished() && a.checkpoint_every > 0 {
-        // The periodic checkpoint of a finished render is stale.
-        let _ = std::fs::remove_file(&ckpt);
+    if session.finished() {
+        // A finished render's checkpoints are stale: the one it wrote and the one it resumed
+        // from go.
+        let stale = wrote_ckpt
+            .then_some(ckpt.as_path())
+            .into_iter()
+            .chain(a.resume.as_deref());
+        for c in stale {
+            if std::fs::remove_file(c).is_ok() {
+                eprintln!("derma: finished; removed the checkpoint {}", c.display());
+            }
+        }
     }
+    let curve: Vec<(f64, f64, f64)> = session
+        .ppm_stats()
+        .map_or(&[][..], |p| &p.passes[..])
+        .iter()
+        .map(|r| (r.pass as f64, r.mean_y, r.rmse_rgb.unwrap_or(f64::NAN)))
+        .collect();
     if let Some(pp) = &a.plot {
-        crate::plot::convergence_png(pp, &curve, reference.is_some())?;
+        crate::plot::convergence_png(pp, &curve, a.reference.is_some())?;
     }
     finish(session, outcome == Outcome::Cancelled)
 }

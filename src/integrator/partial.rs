@@ -9,7 +9,9 @@
 //! A partial file is an OpenEXR image: R, G, B (f32, the part's own image, for a look), the sums
 //! as four u32 words per bin (`derma.sum.BB.W`, least significant word first), the specular
 //! spectrum as f64 bit halves (`derma.spec.BB.hi/lo`) and text attributes with the scene hash,
-//! pass ranges, photon counts, normalisation and the scene's settings (JSON).
+//! pass ranges, photon counts, normalisation, the scene's settings (JSON), the pass log, and an
+//! FNV-1a checksum of all of them and of every sum and specular word, so no byte that decides a
+//! merge or a resume can change unnoticed.
 use crate::error::Error as DErr;
 type DResult<T> = crate::error::Result<T>;
 use crate::film::Film;
@@ -145,6 +147,10 @@ pub struct Partial {
     pub norm: f64,
     /// The scene's settings (JSON).
     pub settings: String,
+    /// The pass log of the passes summed (what a resumed part's log continues).
+    pub log: Vec<crate::integrator::ppm::PassLog>,
+    /// Fingerprint of the reference the log's RMSE was measured against (0: none).
+    pub reference: u64,
 }
 
 impl Partial {
@@ -157,7 +163,7 @@ impl Partial {
 
 /// The keys of the `derma.partial` attribute (one text attribute, `key=value` per line, so the
 /// file's bytes do not depend on a hash map's order).
-const KEYS: [&str; 8] = [
+const KEYS: [&str; 10] = [
     "version",
     "scene_hash",
     "ranges",
@@ -166,7 +172,12 @@ const KEYS: [&str; 8] = [
     "norm_bits",
     "rejected",
     "settings",
+    "log",
+    "reference",
 ];
+/// The key of the checksum, the attribute's last line.
+const CHECKSUM: &str = "checksum";
+const VERSION: &str = "2";
 const ATTR: &str = "derma.partial";
 
 /// Writes a partial file (atomically).
@@ -179,7 +190,11 @@ pub fn write(path: &Path, p: &Partial) -> DResult<()> {
         .as_ref()
         .ok_or_else(|| DErr::image(path, "partial renders need a spectral specular film"))?;
     let mut channels = crate::output::rgb_channels(&p.image());
-    let u32s = |name: String, v: Vec<u32>| AnyChannel::new(name.as_str(), FlatSamples::U32(v));
+    let mut digest = crate::integrator::checkpoint::Fnv1a::default();
+    let mut u32s = |name: String, v: Vec<u32>| {
+        hash_words(&mut digest, &v);
+        AnyChannel::new(name.as_str(), FlatSamples::U32(v))
+    };
     for b in 0..N_BINS {
         for w in 0..4 {
             let v = s.sums.iter().map(|q| (q[b] >> (32 * w)) as u32).collect();
@@ -194,7 +209,7 @@ pub fn write(path: &Path, p: &Partial) -> DResult<()> {
         }
     }
     let values = [
-        "1".to_string(),
+        VERSION.to_string(),
         format!("{:016x}", p.scene_hash),
         s.ranges
             .iter()
@@ -206,12 +221,16 @@ pub fn write(path: &Path, p: &Partial) -> DResult<()> {
         format!("{:016x}", p.norm.to_bits()),
         s.rejected.to_string(),
         p.settings.replace('\n', " "),
+        crate::integrator::ppm::PassLog::records(&p.log),
+        format!("{:016x}", p.reference),
     ];
-    let body: String = KEYS
+    let mut body: String = KEYS
         .iter()
         .zip(values)
         .map(|(k, v)| format!("{k}={v}\n"))
         .collect();
+    digest.update(body.as_bytes());
+    body += &format!("{CHECKSUM}={:016x}\n", digest.finish());
     crate::output::write_exr_channels(
         path,
         (s.width, s.height),
@@ -243,8 +262,14 @@ pub fn read(path: &Path) -> DResult<Partial> {
             .map(|(_, v)| v.to_string())
             .ok_or_else(|| bad(&format!("field {k} missing")))
     };
-    if attr("version")? != "1" {
-        return Err(bad("unknown partial version"));
+    match attr("version")?.as_str() {
+        VERSION => {}
+        "1" => {
+            return Err(bad(
+                "it has an older layout (version 1, whose settings and pass ranges no checksum covers); render the part again",
+            ))
+        }
+        _ => return Err(bad("unknown partial version")),
     }
     let hex = |k: &str| -> DResult<u64> {
         u64::from_str_radix(&attr(k)?, 16).map_err(|_| bad(&format!("field {k} malformed")))
@@ -297,15 +322,19 @@ pub fn read(path: &Path) -> DResult<Partial> {
     };
     let mut sums = vec![[0i128; N_BINS]; n];
     let mut spec = vec![[0.0f64; N_BINS]; n];
+    let mut digest = crate::integrator::checkpoint::Fnv1a::default();
     for b in 0..N_BINS {
         for w in 0..4 {
             let v = chan(&format!("derma.sum.{b:02}.{w}"))?;
+            hash_words(&mut digest, v);
             for (s, &x) in sums.iter_mut().zip(v) {
                 s[b] |= ((x as u128) << (32 * w)) as i128;
             }
         }
         let hi = chan(&format!("derma.spec.{b:02}.hi"))?;
+        hash_words(&mut digest, hi);
         let lo = chan(&format!("derma.spec.{b:02}.lo"))?;
+        hash_words(&mut digest, lo);
         for (i, s) in spec.iter_mut().enumerate() {
             s[b] = f64::from_bits(((hi[i] as u64) << 32) | lo[i] as u64);
             if !s[b].is_finite() {
@@ -313,6 +342,19 @@ pub fn read(path: &Path) -> DResult<Partial> {
             }
         }
     }
+    let signed = body
+        .rsplit_once(&format!("{CHECKSUM}="))
+        .map(|(signed, _)| signed)
+        .ok_or_else(|| bad(&format!("field {CHECKSUM} missing")))?;
+    digest.update(signed.as_bytes());
+    if hex(CHECKSUM)? != digest.finish() {
+        return Err(bad(
+            "checksum mismatch (its settings, counts, pass ranges or sums were changed or are corrupt)",
+        ));
+    }
+    let log = crate::integrator::ppm::PassLog::from_records(&attr("log")?)
+        .ok_or_else(|| bad("field log malformed"))?;
+    let reference = hex("reference")?;
     let mut specular = Film::new_spectral(w, h);
     for (i, s) in spec.iter().enumerate() {
         specular.add_spectral(i, s);
@@ -332,7 +374,16 @@ pub fn read(path: &Path) -> DResult<Partial> {
         photons_per_pass,
         norm,
         settings,
+        log,
+        reference,
     })
+}
+
+/// Adds 32-bit words to a checksum, least significant byte first.
+fn hash_words(h: &mut crate::integrator::checkpoint::Fnv1a, words: &[u32]) {
+    for w in words {
+        h.update(&w.to_le_bytes());
+    }
 }
 
 /// Merges the parts of one render (same scene, settings and image size; disjoint passes).
@@ -374,6 +425,8 @@ pub fn merge(parts: Vec<(String, Partial)>) -> DResult<Partial> {
             }
         }
         acc.sums.absorb(&p.sums);
+        acc.log.extend(p.log);
     }
+    acc.log.sort_by_key(|r| r.pass);
     Ok(acc)
 }

@@ -13,6 +13,60 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// Why a render whose eye rays found no skin is refused: its image would be black.
 const NO_SKIN_IN_VIEW: &str = "the camera sees no skin: no eye ray enters it (is the camera looking away from the patch, or past its sides?)";
 
+/// Why a checkpoint of other settings is refused: the first few dotted keys whose values
+/// differ between its settings (JSON) and this render's.
+fn settings_differ(theirs: &str, ours: &str) -> String {
+    fn flat(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, x) in m {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    flat(&key, x, out);
+                }
+            }
+            _ => out.push((prefix.to_string(), v.to_string())),
+        }
+    }
+    let parse = |t: &str| {
+        let mut out = Vec::new();
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(t) {
+            flat("", &v, &mut out);
+        }
+        out
+    };
+    let (a, b) = (parse(theirs), parse(ours));
+    let value = |m: &[(String, String)], k: &str| {
+        m.iter()
+            .find(|(key, _)| key == k)
+            .map_or("unset".to_string(), |(_, v)| v.clone())
+    };
+    let mut keys: Vec<&String> = a.iter().chain(&b).map(|(k, _)| k).collect();
+    keys.sort();
+    keys.dedup();
+    let differ: Vec<String> = keys
+        .into_iter()
+        .filter(|k| k.as_str() != "ppm.passes" && value(&a, k) != value(&b, k))
+        .map(|k| format!("{k} = {} there, {} here", value(&a, k), value(&b, k)))
+        .collect();
+    if differ.is_empty() {
+        return "it belongs to another scene or other settings".into();
+    }
+    let shown = differ.len().min(4);
+    format!(
+        "it belongs to another scene or other settings: {}{}",
+        differ[..shown].join("; "),
+        if differ.len() > shown {
+            format!(" (and {} more)", differ.len() - shown)
+        } else {
+            String::new()
+        }
+    )
+}
+
 /// What a session is asked to produce besides the image.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct SessionOptions {
@@ -55,6 +109,7 @@ pub struct Session<'a> {
     settings_json: String,
     first: u32,
     spectral: bool,
+    reference: Option<crate::compare::RgbReference>,
 }
 
 impl<'a> Session<'a> {
@@ -106,6 +161,7 @@ impl<'a> Session<'a> {
             settings_json: serde_json::to_string(cfg).unwrap_or_default(),
             first: o.first_pass,
             spectral: o.spectral,
+            reference: None,
         })
     }
 
@@ -140,51 +196,114 @@ impl<'a> Session<'a> {
         self.passes_done() >= self.end_pass()
     }
 
+    /// Measures every pass's RMSE against `reference` into the pass log. Set it before
+    /// [`Session::resume`]: a resumed log must have been measured against the same reference.
+    pub fn set_reference(&mut self, reference: crate::compare::RgbReference) {
+        self.reference = Some(reference);
+    }
+
+    fn reference_fingerprint(&self) -> u64 {
+        self.reference.as_ref().map_or(0, |r| r.fingerprint())
+    }
+
     /// Continues from a checkpoint or a partial render written by [`Session::save_checkpoint`]
-    /// of the same scene and settings (any pass count); refuses anything else.
+    /// of the same scene and settings, with at most as many passes done as this render asks
+    /// for; refuses anything else, naming what differs.
     pub fn resume(&mut self, path: &Path) -> Result<()> {
-        let first = self.first;
-        let hash = self.hash;
+        let (first, end) = (self.first, self.end_pass());
+        let reference = self.reference_fingerprint();
         let Engine::Ppm(p) = &mut self.engine else {
             return Err(Error::Invalid(
                 "a PM render has one pass and no checkpoint to resume from".into(),
             ));
         };
-        if p.sums.is_some() {
-            let part = partial::read(path)?;
-            if part.scene_hash != hash {
-                return Err(Error::Invalid(format!(
-                    "{}: not a usable checkpoint: it belongs to another scene or other settings",
-                    path.display()
+        let refuse = |why: String| {
+            Error::Invalid(format!(
+                "{}: not a usable checkpoint: {why}",
+                path.display()
+            ))
+        };
+        let check = |hash: u64, settings: &str, theirs: u64, done: u32| -> Result<()> {
+            if hash != self.hash {
+                return Err(refuse(settings_differ(settings, &self.settings_json)));
+            }
+            if done > end {
+                return Err(refuse(format!(
+                    "it holds {done} passes, more than the {end} this render asks for \
+                     (ppm.passes or --passes); ask for at least {done}"
                 )));
             }
+            if theirs != reference {
+                return Err(refuse(
+                    "its pass log measured the RMSE against another reference (or none); \
+                     resume with the same --reference, so the log is one render's"
+                        .into(),
+                ));
+            }
+            Ok(())
+        };
+        if p.sums.is_some() {
+            let part = partial::read(path)?;
+            let done = part.sums.ranges.last().map_or(0, |r| r[1]);
+            check(part.scene_hash, &part.settings, part.reference, done)?;
             if part.sums.ranges.len() != 1 || part.sums.ranges[0][0] != first {
-                return Err(Error::Invalid(format!(
-                    "{}: not a usable checkpoint: it holds passes {}, this render starts at pass {}",
-                    path.display(),
+                return Err(refuse(format!(
+                    "it holds passes {}, this render starts at pass {}",
                     part.sums.ranges_label(),
                     first + 1
                 )));
             }
-            p.restore_sums(part.sums);
+            p.restore_sums(part.sums, part.log);
         } else {
-            let st = checkpoint::load(path, hash, &mut p.points)?;
-            p.restore(st.passes_done, st.emitted);
+            let ck = checkpoint::read(path)?;
+            let h = &ck.header;
+            check(h.scene_hash, &h.settings, h.reference, h.passes_done)?;
+            if ck.points() != p.points.len() {
+                return Err(refuse(
+                    "its sample points do not match this scene's eye pass".into(),
+                ));
+            }
+            if p.tau_spectral.is_some() && !h.spectral {
+                return Err(refuse(
+                    "it was written by a render without per-pixel spectra; resume without \
+                     --spectral, or start again"
+                        .into(),
+                ));
+            }
+            ck.apply(&mut p.points, p.tau_spectral.as_deref_mut());
+            p.restore(h);
         }
         Ok(())
     }
 
-    /// Writes what is needed to resume this render (atomically).
+    /// Writes what is needed to resume this render (atomically): with its counts, pass log and,
+    /// when it keeps them, the points' spectra.
     pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
+        let reference = self.reference_fingerprint();
         match &self.engine {
             Engine::Pm(_) => Err(Error::Invalid(
                 "a PM render has one pass and no checkpoint".into(),
             )),
             Engine::Ppm(p) => match p.partial(self.hash, self.settings_json.clone()) {
-                Some(part) => partial::write(path, &part),
-                None => {
-                    checkpoint::save(path, self.hash, p.passes_done, p.stats.emitted, &p.points)
+                Some(mut part) => {
+                    part.reference = reference;
+                    partial::write(path, &part)
                 }
+                None => checkpoint::save(
+                    path,
+                    &checkpoint::Header {
+                        scene_hash: self.hash,
+                        reference,
+                        passes_done: p.passes_done,
+                        emitted: p.stats.emitted,
+                        stored: p.stats.stored,
+                        spectral: p.tau_spectral.is_some(),
+                        settings: self.settings_json.clone(),
+                        log: p.stats.passes.clone(),
+                    },
+                    &p.points,
+                    p.tau_spectral.as_deref(),
+                ),
             },
         }
     }
@@ -219,6 +338,8 @@ impl<'a> Session<'a> {
                         map_seconds: s.build_seconds,
                         gather_seconds: s.eye_seconds,
                         mean_radius_mm: f64::NAN,
+                        mean_y: film.mean_y(),
+                        rmse_rgb: None,
                         starved: s.starved,
                     };
                     if s.sample_points == 0 && !s.starved {
@@ -237,6 +358,16 @@ impl<'a> Session<'a> {
                     row.stored,
                     row.emitted,
                 )));
+            }
+            let mut row = row;
+            if let Some(r) = &self.reference {
+                let e = r.rmse_rgb(&self.film()?);
+                row.rmse_rgb = Some(e);
+                if let Engine::Ppm(p) = &mut self.engine {
+                    if let Some(last) = p.stats.passes.last_mut() {
+                        last.rmse_rgb = Some(e);
+                    }
+                }
             }
             let control = on_pass(self, &row)?;
             if self.finished() {

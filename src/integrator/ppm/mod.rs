@@ -189,7 +189,7 @@ impl PpmSettings {
 pub(super) const FIRST_PASS_SHRINK: f32 = 1.0 - 1.0 / 1_048_576.0;
 
 /// One row of the convergence log.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct PassLog {
     /// Pass number (1-based).
     pub pass: u32,
@@ -207,6 +207,11 @@ pub struct PassLog {
     pub gather_seconds: f64,
     /// Mean radius of the points [mm].
     pub mean_radius_mm: f64,
+    /// The image's mean Y after this pass.
+    pub mean_y: f64,
+    /// RMSE over linear sRGB R, G, B against the render's reference, if it has one
+    /// ([`crate::integrator::session::Session::set_reference`]).
+    pub rmse_rgb: Option<f64>,
     /// The pass's photons found that the light does not reach the skin
     /// ([`crate::photon::PhotonPass::starved`]).
     #[serde(skip)]
@@ -217,9 +222,8 @@ impl PassLog {
     /// Header of the per-pass CSV (`derma render --log`).
     pub const CSV_HEADER: &'static str = "pass,photons_emitted,photons_stored,seconds,trace_seconds,map_seconds,gather_seconds,mean_radius_mm,mean_y,rmse_rgb_vs_reference\n";
 
-    /// The row as a CSV line, with the image's mean Y and, if measured, its RMSE over linear
-    /// sRGB R, G, B against a reference.
-    pub fn csv(&self, mean_y: f64, rmse_rgb: Option<f64>) -> String {
+    /// The row as a CSV line.
+    pub fn csv(&self) -> String {
         format!(
             "{},{},{},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{}\n",
             self.pass,
@@ -230,9 +234,65 @@ impl PassLog {
             self.map_seconds,
             self.gather_seconds,
             self.mean_radius_mm,
-            mean_y,
-            rmse_rgb.map_or(String::new(), |e| format!("{e:.6e}"))
+            self.mean_y,
+            self.rmse_rgb.map_or(String::new(), |e| format!("{e:.6e}"))
         )
+    }
+
+    /// The row as one exact text record (`;`-free, every float round-tripping), for the files a
+    /// render resumes from.
+    pub fn record(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{}",
+            self.pass,
+            self.emitted,
+            self.stored,
+            self.seconds,
+            self.trace_seconds,
+            self.map_seconds,
+            self.gather_seconds,
+            self.mean_radius_mm,
+            self.mean_y,
+            self.rmse_rgb.map_or(String::new(), |e| e.to_string())
+        )
+    }
+
+    /// Reads [`PassLog::record`]'s form back; `None` if it is not one.
+    pub fn from_record(s: &str) -> Option<PassLog> {
+        let f: Vec<&str> = s.split(',').collect();
+        if f.len() != 10 {
+            return None;
+        }
+        let x = |i: usize| f[i].parse::<f64>().ok();
+        Some(PassLog {
+            pass: f[0].parse().ok()?,
+            emitted: f[1].parse().ok()?,
+            stored: f[2].parse().ok()?,
+            seconds: x(3)?,
+            trace_seconds: x(4)?,
+            map_seconds: x(5)?,
+            gather_seconds: x(6)?,
+            mean_radius_mm: x(7)?,
+            mean_y: x(8)?,
+            rmse_rgb: if f[9].is_empty() { None } else { Some(x(9)?) },
+            starved: false,
+        })
+    }
+
+    /// A log's rows as one text (records joined by `;`).
+    pub fn records(log: &[PassLog]) -> String {
+        log.iter()
+            .map(PassLog::record)
+            .collect::<Vec<_>>()
+            .join(";")
+    }
+
+    /// Reads [`PassLog::records`]' form back; `None` if any row is malformed.
+    pub fn from_records(s: &str) -> Option<Vec<PassLog>> {
+        s.split(';')
+            .filter(|r| !r.is_empty())
+            .map(PassLog::from_record)
+            .collect()
     }
 }
 
@@ -366,17 +426,21 @@ impl<'a> Progressive<'a> {
         }
     }
 
-    /// Continues from a restored state (see `checkpoint`).
-    pub fn restore(&mut self, passes_done: u32, emitted: u64) {
-        self.passes_done = passes_done;
-        self.stats.emitted = emitted;
+    /// Continues from a checkpoint's counts and pass log (its per-point state is already in
+    /// the points, see `checkpoint`).
+    pub fn restore(&mut self, h: &super::checkpoint::Header) {
+        self.passes_done = h.passes_done;
+        self.stats.emitted = h.emitted;
+        self.stats.stored = h.stored;
+        self.stats.passes = h.log.clone();
     }
 
-    /// Continues a pass-schedule render from restored sums (see `partial`).
-    pub fn restore_sums(&mut self, sums: PassSums) {
+    /// Continues a pass-schedule render from restored sums and pass log (see `partial`).
+    pub fn restore_sums(&mut self, sums: PassSums, log: Vec<PassLog>) {
         self.passes_done = sums.passes();
         self.stats.emitted = sums.emitted;
         self.stats.stored = sums.stored;
+        self.stats.passes = log;
         self.sums = Some(sums);
     }
 
@@ -493,6 +557,8 @@ impl<'a> Progressive<'a> {
             map_seconds,
             gather_seconds: seconds - trace_seconds - map_seconds,
             mean_radius_mm: scale * mean_r / self.points.len().max(1) as f64,
+            mean_y: self.mean_y(),
+            rmse_rgb: None,
             starved,
         };
         self.stats.passes.push(row.clone());
@@ -519,6 +585,8 @@ impl<'a> Progressive<'a> {
             photons_per_pass: self.settings.photons_per_pass,
             norm: self.norm(),
             settings,
+            log: self.stats.passes.clone(),
+            reference: 0,
         })
     }
 
@@ -567,6 +635,35 @@ impl<'a> Progressive<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pass_log_survives_its_text_form_exactly() {
+        let row = |pass: u32, rmse: Option<f64>| PassLog {
+            pass,
+            emitted: 123_456_789_012,
+            stored: 42,
+            seconds: 0.1 + 0.2,
+            trace_seconds: 1.0 / 3.0,
+            map_seconds: 1e-300,
+            gather_seconds: 5e-324,
+            mean_radius_mm: f64::NAN,
+            mean_y: 0.157_312_345_678_9,
+            rmse_rgb: rmse,
+            starved: false,
+        };
+        let log = vec![row(1, None), row(2, Some(std::f64::consts::PI * 1e-7))];
+        let back = PassLog::from_records(&PassLog::records(&log)).expect("well formed");
+        assert_eq!(back.len(), 2);
+        for (a, b) in log.iter().zip(&back) {
+            assert_eq!(a.record(), b.record());
+            assert_eq!(a.seconds.to_bits(), b.seconds.to_bits());
+            assert_eq!(a.rmse_rgb.map(f64::to_bits), b.rmse_rgb.map(f64::to_bits));
+            assert!(b.mean_radius_mm.is_nan());
+        }
+        assert_eq!(PassLog::from_records(""), Some(vec![]));
+        assert!(PassLog::from_records("1,2,3").is_none());
+        assert!(PassLog::from_records(&log[0].record().replace("42", "x")).is_none());
+    }
 
     #[test]
     fn pass_schedule_radius_follows_the_volume_rule() {
