@@ -226,6 +226,31 @@ fn interrupted_part_resumes_to_the_same_sums() {
         [2, 3, 4, 5]
     );
     assert!(!p("part.ckpt").exists());
+    // Without --out or --checkpoint, a part's checkpoint and log go beside the part, not into
+    // the default image folder of the working directory.
+    let cwd = p("cwd");
+    std::fs::create_dir(&cwd).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .current_dir(&cwd)
+        .args([
+            "render",
+            s(&scene),
+            "--passes",
+            "2..5",
+            "--partial",
+            s(&p("solo.exr")),
+            "--stop-after",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(p("solo.ckpt").exists() && p("solo.passes.csv").exists());
+    assert_eq!(
+        std::fs::read_dir(&cwd).unwrap().count(),
+        0,
+        "files in the working directory"
+    );
 }
 
 #[test]

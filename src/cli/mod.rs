@@ -185,7 +185,7 @@ enum Command {
     Oracle(oracle::Args),
     /// Render a scene (PNG, EXR, statistics).
     #[command(
-        after_help = "Outputs: the sRGB PNG (--out, .png), its JSON sidecar (--stats, default OUT.json), optionally a linear EXR (--exr) and a spectral EXR (--spectral); PPM also the per-pass CSV (--log, default OUT.passes.csv), a checkpoint when interrupted (--checkpoint, default OUT.ckpt), a convergence plot (--plot); with --partial a partial EXR and PARTIAL.json instead of the image."
+        after_help = "Outputs: the sRGB PNG (--out, .png), its JSON sidecar (--stats, default OUT.json), optionally a linear EXR (--exr) and a spectral EXR (--spectral); PPM also the per-pass CSV (--log, default OUT.passes.csv), a checkpoint when interrupted (--checkpoint, default OUT.ckpt; for a partial render PARTIAL.passes.csv and PARTIAL.ckpt), a convergence plot (--plot); with --partial a partial EXR and PARTIAL.json instead of the image."
     )]
     Render(render::Args),
     /// Measure transport throughput and render time.

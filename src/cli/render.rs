@@ -43,7 +43,8 @@ pub struct Args {
     /// PPM: write the image every K passes (0 = only at the end).
     #[arg(long, default_value_t = 0)]
     pub write_every: u32,
-    /// PPM: where to write a checkpoint when interrupted (Ctrl-C, SIGTERM) [default: OUT.ckpt].
+    /// PPM: where to write a checkpoint when interrupted (Ctrl-C, SIGTERM) [default: OUT.ckpt,
+    /// or PARTIAL.ckpt for a partial render].
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
     /// PPM: also write the checkpoint every K passes (0 = only when interrupted), so even a
@@ -57,7 +58,8 @@ pub struct Args {
     /// every pass.
     #[arg(long)]
     pub reference: Option<PathBuf>,
-    /// PPM: convergence log, one CSV row per pass [default: OUT.passes.csv].
+    /// PPM: convergence log, one CSV row per pass [default: OUT.passes.csv, or
+    /// PARTIAL.passes.csv for a partial render].
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// PPM: plot the convergence log (mean Y and, with --reference, RMSE) into this PNG.
@@ -163,10 +165,12 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
             session.passes_done()
         );
     }
+    // A partial render's files go beside the partial, an image's beside the PNG.
+    let beside = a.partial.as_deref().unwrap_or(&a.img.out);
     let ckpt = a
         .checkpoint
         .clone()
-        .unwrap_or_else(|| a.img.out.with_extension("ckpt"));
+        .unwrap_or_else(|| beside.with_extension("ckpt"));
     let (first, end) = (session.first_pass(), session.end_pass());
     let bar = indicatif::ProgressBar::new((end - first) as u64);
     bar.set_style(
@@ -177,7 +181,7 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
     let log_path = a
         .log
         .clone()
-        .unwrap_or_else(|| a.img.out.with_extension("passes.csv"));
+        .unwrap_or_else(|| beside.with_extension("passes.csv"));
     let t = Instant::now();
     let start_emitted = session.stats().emitted;
     let mut wrote_ckpt = false;
