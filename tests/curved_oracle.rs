@@ -9,8 +9,13 @@
 //! is, heavily.
 //!
 //! Tolerance: 4 × the combined standard error of the oracle's cone (its block spread) and of
-//! the render's mean (RENDER_SE, the spread of the image mean over seeds); each side's bias was
-//! measured and found below the errors (docs/PHYSICS.md, "Ground truth on curved skin").
+//! the render's mean (the spread of the image mean over seeds), plus the render's kernel bias
+//! where it was measured above the errors (docs/PHYSICS.md, "Ground truth on curved skin").
+//!
+//! At the preset reliefs and R ≈ 0.05 mm the gather volume's relief correction changes the mean
+//! by < 0.2 %, below any affordable tolerance; the deep-furrow case, at the shipped scene's radii,
+//! is where it matters (+13 % with `gather_volume = "planes"`): that case renders both and
+//! asserts that the two-plane volume fails.
 mod common;
 use common::derma;
 use serde_json::Value;
@@ -18,10 +23,29 @@ use serde_json::Value;
 /// Relative spread of the rendered mean Y (less the highlight) between seeds at the test's
 /// settings: 0.2 % (forearm, seeds 1–3) and 0.7 % (cheek, seeds 1–3), the larger taken.
 const RENDER_SE: f64 = 0.008;
-// No bias term: the oracle's 20° cone departs from its axis only at second order (the
-// radiance factor changes by < 1 % between exit-cosine bins [0.6, 0.8] and [0.8, 1] here), and
-// the renders' kernel bias at R ≈ 0.05 mm is not resolved by the oracle (0.9 % and 1.5 % low
-// on the forearm and the cheek, each within 2 standard errors).
+// No bias term for the preset reliefs: the oracle's 20° cone departs from its axis only at
+// second order (the radiance factor changes by < 1 % between exit-cosine bins [0.6, 0.8] and
+// [0.8, 1] here), and the renders' kernel bias at R ≈ 0.05 mm is not resolved by the oracle
+// (mesh mode: −0.2 % on the forearm, +0.25 % on the cheek, 2026-12-18).
+
+/// A relief folded far more deeply than either preset's: two families of furrows 80 µm deep and
+/// 40 µm wide every 0.2 mm, secondary ones 20 µm deep (resolved by a 10 µm mesh).
+const DEEP_FURROWS: &str = r#"
+[model.relief]
+primary_depth_mm = 0.08
+primary_width_mm = 0.04
+primary_spacing_mm = 0.2
+primary_orientations_deg = [30.0, -35.0]
+orientation_jitter_deg = 8.0
+secondary_depth_mm = 0.02
+secondary_width_mm = 0.02
+secondary_spacing_mm = 0.1
+pore_density_per_mm2 = 0.0
+pore_radius_mm = 0.05
+pore_depth_mm = 0.0
+roughness_rms_mm = 0.002
+roughness_length_mm = 0.03
+"#;
 
 struct Case {
     site: &'static str,
@@ -30,6 +54,34 @@ struct Case {
     light_deg: f64,
     /// cos θ of the view.
     view_cos: f64,
+    /// `[model.relief]` replacing the preset's ("" keeps it), and the mesh spacing [mm].
+    relief: &'static str,
+    mesh_mm: f64,
+    /// PPM passes and the photons setting each point's first radius.
+    passes: u32,
+    initial_nearest: u32,
+    /// Relative spread of the rendered mean Y over seeds at these settings.
+    render_se: f64,
+    /// The render's kernel bias at these radii, where measured above the errors (relative).
+    bias: f64,
+}
+
+impl Case {
+    /// A preset relief at R ≈ 0.05 mm.
+    fn preset(site: &'static str, geometry: &'static str, light_deg: f64, view_cos: f64) -> Case {
+        Case {
+            site,
+            geometry,
+            light_deg,
+            view_cos,
+            relief: "",
+            mesh_mm: 0.02,
+            passes: 30,
+            initial_nearest: 50,
+            render_se: RENDER_SE,
+            bias: 0.0,
+        }
+    }
 }
 
 fn scene(dir: &std::path::Path, c: &Case) -> std::path::PathBuf {
@@ -45,8 +97,9 @@ size_mm = 3.0
 tiles = 3
 depth_mm = 0.4
 voxel_mm = 0.01
-mesh_resolution_mm = 0.02
+mesh_resolution_mm = {mesh}
 lateral = "periodic"
+{relief}
 [light]
 type = "directional"
 direction = [0.0, {sl}, {mcl}]
@@ -62,9 +115,9 @@ method = "ppm"
 phase = "delta_eddington"
 geometry = "{geometry}"
 [ppm]
-passes = 30
+passes = {passes}
 photons_per_pass = 200000
-initial_nearest = 50
+initial_nearest = {nearest}
 step_mm = 0.02
 cutoff = 0.001
 roughness = 0.001
@@ -72,6 +125,10 @@ spp = 2
 "#,
         site = c.site,
         geometry = c.geometry,
+        mesh = c.mesh_mm,
+        relief = c.relief,
+        passes = c.passes,
+        nearest = c.initial_nearest,
         mcl = -cl,
         py = -10.0 * theta.sin(),
         pz = 10.0 * theta.cos(),
@@ -82,15 +139,10 @@ spp = 2
     p
 }
 
-fn check(c: Case) {
-    let dir = std::env::temp_dir().join(format!(
-        "derma-curved-{}-{}-{}",
-        c.site,
-        c.geometry,
-        std::process::id()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    let s = scene(&dir, &c);
+/// The oracle's Y and standard error for the case's view, and the rendered mean Y less the
+/// highlight, with `--set` overrides.
+fn oracle_and_render(dir: &std::path::Path, c: &Case, set: &[&str]) -> (f64, f64, f64) {
+    let s = scene(dir, c);
     let theta_deg = c.view_cos.acos().to_degrees();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
         .arg("oracle")
@@ -109,27 +161,57 @@ fn check(c: Case) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: Value = serde_json::from_slice(&o.stdout).unwrap();
     let v = &j["views"][0];
+    let got = render(dir, &s, set);
+    (
+        v["y"]["value"].as_f64().unwrap(),
+        v["y"]["se"].as_f64().unwrap(),
+        got,
+    )
+}
+
+/// The rendered mean Y less the highlight (the next-event estimate of the first-surface
+/// reflection is the oracle's unscattered part, not its scattered one).
+fn render(dir: &std::path::Path, scene: &std::path::Path, set: &[&str]) -> f64 {
     let out = dir.join("r.png");
-    let (ok, err) = derma(&[
+    let mut args = vec![
         "render",
-        s.to_str().unwrap(),
+        scene.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    for kv in set {
+        args.extend(["--set", kv]);
+    }
+    let (ok, err) = derma(&args);
     assert!(ok, "{err}");
     let side: Value =
         serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
             .unwrap();
     assert_eq!(side["rejected_contributions"].as_u64(), Some(0));
-    // The highlight (next-event estimate of the first-surface reflection) is the oracle's
-    // unscattered part, not its scattered one.
-    let got = side["mean_y"].as_f64().unwrap() - side["ppm"]["highlight_mean_y"].as_f64().unwrap();
-    let (want, se) = (
-        v["y"]["value"].as_f64().unwrap(),
-        v["y"]["se"].as_f64().unwrap(),
-    );
-    let se_all = (se * se + (RENDER_SE * want).powi(2)).sqrt();
-    let tol = 4.0 * se_all;
+    side["mean_y"].as_f64().unwrap() - side["ppm"]["highlight_mean_y"].as_f64().unwrap()
+}
+
+fn workdir(c: &Case) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "derma-curved-{}-{}-{}-{}",
+        c.site,
+        c.geometry,
+        c.relief.len(),
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The tolerance: 4 σ of both sides plus the stated bias.
+fn tolerance(c: &Case, want: f64, se: f64) -> f64 {
+    4.0 * (se * se + (c.render_se * want).powi(2)).sqrt() + c.bias * want
+}
+
+fn check(c: Case) {
+    let dir = workdir(&c);
+    let (want, se, got) = oracle_and_render(&dir, &c, &[]);
+    let tol = tolerance(&c, want, se);
     eprintln!(
         "{} {} light {}° view cos {}: rendered Y {got:.4}, oracle {want:.4} ± {se:.4} ({:+.2} %, tolerance {:.2} %)",
         c.site,
@@ -150,32 +232,17 @@ fn check(c: Case) {
 
 #[test]
 fn forearm_mesh_matches_the_oracle() {
-    check(Case {
-        site: "forearm",
-        geometry: "mesh",
-        light_deg: 0.0,
-        view_cos: 0.9,
-    });
+    check(Case::preset("forearm", "mesh", 0.0, 0.9));
 }
 
 #[test]
 fn forearm_voxel_matches_the_oracle() {
-    check(Case {
-        site: "forearm",
-        geometry: "voxel",
-        light_deg: 0.0,
-        view_cos: 0.9,
-    });
+    check(Case::preset("forearm", "voxel", 0.0, 0.9));
 }
 
 #[test]
 fn cheek_mesh_matches_the_oracle() {
-    check(Case {
-        site: "cheek",
-        geometry: "mesh",
-        light_deg: 30.0,
-        view_cos: 0.7,
-    });
+    check(Case::preset("cheek", "mesh", 30.0, 0.7));
 }
 
 /// Voxel mode renders this case 4.6 % below its own transport (0.1590 against the oracle's
@@ -185,10 +252,44 @@ fn cheek_mesh_matches_the_oracle() {
 #[test]
 #[ignore = "voxel-mode render under oblique light is 4-5 % below its transport; open"]
 fn cheek_voxel_matches_the_oracle() {
-    check(Case {
-        site: "cheek",
-        geometry: "voxel",
-        light_deg: 30.0,
-        view_cos: 0.7,
-    });
+    check(Case::preset("cheek", "voxel", 30.0, 0.7));
+}
+
+/// Deep furrows at the shipped scene's radii (R 0.16 → 0.12 mm): the gather sphere spans
+/// furrow walls, where sphere ∩ layer is far from the two planes' volume. The relief volume
+/// renders within the tolerance; the two-plane volume, rendered from the same photons and eye
+/// points, must fall outside it (it read +13.4 %, 2026-12-18), so this test fails if the
+/// relief correction is switched off. Render spread 0.36 % (seeds 1–3); bias −2.2 % (seeds
+/// 1–3, against the oracle's 0.1979 ± 0.0012), the kernel bias of a sphere over the folded
+/// layers, which shrinks with R (−1.4 % at R ≈ 0.05 mm).
+#[test]
+fn deep_furrows_need_the_relief_volume() {
+    let c = Case {
+        relief: DEEP_FURROWS,
+        mesh_mm: 0.01,
+        passes: 15,
+        initial_nearest: 400,
+        render_se: 0.004,
+        bias: 0.022,
+        ..Case::preset("forearm", "mesh", 0.0, 0.9)
+    };
+    let dir = workdir(&c);
+    let (want, se, got) = oracle_and_render(&dir, &c, &[]);
+    let planes = render(&dir, &scene(&dir, &c), &["ppm.gather_volume=\"planes\""]);
+    let tol = tolerance(&c, want, se);
+    eprintln!(
+        "deep furrows: oracle {want:.4} ± {se:.4}; relief volume {got:.4} ({:+.2} %), two planes {planes:.4} ({:+.2} %); tolerance {:.2} %",
+        100.0 * (got / want - 1.0),
+        100.0 * (planes / want - 1.0),
+        100.0 * tol / want
+    );
+    assert!(
+        (got - want).abs() <= tol,
+        "relief volume: {got:.4} vs {want:.4} ± {se:.4}"
+    );
+    assert!(
+        (planes - want).abs() > tol,
+        "the two-plane volume {planes:.4} also passes: the test no longer sees the volume"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -8,7 +8,7 @@ use crate::medium::SkinMedium;
 use crate::model::{bulk_medium, AIR};
 use crate::optics::microfacet::{ggx_reflect, rough_transmission};
 use crate::spectrum::{Spectrum, N_BINS};
-use crate::transport::{cross_adjoint, Boundaries, Skin, SURFACE_EPS};
+use crate::transport::{cross_adjoint, cross_adjoint_reflected, Boundaries, Skin, SURFACE_EPS};
 use glam::DVec3;
 
 /// Settings of the eye march.
@@ -225,11 +225,21 @@ pub fn trace_eye(
         return out;
     }
     // The photons' crossing reversed: the light that leaves along −d. Its reflected outcomes
-    // are light that left the skin elsewhere: followed over a voxel relief; on the mesh and on
-    // a flat surface the eye keeps the transmitted outcomes by expected value.
-    let across_only = voxels.is_none() || skin.surface_is_exit();
+    // are light that left the skin elsewhere: over a voxel relief the eye draws between them
+    // and the transmitted ones; on a mesh relief it follows both, the transmitted by expected
+    // value and the reflected as a second ray that may meet the skin again; over a flat
+    // surface the reflection leaves.
+    let flat = skin.surface_is_exit();
+    let across_only = voxels.is_none() || flat;
     let n12 = (skin.n_above(), n0);
     let mut rng = crate::rng::Sampler::seeded(s.branch_seed ^ ENTRY_STREAM);
+    if voxels.is_none() && !flat {
+        if let Some((b, w)) = cross_adjoint_reflected(d, ns, face, n12, &mut rng) {
+            if let Some((p, dir, k)) = reenter_mesh(skin, x + ng * SURFACE_EPS, b.dir, &mut rng) {
+                march(skin, s, p, dir, 0, w * k, &mut visit);
+            }
+        }
+    }
     let Some((b, w)) = cross_adjoint(d, ns, face, n12, across_only, &mut rng) else {
         return out;
     };
@@ -395,27 +405,40 @@ fn march(
 
 /// An eye ray that left through the surface at `pos` along `dir` (mesh mode): where it meets the
 /// surface again from above and is refracted in (position just inside, direction, weight), or
-/// `None` when it flies off or is reflected there.
+/// `None` when it flies off. Reflected where it meets the surface (drawn against refraction by
+/// the photons' rule reversed), it flies on, for at most [`MAX_REENTRY_HITS`] hits.
 fn reenter_mesh(
     skin: &Skin,
-    pos: DVec3,
-    dir: DVec3,
+    mut pos: DVec3,
+    mut dir: DVec3,
     rng: &mut crate::rng::Sampler,
 ) -> Option<(DVec3, DVec3, f64)> {
-    let r = Ray {
-        o: pos.as_vec3(),
-        d: dir.as_vec3(),
-    };
-    let h = skin.geometry().accel.intersect(&r, 0.0, f32::INFINITY)?;
-    let ng = h.ng.as_dvec3();
-    if h.geom_id != 0 || dir.dot(ng) >= 0.0 {
-        return None;
-    }
-    let hp = pos + dir * h.t as f64;
     let n12 = (skin.n_above(), skin.n_of(Some(0)));
-    let (b, k) = cross_adjoint(dir, h.ns.as_dvec3(), ng, n12, true, rng)?;
-    b.transmitted.then(|| (hp - ng * SURFACE_EPS, b.dir, k))
+    let mut w = 1.0;
+    for _ in 0..MAX_REENTRY_HITS {
+        let r = Ray {
+            o: pos.as_vec3(),
+            d: dir.as_vec3(),
+        };
+        let h = skin.geometry().accel.intersect(&r, 0.0, f32::INFINITY)?;
+        let ng = h.ng.as_dvec3();
+        if h.geom_id != 0 || dir.dot(ng) >= 0.0 {
+            return None;
+        }
+        let hp = pos + dir * h.t as f64;
+        let (b, k) = cross_adjoint(dir, h.ns.as_dvec3(), ng, n12, false, rng)?;
+        w *= k;
+        if b.transmitted {
+            return Some((hp - ng * SURFACE_EPS, b.dir, w));
+        }
+        (pos, dir) = (hp + ng * SURFACE_EPS, b.dir);
+    }
+    None
 }
+
+/// Surface hits an eye ray above a mesh relief follows before it is dropped (each reflection
+/// keeps a few per cent of its weight).
+const MAX_REENTRY_HITS: usize = 8;
 
 /// Russian roulette for an eye ray whose transmittance has fallen below the cut-off at every
 /// wavelength: it goes on with probability [`ROULETTE_SURVIVAL`] and its weight divided by it,

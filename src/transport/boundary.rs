@@ -253,22 +253,51 @@ pub(crate) fn cross_adjoint(
         return Some((b, 1.0));
     }
     let (cand, count) = adjoint_outcomes(dir, ns, ng, (n1, n2), across_only);
-    let total: f64 = cand[..count].iter().map(|c| c.2).sum();
+    draw_outcome(&cand[..count], rng)
+}
+
+/// [`cross_adjoint`]'s reflected outcomes alone, drawn and weighted the same way: with the
+/// transmitted ones taken by expected value (`across_only`), the eye can follow the reflected
+/// light as a second branch instead of choosing between them, so no new noise is drawn.
+/// `None`: no reflected outcome (equal indices, or none ends along −`dir`).
+pub(crate) fn cross_adjoint_reflected(
+    dir: DVec3,
+    ns: DVec3,
+    ng: DVec3,
+    (n1, n2): (f64, f64),
+    rng: &mut Sampler,
+) -> Option<(Boundary, f64)> {
+    if n1 == n2 {
+        return None;
+    }
+    let (mut cand, count) = adjoint_outcomes(dir, ns, ng, (n1, n2), false);
+    let mut kept = 0;
+    for i in 0..count {
+        if !cand[i].1 {
+            cand[kept] = cand[i];
+            kept += 1;
+        }
+    }
+    draw_outcome(&cand[..kept], rng)
+}
+
+/// One of `cand` drawn in proportion to its weight, with the weights' sum; no draw where there
+/// is no choice, so a flat surface's eye rays stay deterministic.
+fn draw_outcome(cand: &[(DVec3, bool, f64)], rng: &mut Sampler) -> Option<(Boundary, f64)> {
+    let total: f64 = cand.iter().map(|c| c.2).sum();
     if total <= 0.0 {
         return None;
     }
-    // One draw only where there is a choice, so a flat surface's eye rays stay deterministic.
-    let pick = if count == 1 {
+    let pick = if cand.len() == 1 {
         &cand[0]
     } else {
         let mut u = rng.uniform() * total;
-        cand[..count]
-            .iter()
+        cand.iter()
             .find(|c| {
                 u -= c.2;
                 u < 0.0
             })
-            .unwrap_or(&cand[count - 1])
+            .unwrap_or(&cand[cand.len() - 1])
     };
     let b = Boundary {
         dir: pick.0,
@@ -535,6 +564,43 @@ mod tests {
             }
         }
         eprintln!("worst {worst:.2} σ");
+    }
+
+    /// The eye's two branches (transmitted by expected value, reflected alone) are a partition
+    /// of all its outcomes: their weights add up to the drawn crossing's, and the reflected
+    /// branch never goes across.
+    #[test]
+    fn the_reflected_branch_and_the_transmitted_one_make_up_the_crossing() {
+        let tilt = 25f64.to_radians();
+        let ns = DVec3::new(0.0, -tilt.sin(), tilt.cos());
+        let mut rng = sampler(3);
+        let mut reflected_seen = 0;
+        for face in [DVec3::Z, DVec3::NEG_Y] {
+            for i in 0..2000 {
+                let (u1, u2) = (rng.uniform(), rng.uniform());
+                let (c, s) = (u1.sqrt(), (1.0 - u1).sqrt());
+                let phi = std::f64::consts::TAU * u2;
+                let (t1, t2) = frame(face);
+                let d = -(face * c + (t1 * phi.cos() + t2 * phi.sin()) * s);
+                let n12 = if i % 2 == 0 { (1.0, 1.45) } else { (1.45, 1.0) };
+                let all = cross_adjoint(d, ns, face, n12, false, &mut rng).map_or(0.0, |b| b.1);
+                let across = cross_adjoint(d, ns, face, n12, true, &mut rng).map_or(0.0, |b| b.1);
+                let back = cross_adjoint_reflected(d, ns, face, n12, &mut rng);
+                if let Some((b, _)) = &back {
+                    assert!(!b.transmitted);
+                    reflected_seen += 1;
+                }
+                let back = back.map_or(0.0, |b| b.1);
+                assert!(
+                    (across + back - all).abs() <= 1e-12 * all.max(1.0),
+                    "{d:?} {n12:?}: {across} + {back} vs {all}"
+                );
+            }
+        }
+        assert!(reflected_seen > 3000, "{reflected_seen}");
+        assert!(
+            cross_adjoint_reflected(DVec3::NEG_Z, ns, DVec3::Z, (1.3, 1.3), &mut rng).is_none()
+        );
     }
 
     /// Two unit vectors completing `n` to an orthonormal frame.

@@ -22,8 +22,8 @@ mod skin;
 mod walk_mesh;
 mod walk_voxel;
 
-pub(crate) use boundary::cross_adjoint;
 pub(crate) use boundary::Outer;
+pub(crate) use boundary::{cross_adjoint, cross_adjoint_reflected};
 pub use boundary::{cross_boundary, Boundary};
 pub use interface::{Clearance, Interface, InterfaceBound};
 pub use options::{
