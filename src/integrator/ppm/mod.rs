@@ -222,19 +222,26 @@ impl PassLog {
     /// Header of the per-pass CSV (`derma render --log`).
     pub const CSV_HEADER: &'static str = "pass,photons_emitted,photons_stored,seconds,trace_seconds,map_seconds,gather_seconds,mean_radius_mm,mean_y,rmse_rgb_vs_reference\n";
 
-    /// The row as a CSV line.
-    pub fn csv(&self) -> String {
-        format!(
-            "{},{},{},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{}\n",
-            self.pass,
-            self.emitted,
-            self.stored,
+    /// Its real-valued columns, in the CSV's order: the timings, the mean radius, the mean Y.
+    fn reals(&self) -> [f64; 6] {
+        [
             self.seconds,
             self.trace_seconds,
             self.map_seconds,
             self.gather_seconds,
             self.mean_radius_mm,
             self.mean_y,
+        ]
+    }
+
+    /// The row as a CSV line.
+    pub fn csv(&self) -> String {
+        let mut line = format!("{},{},{}", self.pass, self.emitted, self.stored);
+        for (x, digits) in self.reals().iter().zip([4, 4, 4, 4, 6, 6]) {
+            line += &format!(",{x:.digits$}");
+        }
+        line + &format!(
+            ",{}\n",
             self.rmse_rgb.map_or(String::new(), |e| format!("{e:.6e}"))
         )
     }
@@ -242,17 +249,12 @@ impl PassLog {
     /// The row as one exact text record (`;`-free, every float round-tripping), for the files a
     /// render resumes from.
     pub fn record(&self) -> String {
-        format!(
-            "{},{},{},{},{},{},{},{},{},{}",
-            self.pass,
-            self.emitted,
-            self.stored,
-            self.seconds,
-            self.trace_seconds,
-            self.map_seconds,
-            self.gather_seconds,
-            self.mean_radius_mm,
-            self.mean_y,
+        let mut line = format!("{},{},{}", self.pass, self.emitted, self.stored);
+        for x in self.reals() {
+            line += &format!(",{x}");
+        }
+        line + &format!(
+            ",{}",
             self.rmse_rgb.map_or(String::new(), |e| e.to_string())
         )
     }
