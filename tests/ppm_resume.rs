@@ -113,6 +113,21 @@ fn resume_reproduces_the_uninterrupted_image() {
         &p("c.ckpt"),
     ]);
     assert!(!ok && e.contains("holds 2 passes, more than the 1"), "{e}");
+    // Exactly as many: nothing to run, and the image, log and sidecar are the checkpoint's.
+    let (ok, e) = derma(&[
+        "render",
+        s,
+        "--passes",
+        "2",
+        "--out",
+        &p("two.png"),
+        "--resume",
+        &p("c.ckpt"),
+    ]);
+    assert!(ok, "{e}");
+    let log = std::fs::read_to_string(p("two.passes.csv")).unwrap();
+    assert_eq!(log.lines().count(), 3, "{log}");
+    std::fs::write(p("c.ckpt"), &kept).unwrap();
     let (ok, e) = derma(&[
         "render",
         s,

@@ -185,13 +185,20 @@ fn run_session(a: &Args, scene: &Scene) -> anyhow::Result<RenderRun> {
     let t = Instant::now();
     let start_emitted = session.stats().emitted;
     let mut wrote_ckpt = false;
-    let outcome = session.run(&stop, |s, row| {
-        // The whole log each pass, the resumed passes' rows included.
+    // The whole log, the resumed passes' rows included.
+    let write_log = |s: &Session| -> crate::Result<()> {
         let rows = s.ppm_stats().map_or(&[][..], |p| &p.passes[..]);
         let csv: String = std::iter::once(crate::integrator::ppm::PassLog::CSV_HEADER.to_string())
             .chain(rows.iter().map(|r| r.csv()))
             .collect();
-        output::write_atomic(&log_path, csv.as_bytes())?;
+        output::write_atomic(&log_path, csv.as_bytes())
+    };
+    if session.finished() {
+        // Resumed from a checkpoint of every pass asked for: no pass runs, the log is its.
+        write_log(&session)?;
+    }
+    let outcome = session.run(&stop, |s, row| {
+        write_log(s)?;
         bar.set_position((s.passes_done() - first) as u64);
         bar.set_message(format!(
             "{:.2e} photons/s, R {:.4} mm",
