@@ -224,40 +224,43 @@ pub fn trace_eye(
         }
         return out;
     }
-    // The photons' crossing reversed: the light that leaves along −d. Its reflected outcomes
-    // are light that left the skin elsewhere: over a voxel relief the eye draws between them
-    // and the transmitted ones; on a mesh relief it follows both, the transmitted by expected
-    // value and the reflected as a second ray that may meet the skin again; over a flat
-    // surface the reflection leaves.
-    let flat = skin.surface_is_exit();
-    let across_only = voxels.is_none() || flat;
+    // The photons' crossing reversed: the light that leaves along −d. Its transmitted outcomes
+    // are taken by expected value; its reflected ones are light that left the skin elsewhere:
+    // over a relief the eye follows them as a second ray that may meet the skin again (no draw
+    // between the two, so no new noise); over a flat surface the reflection leaves.
     let n12 = (skin.n_above(), n0);
     let mut rng = crate::rng::Sampler::seeded(s.branch_seed ^ ENTRY_STREAM);
-    if voxels.is_none() && !flat {
+    if !skin.surface_is_exit() {
         if let Some((b, w)) = cross_adjoint_reflected(d, ns, face, n12, &mut rng) {
-            if let Some((p, dir, k)) = reenter_mesh(skin, x + ng * SURFACE_EPS, b.dir, &mut rng) {
-                march(skin, s, p, dir, 0, w * k, &mut visit);
+            match voxels {
+                Some((med, c)) => {
+                    let air = [
+                        c[0] + face.x as i64,
+                        c[1] + face.y as i64,
+                        c[2] + face.z as i64,
+                    ];
+                    if let Some((p, dir, cell, k)) =
+                        reenter_voxel(skin, med, x, b.dir, air, &mut rng)
+                    {
+                        march_voxel(skin, med, s, p, dir, cell, w * k, &mut visit);
+                    }
+                }
+                None => {
+                    if let Some((p, dir, k)) =
+                        reenter_mesh(skin, x + ng * SURFACE_EPS, b.dir, &mut rng)
+                    {
+                        march(skin, s, p, dir, 0, w * k, &mut visit);
+                    }
+                }
             }
         }
     }
-    let Some((b, w)) = cross_adjoint(d, ns, face, n12, across_only, &mut rng) else {
+    let Some((b, w)) = cross_adjoint(d, ns, face, n12, true, &mut rng) else {
         return out;
     };
     match voxels {
-        Some((med, c)) if b.transmitted => march_voxel(skin, med, s, x, b.dir, c, w, &mut visit),
-        Some((med, c)) => {
-            // Light that left the skin elsewhere and is reflected here towards the eye.
-            let air = [
-                c[0] + face.x as i64,
-                c[1] + face.y as i64,
-                c[2] + face.z as i64,
-            ];
-            if let Some((p, dir, cell, k)) = reenter_voxel(skin, med, x, b.dir, air, &mut rng) {
-                march_voxel(skin, med, s, p, dir, cell, w * k, &mut visit);
-            }
-        }
-        None if b.transmitted => march(skin, s, x - ng * SURFACE_EPS, b.dir, 0, w, &mut visit),
-        None => {}
+        Some((med, c)) => march_voxel(skin, med, s, x, b.dir, c, w, &mut visit),
+        None => march(skin, s, x - ng * SURFACE_EPS, b.dir, 0, w, &mut visit),
     }
     out
 }
