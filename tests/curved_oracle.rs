@@ -9,8 +9,8 @@
 //! is, heavily.
 //!
 //! Tolerance: 4 × the combined standard error of the oracle's cone (its block spread) and of
-//! the render's mean (the spread of the image mean over seeds), plus the render's kernel bias
-//! where it was measured above the errors (docs/PHYSICS.md, "Ground truth on curved skin").
+//! the render's mean (the spread of the image mean over seeds); no bias term (docs/PHYSICS.md,
+//! "Ground truth on curved skin").
 //!
 //! At the preset reliefs and R ≈ 0.05 mm the gather volume's relief correction changes the mean
 //! by < 0.2 %, below any affordable tolerance; the deep-furrow case, at the shipped scene's radii,
@@ -62,8 +62,6 @@ struct Case {
     initial_nearest: u32,
     /// Relative spread of the rendered mean Y over seeds at these settings.
     render_se: f64,
-    /// The render's kernel bias at these radii, where measured above the errors (relative).
-    bias: f64,
 }
 
 impl Case {
@@ -79,7 +77,6 @@ impl Case {
             passes: 30,
             initial_nearest: 50,
             render_se: RENDER_SE,
-            bias: 0.0,
         }
     }
 }
@@ -203,9 +200,9 @@ fn workdir(c: &Case) -> std::path::PathBuf {
     dir
 }
 
-/// The tolerance: 4 σ of both sides plus the stated bias.
+/// The tolerance: 4 σ of both sides.
 fn tolerance(c: &Case, want: f64, se: f64) -> f64 {
-    4.0 * (se * se + (c.render_se * want).powi(2)).sqrt() + c.bias * want
+    4.0 * (se * se + (c.render_se * want).powi(2)).sqrt()
 }
 
 fn check(c: Case) {
@@ -260,9 +257,9 @@ fn cheek_voxel_matches_the_oracle() {
 /// furrow walls, where sphere ∩ layer is far from the two planes' volume. The relief volume
 /// renders within the tolerance; the two-plane volume, rendered from the same photons and eye
 /// points, must fall outside it (it read +13.4 %, 2026-12-18), so this test fails if the
-/// relief correction is switched off. Render spread 0.36 % (seeds 1–3); bias −2.2 % (seeds
-/// 1–3, against the oracle's 0.1979 ± 0.0012), the kernel bias of a sphere over the folded
-/// layers, which shrinks with R (−1.4 % at R ≈ 0.05 mm).
+/// relief correction is switched off. Render spread 0.36 % (seeds 1–3). The render reads
+/// −2.2 % (seeds 1–3, against the oracle's 0.1979 ± 0.0012; −1.4 % at R ≈ 0.05 mm), inside the
+/// 4σ tolerance of 2.9 % with no bias term.
 #[test]
 fn deep_furrows_need_the_relief_volume() {
     let c = Case {
@@ -271,7 +268,6 @@ fn deep_furrows_need_the_relief_volume() {
         passes: 15,
         initial_nearest: 400,
         render_se: 0.004,
-        bias: 0.022,
         ..Case::preset("forearm", "mesh", 0.0, 0.9)
     };
     let dir = workdir(&c);

@@ -277,7 +277,6 @@ impl RenderSession {
                             s.run(stop, |s, r| {
                                 let mut j = serde_json::to_value(r).unwrap_or_default();
                                 j["passes"] = s.end_pass().into();
-                                j["mean_y"] = s.mean_y()?.into();
                                 row = Some(json_string(&j));
                                 Ok(Control::Stop)
                             })?;

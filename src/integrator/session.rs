@@ -16,7 +16,8 @@ const NO_SKIN_IN_VIEW: &str = "the camera sees no skin: no eye ray enters it (is
 /// Why a checkpoint of other settings is refused: the first few dotted keys whose values
 /// differ between its settings (JSON) and this render's.
 fn settings_differ(theirs: &str, ours: &str) -> String {
-    fn flat(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, String)>) {
+    use std::collections::BTreeMap;
+    fn flat(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
         match v {
             serde_json::Value::Object(m) => {
                 for (k, x) in m {
@@ -28,39 +29,38 @@ fn settings_differ(theirs: &str, ours: &str) -> String {
                     flat(&key, x, out);
                 }
             }
-            _ => out.push((prefix.to_string(), v.to_string())),
+            _ => {
+                out.insert(prefix.to_string(), v.to_string());
+            }
         }
     }
     let parse = |t: &str| {
-        let mut out = Vec::new();
+        let mut out = BTreeMap::new();
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(t) {
             flat("", &v, &mut out);
         }
         out
     };
     let (a, b) = (parse(theirs), parse(ours));
-    let value = |m: &[(String, String)], k: &str| {
-        m.iter()
-            .find(|(key, _)| key == k)
-            .map_or("unset".to_string(), |(_, v)| v.clone())
-    };
-    let mut keys: Vec<&String> = a.iter().chain(&b).map(|(k, _)| k).collect();
-    keys.sort();
-    keys.dedup();
+    let unset = String::from("unset");
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
     let differ: Vec<String> = keys
         .into_iter()
-        .filter(|k| k.as_str() != "ppm.passes" && value(&a, k) != value(&b, k))
-        .map(|k| format!("{k} = {} there, {} here", value(&a, k), value(&b, k)))
+        .filter(|k| k.as_str() != "ppm.passes")
+        .map(|k| (k, a.get(k).unwrap_or(&unset), b.get(k).unwrap_or(&unset)))
+        .filter(|(_, x, y)| x != y)
+        .map(|(k, x, y)| format!("{k} = {x} there, {y} here"))
         .collect();
     if differ.is_empty() {
         return "it belongs to another scene or other settings".into();
     }
     let shown = differ.len().min(4);
+    let more = differ.len() - shown;
     format!(
         "it belongs to another scene or other settings: {}{}",
         differ[..shown].join("; "),
-        if differ.len() > shown {
-            format!(" (and {} more)", differ.len() - shown)
+        if more > 0 {
+            format!(" (and {more} more)")
         } else {
             String::new()
         }
