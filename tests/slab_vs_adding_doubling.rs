@@ -113,6 +113,40 @@ fn non_absorbing_slab_absorbs_nothing() {
     }
 }
 
+/// An index-matched boundary neither reflects nor bends: a clear absorbing slab (μs = 0) between
+/// media of its own index reflects nothing and transmits e^{−μa·d} (Beer–Lambert), in both
+/// geometry modes (voxel mode takes the index above the skin from the scene, not air's 1).
+#[test]
+fn index_matched_clear_slab_follows_beer_lambert() {
+    let (mua, d) = (2.0, 0.5);
+    for mode in [GeometryMode::Mesh, GeometryMode::Voxel] {
+        let mut setup = SlabSetup::single(
+            SlabLayer {
+                mua,
+                mus: 0.0,
+                g: 0.0,
+                n: 1.4,
+                thickness: d,
+            },
+            mode,
+            0.01,
+        )
+        .unwrap();
+        setup.n_above = 1.4;
+        setup.n_below = 1.4;
+        let (skin, _) = setup.skin().unwrap();
+        let t = slab::run(&skin, &setup, 50_000, 7, 0);
+        assert_eq!(t.specular + t.diffuse_r, 0, "{mode:?}: light reflected");
+        let want = (-mua * d).exp();
+        let got = t.unscattered_t as f64 / t.photons as f64;
+        let se = (want * (1.0 - want) / t.photons as f64).sqrt();
+        assert!(
+            (got - want).abs() <= 4.0 * se,
+            "{mode:?}: T {got:.4} vs e^(-μa d) {want:.4} ± {se:.4}"
+        );
+    }
+}
+
 /// Hero wavelengths: one photon path carries four bins whose optics differ wildly (σt from 2 to
 /// 40 per mm, g from 0 to 0.9, taken from four fixture cases at n = 1.4, d = 0.5 mm); each bin's
 /// balance-heuristic weighted R and T must match its own adding–doubling reference, with analog

@@ -119,6 +119,8 @@ impl Skin {
             }
         };
         let mut table = MediaTable::from_model(model);
+        // Air is the medium above the skin: voxel mode reads its index from the table.
+        table.n[crate::model::AIR as usize] = n_above as f32;
         table.apply_delta_eddington_where(|l| o.delta_eddington.get(l).copied().unwrap_or(false));
         let interfaces = model
             .interfaces
