@@ -191,7 +191,15 @@ pub fn trace_eye(
         },
     };
     out.hit = true;
-    let n0 = skin.n_of(Some(0));
+    // The index below the surface: the corneum's under a mesh; in voxel mode the entered
+    // voxel's (a riser of the staircase may expose the epidermis), as photons cross there.
+    let n0 = match voxels {
+        Some((med, c)) => {
+            let id = med.grid.get(c[0] as usize, c[1] as usize, c[2] as usize);
+            skin.table().n[id as usize] as f64
+        }
+        None => skin.n_of(Some(0)),
+    };
     // The highlight's and the rough surface's normal, facing the ray.
     let nh = if ns.dot(d) < 0.0 { ns } else { ng };
     // A rough skin surface (`Skin::surface_alpha`) is one microsurface for the highlight, the

@@ -547,11 +547,13 @@ mod tests {
                         let n_eye = if across { na } else { photon_n1 };
                         let n_other = if across { nb } else { photon_n2 };
                         let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
+                        // Photons count flux: each direction of the cone by its |cos| on the face.
                         sum += cand[..count]
                             .iter()
                             .filter(|c| c.1 == across)
                             .map(|c| c.2)
-                            .sum::<f64>();
+                            .sum::<f64>()
+                            * (w.dot(face) / v.dot(face)).abs();
                     }
                     let n2_law = if across { (na / nb).powi(2) } else { 1.0 };
                     let want = sum / m as f64 * n2_law;
@@ -564,6 +566,102 @@ mod tests {
             }
         }
         eprintln!("worst {worst:.2} σ");
+    }
+
+    /// The same under an incident radiance that varies with direction, L(ω) = e^{2 ω·a}, and
+    /// views off the tilt's plane: the eye must not only weigh each outcome right but also
+    /// look back along the direction the photons came from.
+    #[test]
+    fn the_eye_looks_back_where_photons_came_from() {
+        let a = DVec3::new(0.4, 0.7, -0.6).normalize();
+        let radiance = |d: DVec3| (2.0 * d.dot(a)).exp();
+        let (skin, air) = (1.45, 1.0);
+        for (tilt_deg, face) in [
+            (25.0f64, DVec3::Z),
+            (25.0, DVec3::NEG_Y),
+            (60.0, DVec3::Z),
+            (60.0, DVec3::Y),
+            (80.0, DVec3::Z),
+            (80.0, DVec3::X),
+        ] {
+            let tilt = tilt_deg.to_radians();
+            let ns = DVec3::new(0.0, -tilt.sin(), tilt.cos());
+            // (photons' index, index across the face, whether they cross, the eye's side: + is
+            // the face's outside): out of the skin, into it, reflected outside and inside.
+            for (photon_n1, photon_n2, across, out) in [
+                (skin, air, true, 1.0),
+                (air, skin, true, -1.0),
+                (air, skin, false, 1.0),
+                (skin, air, false, -1.0),
+            ] {
+                let mut rng = sampler(13);
+                let n_ph = 1_000_000;
+                let from = if across { out } else { -out };
+                let (t1, t2) = frame(face);
+                let cone = 6f64.to_radians().cos();
+                let views: Vec<DVec3> = [(20.0f64, 0.0f64), (45.0, 100.0), (60.0, 230.0)]
+                    .iter()
+                    .map(|(deg, phi)| {
+                        let (s, c) = deg.to_radians().sin_cos();
+                        let (ps, pc) = phi.to_radians().sin_cos();
+                        (face * c + (t1 * pc + t2 * ps) * s) * out
+                    })
+                    .collect();
+                let mut sums = vec![(0.0f64, 0.0f64); views.len()];
+                for _ in 0..n_ph {
+                    let (u1, u2) = (rng.uniform(), rng.uniform());
+                    let (c, s) = (u1.sqrt(), (1.0 - u1).sqrt());
+                    let phi = std::f64::consts::TAU * u2;
+                    let d = (face * c + (t1 * phi.cos() + t2 * phi.sin()) * s) * from;
+                    let l = radiance(d);
+                    let b = cross_boundary(d, ns, face, photon_n1, photon_n2, &mut rng);
+                    for (h, v) in sums.iter_mut().zip(&views) {
+                        if b.dir.dot(*v) > cone && b.transmitted == across {
+                            h.0 += l;
+                            h.1 += l * l;
+                        }
+                    }
+                }
+                for (h, v) in sums.iter().zip(&views) {
+                    let omega = std::f64::consts::TAU * (1.0 - cone);
+                    let per = std::f64::consts::PI / n_ph as f64 / (omega * v.dot(face).abs());
+                    let counted = h.0 * per;
+                    let se = h.1.sqrt() * per;
+                    let (a1, a2) = frame(*v);
+                    let mut sum = 0.0;
+                    let m = 4000;
+                    for i in 0..m {
+                        let u = (i as f64 + 0.5) / m as f64;
+                        let c = 1.0 - u * (1.0 - cone);
+                        let s = (1.0 - c * c).sqrt();
+                        let phi = 2.399963 * i as f64;
+                        let w = *v * c + (a1 * phi.cos() + a2 * phi.sin()) * s;
+                        let (n_eye, n_other) = if across {
+                            (photon_n2, photon_n1)
+                        } else {
+                            (photon_n1, photon_n2)
+                        };
+                        let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
+                        sum += cand[..count]
+                            .iter()
+                            .filter(|c| c.1 == across)
+                            .map(|c| c.2 * radiance(-c.0))
+                            .sum::<f64>()
+                            * (w.dot(face) / v.dot(face)).abs();
+                    }
+                    let n2_law = if across {
+                        (photon_n2 / photon_n1).powi(2)
+                    } else {
+                        1.0
+                    };
+                    let want = sum / m as f64 * n2_law;
+                    assert!(
+                        (counted - want).abs() <= 4.0 * se,
+                        "tilt {tilt_deg}°, face {face:?}, {photon_n1}→{photon_n2} across {across}, view {v:?}: photons {counted:.4} ± {se:.4}, eye {want:.4}"
+                    );
+                }
+            }
+        }
     }
 
     /// The eye's two branches (transmitted by expected value, reflected alone) are a partition
