@@ -243,10 +243,11 @@ fn cheek_mesh_matches_the_oracle() {
 }
 
 /// Voxel mode renders this case 4.1 % below its own transport (0.1599 against the oracle's
-/// 0.1667 ± 0.0013, 2026-12-18): just inside the 4.4 % tolerance, but a bias of about 5 of its
-/// own errors, so not a pass. The error follows the light's obliquity on the voxel staircase and
-/// stays with symmetric face normals; its cause is open: docs/PHYSICS.md, "Ground truth on
-/// curved skin".
+/// 0.1667 ± 0.0013, 2026-12-18; −2.8 % against the oracle's value on the axis, 8·10⁶ photons
+/// in cones of 20°, 10° and 5°): just inside the 4.4 % tolerance, but a bias of several of its
+/// own errors, so not a pass. It needs the relief and the index changes at the staircase and
+/// grows with the column normals; its cause is open: docs/PHYSICS.md, "Ground truth on curved
+/// skin".
 #[test]
 #[ignore = "voxel-mode render under oblique light is 4-5 % below its transport; open"]
 fn cheek_voxel_matches_the_oracle() {
