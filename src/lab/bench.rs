@@ -86,9 +86,10 @@ fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         .build()
         .map_err(Error::invalid)?;
     let all = rayon::current_num_threads();
+    let plural = if all == 1 { "" } else { "s" };
     let mut rows = Vec::new();
     out(&format!(
-        "| slab (μa, μs, g, n, d) | photons | Rd ± σ (σ if independent) | A ± σ (σ if independent) | photons/s, 1 thread | FOM(Rd), 1 thread | FOM(A), 1 thread | FOM(A), {all} threads |\n|---|---|---|---|---|---|---|---|"
+        "| slab (μa, μs, g, n, d) | photons | Rd ± σ (σ if independent) | A ± σ (σ if independent) | photons/s, 1 thread | FOM(Rd), 1 thread | FOM(A), 1 thread | FOM(A), {all} thread{plural} |\n|---|---|---|---|---|---|---|---|"
     ));
     for (mua, mus, g, n, d) in PEER_SLABS {
         let layer = SlabLayer {
