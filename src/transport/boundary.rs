@@ -535,28 +535,17 @@ mod tests {
                     let counted = *h as f64 * per;
                     let se = (*h as f64).sqrt() * per;
                     // The eye's weights averaged over the cone, with the n² law across.
-                    let (a1, a2) = frame(*v);
-                    let mut sum = 0.0;
-                    let m = 4000;
-                    for i in 0..m {
-                        let u = (i as f64 + 0.5) / m as f64;
-                        let c = 1.0 - u * (1.0 - cone);
-                        let s = (1.0 - c * c).sqrt();
-                        let phi = 2.399963 * i as f64;
-                        let w = *v * c + (a1 * phi.cos() + a2 * phi.sin()) * s;
-                        let n_eye = if across { na } else { photon_n1 };
-                        let n_other = if across { nb } else { photon_n2 };
+                    let n_eye = if across { na } else { photon_n1 };
+                    let n_other = if across { nb } else { photon_n2 };
+                    let n2_law = if across { (na / nb).powi(2) } else { 1.0 };
+                    let want = cone_mean(*v, face, cone, |w| {
                         let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
-                        // Photons count flux: each direction of the cone by its |cos| on the face.
-                        sum += cand[..count]
+                        cand[..count]
                             .iter()
                             .filter(|c| c.1 == across)
                             .map(|c| c.2)
-                            .sum::<f64>()
-                            * (w.dot(face) / v.dot(face)).abs();
-                    }
-                    let n2_law = if across { (na / nb).powi(2) } else { 1.0 };
-                    let want = sum / m as f64 * n2_law;
+                            .sum()
+                    }) * n2_law;
                     worst = worst.max((counted - want).abs() / se);
                     assert!(
                         (counted - want).abs() <= 4.0 * se,
@@ -627,34 +616,24 @@ mod tests {
                     let per = std::f64::consts::PI / n_ph as f64 / (omega * v.dot(face).abs());
                     let counted = h.0 * per;
                     let se = h.1.sqrt() * per;
-                    let (a1, a2) = frame(*v);
-                    let mut sum = 0.0;
-                    let m = 4000;
-                    for i in 0..m {
-                        let u = (i as f64 + 0.5) / m as f64;
-                        let c = 1.0 - u * (1.0 - cone);
-                        let s = (1.0 - c * c).sqrt();
-                        let phi = 2.399963 * i as f64;
-                        let w = *v * c + (a1 * phi.cos() + a2 * phi.sin()) * s;
-                        let (n_eye, n_other) = if across {
-                            (photon_n2, photon_n1)
-                        } else {
-                            (photon_n1, photon_n2)
-                        };
-                        let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
-                        sum += cand[..count]
-                            .iter()
-                            .filter(|c| c.1 == across)
-                            .map(|c| c.2 * radiance(-c.0))
-                            .sum::<f64>()
-                            * (w.dot(face) / v.dot(face)).abs();
-                    }
+                    let (n_eye, n_other) = if across {
+                        (photon_n2, photon_n1)
+                    } else {
+                        (photon_n1, photon_n2)
+                    };
                     let n2_law = if across {
                         (photon_n2 / photon_n1).powi(2)
                     } else {
                         1.0
                     };
-                    let want = sum / m as f64 * n2_law;
+                    let want = cone_mean(*v, face, cone, |w| {
+                        let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
+                        cand[..count]
+                            .iter()
+                            .filter(|c| c.1 == across)
+                            .map(|c| c.2 * radiance(-c.0))
+                            .sum()
+                    }) * n2_law;
                     assert!(
                         (counted - want).abs() <= 4.0 * se,
                         "tilt {tilt_deg}°, face {face:?}, {photon_n1}→{photon_n2} across {across}, view {v:?}: photons {counted:.4} ± {se:.4}, eye {want:.4}"
@@ -699,6 +678,23 @@ mod tests {
         assert!(
             cross_adjoint_reflected(DVec3::NEG_Z, ns, DVec3::Z, (1.3, 1.3), &mut rng).is_none()
         );
+    }
+
+    /// The mean of `f` over the directions within acos(`cos_cone`) of `v` (a golden spiral), each
+    /// weighted by its |cos| on `face` relative to the axis's: photons count flux, not radiance.
+    fn cone_mean(v: DVec3, face: DVec3, cos_cone: f64, f: impl Fn(DVec3) -> f64) -> f64 {
+        let (a1, a2) = frame(v);
+        let m = 4000;
+        let mut sum = 0.0;
+        for i in 0..m {
+            let u = (i as f64 + 0.5) / m as f64;
+            let c = 1.0 - u * (1.0 - cos_cone);
+            let s = (1.0 - c * c).sqrt();
+            let phi = 2.399963 * i as f64;
+            let w = v * c + (a1 * phi.cos() + a2 * phi.sin()) * s;
+            sum += f(w) * (w.dot(face) / v.dot(face)).abs();
+        }
+        sum / m as f64
     }
 
     /// Two unit vectors completing `n` to an orthonormal frame.
