@@ -57,9 +57,15 @@ struct Case {
     /// `[model.relief]` replacing the preset's ("" keeps it), and the mesh spacing [mm].
     relief: &'static str,
     mesh_mm: f64,
-    /// PPM passes and the photons setting each point's first radius.
+    /// Voxel size [mm] (voxel mode).
+    voxel_mm: f64,
+    /// PPM passes, photons stored per pass and the photons setting each point's first radius.
     passes: u32,
+    photons_per_pass: u32,
     initial_nearest: u32,
+    /// The oracle's cone half-angle [degrees] and photons.
+    cone_deg: f64,
+    oracle_photons: u64,
     /// Relative spread of the rendered mean Y over seeds at these settings.
     render_se: f64,
 }
@@ -74,8 +80,12 @@ impl Case {
             view_cos,
             relief: "",
             mesh_mm: 0.02,
+            voxel_mm: 0.01,
             passes: 30,
+            photons_per_pass: 200_000,
             initial_nearest: 50,
+            cone_deg: 20.0,
+            oracle_photons: 1_000_000,
             render_se: RENDER_SE,
         }
     }
@@ -93,7 +103,7 @@ site = "{site}"
 size_mm = 3.0
 tiles = 3
 depth_mm = 0.4
-voxel_mm = 0.01
+voxel_mm = {voxel}
 mesh_resolution_mm = {mesh}
 lateral = "periodic"
 {relief}
@@ -113,7 +123,7 @@ phase = "delta_eddington"
 geometry = "{geometry}"
 [ppm]
 passes = {passes}
-photons_per_pass = 200000
+photons_per_pass = {per_pass}
 initial_nearest = {nearest}
 step_mm = 0.02
 cutoff = 0.001
@@ -123,6 +133,8 @@ spp = 2
         site = c.site,
         geometry = c.geometry,
         mesh = c.mesh_mm,
+        voxel = c.voxel_mm,
+        per_pass = c.photons_per_pass,
         relief = c.relief,
         passes = c.passes,
         nearest = c.initial_nearest,
@@ -148,9 +160,9 @@ fn oracle_and_render(dir: &std::path::Path, c: &Case, set: &[&str]) -> (f64, f64
             "--view-deg",
             &format!("{theta_deg},-90"),
             "--cone-deg",
-            "20",
+            &c.cone_deg.to_string(),
             "--photons",
-            "1000000",
+            &c.oracle_photons.to_string(),
             "--json",
         ])
         .output()
@@ -242,16 +254,28 @@ fn cheek_mesh_matches_the_oracle() {
     check(Case::preset("cheek", "mesh", 30.0, 0.7));
 }
 
-/// Voxel mode renders this case 4.1 % below its own transport (0.1599 against the oracle's
-/// 0.1667 ± 0.0013, 2026-12-18; −2.8 % against the oracle's value on the axis, 8·10⁶ photons
-/// in cones of 20°, 10° and 5°): just inside the 4.4 % tolerance, but a bias of several of its
-/// own errors, so not a pass. It needs the relief and the index changes at the staircase and
-/// grows with the column normals; its cause is open: docs/PHYSICS.md, "Ground truth on curved
-/// skin".
+/// The voxel staircase under oblique light: its near-surface photon density varies on the
+/// voxel's scale (risers lit and seen from one side, light leaving the corneum at its steps), so
+/// a gather sphere much larger than a voxel averages it away, and at R ≈ 50 µm on 20 µm voxels
+/// the render reads 2.1 % low (2.8 % on 10 µm voxels) whatever R is while it stays well above a
+/// voxel. The bias goes as R falls below a voxel (−1.35 % at R 13 → 11 µm, −0.45 % at 6 → 5 µm,
+/// 2026-12-18), so the test renders at R 9 → 7 µm on 20 µm voxels (2·10⁶ photons per pass, the
+/// first radius from 2 photons) against the oracle's 10° cone at 1.6·10⁷ photons (its 20° cone
+/// reads up to 2 % high over a staircase under oblique light). Render spread 0.26 % (seeds 1–3:
+/// 0.1781, 0.1772, 0.1775 against 0.1777 ± 0.0006); the tolerance of 1.7 % fails the default
+/// radius's −2.1 %. docs/PHYSICS.md, "Ground truth on curved skin".
 #[test]
-#[ignore = "voxel-mode render under oblique light is 4-5 % below its transport; open"]
 fn cheek_voxel_matches_the_oracle() {
-    check(Case::preset("cheek", "voxel", 30.0, 0.7));
+    check(Case {
+        voxel_mm: 0.02,
+        passes: 30,
+        photons_per_pass: 2_000_000,
+        initial_nearest: 2,
+        cone_deg: 10.0,
+        oracle_photons: 16_000_000,
+        render_se: 0.0026,
+        ..Case::preset("cheek", "voxel", 30.0, 0.7)
+    });
 }
 
 /// Deep furrows at the shipped scene's radii (R 0.16 → 0.12 mm): the gather sphere spans
