@@ -169,9 +169,11 @@ pub fn trace_eye(
         hit: false,
     };
     // Where and with which normals the ray meets the skin, the face it enters by (a voxel's top
-    // or riser, or the triangle) and, in voxel mode, in which voxel.
+    // or riser, or the triangle), the index below (the corneum's under a mesh; in voxel mode the
+    // entered voxel's, as photons cross there: a riser may expose the epidermis) and, in voxel
+    // mode, in which voxel.
     let mut voxels = None;
-    let (x, ng, ns, face) = match skin.boundaries() {
+    let (x, ng, ns, face, n0) = match skin.boundaries() {
         Boundaries::Mesh { .. } => {
             let Some(h) = acc.intersect(ray, 0.0, f32::INFINITY) else {
                 return out;
@@ -180,26 +182,23 @@ pub fn trace_eye(
                 return out;
             }
             let ng = h.ng.as_dvec3();
-            (o + d * h.t as f64, ng, h.ns.as_dvec3(), ng)
+            (
+                o + d * h.t as f64,
+                ng,
+                h.ns.as_dvec3(),
+                ng,
+                skin.n_of(Some(0)),
+            )
         }
         Boundaries::Voxel(med) => match voxel_surface(skin, med, o, d) {
-            Some((x, n, c, face)) => {
+            Some((x, n, c, face, id)) => {
                 voxels = Some((med, c));
-                (x, DVec3::Z, n, face)
+                (x, DVec3::Z, n, face, skin.table().n[id as usize] as f64)
             }
             None => return out,
         },
     };
     out.hit = true;
-    // The index below the surface: the corneum's under a mesh; in voxel mode the entered
-    // voxel's (a riser of the staircase may expose the epidermis), as photons cross there.
-    let n0 = match voxels {
-        Some((med, c)) => {
-            let id = med.grid.get(c[0] as usize, c[1] as usize, c[2] as usize);
-            skin.table().n[id as usize] as f64
-        }
-        None => skin.n_of(Some(0)),
-    };
     // The highlight's and the rough surface's normal, facing the ray.
     let nh = if ns.dot(d) < 0.0 { ns } else { ng };
     // A rough skin surface (`Skin::surface_alpha`) is one microsurface for the highlight, the
@@ -538,11 +537,8 @@ fn march_voxel(
             return;
         }
         let Some(next) = next else { return };
-        let n2 = if next == AIR {
-            skin.n_above()
-        } else {
-            table.n[next as usize] as f64
-        };
+        // (Air's entry is the index above the skin.)
+        let n2 = table.n[next as usize] as f64;
         pos += dir * len;
         let mut into = w.cell;
         if n1 != n2 {
@@ -629,13 +625,13 @@ fn reenter_voxel(
 }
 
 /// Voxel mode: where a ray from above first enters a skin voxel, with the surface voxel's normal,
-/// the voxel and the normal of the face it enters by.
+/// the voxel, the normal of the face it enters by and the voxel's medium.
 fn voxel_surface(
     skin: &Skin,
     med: &SkinMedium,
     o: DVec3,
     d: DVec3,
-) -> Option<(DVec3, DVec3, [i64; 3], DVec3)> {
+) -> Option<(DVec3, DVec3, [i64; 3], DVec3, u8)> {
     let grid = &med.grid;
     let top = grid.upper().z;
     if d.z >= 0.0 {
@@ -662,7 +658,7 @@ fn voxel_surface(
             let i = w.cell[0] as usize;
             let j = w.cell[1] as usize;
             let n = med.surface_normal[j * grid.n[0] + i].as_dvec3();
-            return Some((x, n, w.cell, face));
+            return Some((x, n, w.cell, face, id));
         }
         let c = w.advance();
         face = face_normal(c.axis, c.sign);
