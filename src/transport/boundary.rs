@@ -487,159 +487,135 @@ mod tests {
         assert!(n.dot(-d) < 0.0 && g.dot(-d) < 0.0);
     }
 
-    /// The eye's crossing is the photons' rule reversed: photons with isotropic radiance on one
-    /// side of a voxel's top or riser face, whose column normal is tilted, cross by
-    /// [`cross_boundary`]; the radiance leaving into a 6° cone (counted) agrees with the
-    /// weights [`adjoint_outcomes`] gives eye rays from that cone (averaged over it), within 4σ
-    /// of the count. Without the fallback outcomes or the shading factor it does not.
-    #[test]
-    fn the_eye_sees_what_photons_carry_through_a_shading_normal() {
-        let tilt = 25f64.to_radians();
-        let ns = DVec3::new(0.0, -tilt.sin(), tilt.cos());
+    /// Photons of incident radiance `radiance` (cosine-weighted directions on their side) meet a
+    /// face of normal `face` whose column normal is `ns` and go on by [`cross_boundary`]; the
+    /// radiance leaving into a 6° cone about each view (degrees from the face's normal, azimuth)
+    /// is counted and set against the weights [`adjoint_outcomes`] gives eye rays from that
+    /// cone, times the radiance they look back at, for light going out of the skin, into it,
+    /// and reflected outside and inside. Panics beyond 4σ of the count; returns the worst σ.
+    fn photons_against_eye(
+        ns: DVec3,
+        face: DVec3,
+        radiance: &dyn Fn(DVec3) -> f64,
+        views_deg: &[(f64, f64)],
+        seed: u64,
+    ) -> f64 {
         let (skin, air) = (1.45, 1.0);
+        let (t1, t2) = frame(face);
+        let cone = 6f64.to_radians().cos();
+        let n_ph = 1_000_000;
         let mut worst = 0.0f64;
-        for face in [DVec3::Z, DVec3::NEG_Y] {
-            // (photons' side index, eye side index, side sign: + is the face's outside).
-            for (nb, na, out) in [(skin, air, 1.0), (air, skin, -1.0), (air, air, 1.0)] {
-                let across = nb != na;
-                let mut rng = sampler(11);
-                let n_ph = 1_000_000;
-                // Cosine-weighted directions crossing the face from the photons' side.
-                let from = if across { out } else { -out };
-                let (t1, t2) = frame(face);
-                let cone = 6f64.to_radians().cos();
-                let views: Vec<DVec3> = [15.0f64, 40.0, 65.0]
-                    .iter()
-                    .map(|deg| {
-                        let (s, c) = deg.to_radians().sin_cos();
-                        (face * c + t1 * s) * out
-                    })
-                    .collect();
-                let mut hits = vec![0u64; views.len()];
-                let (photon_n1, photon_n2) = if across { (nb, na) } else { (na, skin) };
-                for _ in 0..n_ph {
-                    let (u1, u2) = (rng.uniform(), rng.uniform());
-                    let (c, s) = (u1.sqrt(), (1.0 - u1).sqrt());
-                    let phi = std::f64::consts::TAU * u2;
-                    let d = (face * c + (t1 * phi.cos() + t2 * phi.sin()) * s) * from;
-                    let b = cross_boundary(d, ns, face, photon_n1, photon_n2, &mut rng);
-                    for (h, v) in hits.iter_mut().zip(&views) {
-                        if b.dir.dot(*v) > cone && b.transmitted == across {
-                            *h += 1;
-                        }
+        // (photons' index, index across the face, whether they cross, the eye's side: + is the
+        // face's outside).
+        for (photon_n1, photon_n2, across, out) in [
+            (skin, air, true, 1.0),
+            (air, skin, true, -1.0),
+            (air, skin, false, 1.0),
+            (skin, air, false, -1.0),
+        ] {
+            let mut rng = sampler(seed);
+            let from = if across { out } else { -out };
+            let views: Vec<DVec3> = views_deg
+                .iter()
+                .map(|(deg, phi)| {
+                    let (s, c) = deg.to_radians().sin_cos();
+                    let (ps, pc) = phi.to_radians().sin_cos();
+                    (face * c + (t1 * pc + t2 * ps) * s) * out
+                })
+                .collect();
+            let mut sums = vec![(0.0f64, 0.0f64); views.len()];
+            for _ in 0..n_ph {
+                let (u1, u2) = (rng.uniform(), rng.uniform());
+                let (c, s) = (u1.sqrt(), (1.0 - u1).sqrt());
+                let phi = std::f64::consts::TAU * u2;
+                let d = (face * c + (t1 * phi.cos() + t2 * phi.sin()) * s) * from;
+                let l = radiance(d);
+                let b = cross_boundary(d, ns, face, photon_n1, photon_n2, &mut rng);
+                for (h, v) in sums.iter_mut().zip(&views) {
+                    if b.dir.dot(*v) > cone && b.transmitted == across {
+                        h.0 += l;
+                        h.1 += l * l;
                     }
                 }
-                for (h, v) in hits.iter().zip(&views) {
-                    let omega = std::f64::consts::TAU * (1.0 - cone);
-                    let per = std::f64::consts::PI / n_ph as f64 / (omega * v.dot(face).abs());
-                    let counted = *h as f64 * per;
-                    let se = (*h as f64).sqrt() * per;
-                    // The eye's weights averaged over the cone, with the n² law across.
-                    let n_eye = if across { na } else { photon_n1 };
-                    let n_other = if across { nb } else { photon_n2 };
-                    let n2_law = if across { (na / nb).powi(2) } else { 1.0 };
-                    let want = cone_mean(*v, face, cone, |w| {
-                        let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
-                        cand[..count]
-                            .iter()
-                            .filter(|c| c.1 == across)
-                            .map(|c| c.2)
-                            .sum()
-                    }) * n2_law;
-                    worst = worst.max((counted - want).abs() / se);
-                    assert!(
-                        (counted - want).abs() <= 4.0 * se,
-                        "face {face:?}, {nb}→{na}, view {v:?}: photons {counted:.4} ± {se:.4}, eye {want:.4}"
-                    );
-                }
             }
+            // Across, the eye sees the photons' radiance times (n_eye / n_photons)².
+            let (n_eye, n_other) = if across {
+                (photon_n2, photon_n1)
+            } else {
+                (photon_n1, photon_n2)
+            };
+            let n2_law = if across {
+                (photon_n2 / photon_n1).powi(2)
+            } else {
+                1.0
+            };
+            for (h, v) in sums.iter().zip(&views) {
+                let omega = std::f64::consts::TAU * (1.0 - cone);
+                let per = std::f64::consts::PI / n_ph as f64 / (omega * v.dot(face).abs());
+                let (counted, se) = (h.0 * per, h.1.sqrt() * per);
+                let want = cone_mean(*v, face, cone, |w| {
+                    let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
+                    cand[..count]
+                        .iter()
+                        .filter(|c| c.1 == across)
+                        .map(|c| c.2 * radiance(-c.0))
+                        .sum()
+                }) * n2_law;
+                if se > 0.0 {
+                    worst = worst.max((counted - want).abs() / se);
+                }
+                assert!(
+                    (counted - want).abs() <= 4.0 * se,
+                    "face {face:?}, column normal {ns:?}, {photon_n1}→{photon_n2} across {across}, view {v:?}: photons {counted:.4} ± {se:.4}, eye {want:.4}"
+                );
+            }
+        }
+        worst
+    }
+
+    /// A column normal tilted by `deg` towards −y.
+    fn tilted(deg: f64) -> DVec3 {
+        let t = deg.to_radians();
+        DVec3::new(0.0, -t.sin(), t.cos())
+    }
+
+    /// The eye's crossing is the photons' rule reversed: under isotropic radiance, through a
+    /// voxel's top and riser with a 25° column normal, the eye's weights match the photons'
+    /// count. Without the fallback outcomes or the shading factor they do not.
+    #[test]
+    fn the_eye_sees_what_photons_carry_through_a_shading_normal() {
+        let mut worst = 0.0f64;
+        for face in [DVec3::Z, DVec3::NEG_Y] {
+            let views = [(15.0, 0.0), (40.0, 0.0), (65.0, 0.0)];
+            worst = worst.max(photons_against_eye(
+                tilted(25.0),
+                face,
+                &|_| 1.0,
+                &views,
+                11,
+            ));
         }
         eprintln!("worst {worst:.2} σ");
     }
 
-    /// The same under an incident radiance that varies with direction, L(ω) = e^{2 ω·a}, and
-    /// views off the tilt's plane: the eye must not only weigh each outcome right but also
-    /// look back along the direction the photons came from.
+    /// The same under a radiance that varies with direction, L(ω) = e^{2 ω·a}, views off the
+    /// tilt's plane and column normals tilted 25–80°: the eye must also look back along the
+    /// direction the photons came from (mirroring its refracted direction with the weight kept
+    /// passes the isotropic test, not this one).
     #[test]
     fn the_eye_looks_back_where_photons_came_from() {
         let a = DVec3::new(0.4, 0.7, -0.6).normalize();
         let radiance = |d: DVec3| (2.0 * d.dot(a)).exp();
-        let (skin, air) = (1.45, 1.0);
+        let views = [(20.0, 0.0), (45.0, 100.0), (60.0, 230.0)];
         for (tilt_deg, face) in [
-            (25.0f64, DVec3::Z),
+            (25.0, DVec3::Z),
             (25.0, DVec3::NEG_Y),
             (60.0, DVec3::Z),
             (60.0, DVec3::Y),
             (80.0, DVec3::Z),
             (80.0, DVec3::X),
         ] {
-            let tilt = tilt_deg.to_radians();
-            let ns = DVec3::new(0.0, -tilt.sin(), tilt.cos());
-            // (photons' index, index across the face, whether they cross, the eye's side: + is
-            // the face's outside): out of the skin, into it, reflected outside and inside.
-            for (photon_n1, photon_n2, across, out) in [
-                (skin, air, true, 1.0),
-                (air, skin, true, -1.0),
-                (air, skin, false, 1.0),
-                (skin, air, false, -1.0),
-            ] {
-                let mut rng = sampler(13);
-                let n_ph = 1_000_000;
-                let from = if across { out } else { -out };
-                let (t1, t2) = frame(face);
-                let cone = 6f64.to_radians().cos();
-                let views: Vec<DVec3> = [(20.0f64, 0.0f64), (45.0, 100.0), (60.0, 230.0)]
-                    .iter()
-                    .map(|(deg, phi)| {
-                        let (s, c) = deg.to_radians().sin_cos();
-                        let (ps, pc) = phi.to_radians().sin_cos();
-                        (face * c + (t1 * pc + t2 * ps) * s) * out
-                    })
-                    .collect();
-                let mut sums = vec![(0.0f64, 0.0f64); views.len()];
-                for _ in 0..n_ph {
-                    let (u1, u2) = (rng.uniform(), rng.uniform());
-                    let (c, s) = (u1.sqrt(), (1.0 - u1).sqrt());
-                    let phi = std::f64::consts::TAU * u2;
-                    let d = (face * c + (t1 * phi.cos() + t2 * phi.sin()) * s) * from;
-                    let l = radiance(d);
-                    let b = cross_boundary(d, ns, face, photon_n1, photon_n2, &mut rng);
-                    for (h, v) in sums.iter_mut().zip(&views) {
-                        if b.dir.dot(*v) > cone && b.transmitted == across {
-                            h.0 += l;
-                            h.1 += l * l;
-                        }
-                    }
-                }
-                for (h, v) in sums.iter().zip(&views) {
-                    let omega = std::f64::consts::TAU * (1.0 - cone);
-                    let per = std::f64::consts::PI / n_ph as f64 / (omega * v.dot(face).abs());
-                    let counted = h.0 * per;
-                    let se = h.1.sqrt() * per;
-                    let (n_eye, n_other) = if across {
-                        (photon_n2, photon_n1)
-                    } else {
-                        (photon_n1, photon_n2)
-                    };
-                    let n2_law = if across {
-                        (photon_n2 / photon_n1).powi(2)
-                    } else {
-                        1.0
-                    };
-                    let want = cone_mean(*v, face, cone, |w| {
-                        let (cand, count) = adjoint_outcomes(-w, ns, face, (n_eye, n_other), false);
-                        cand[..count]
-                            .iter()
-                            .filter(|c| c.1 == across)
-                            .map(|c| c.2 * radiance(-c.0))
-                            .sum()
-                    }) * n2_law;
-                    assert!(
-                        (counted - want).abs() <= 4.0 * se,
-                        "tilt {tilt_deg}°, face {face:?}, {photon_n1}→{photon_n2} across {across}, view {v:?}: photons {counted:.4} ± {se:.4}, eye {want:.4}"
-                    );
-                }
-            }
+            photons_against_eye(tilted(tilt_deg), face, &radiance, &views, 13);
         }
     }
 
