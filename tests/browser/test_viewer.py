@@ -110,6 +110,15 @@ def passes_shown(driver, generation, n):
     return shown == str(generation) and passes >= n
 
 
+def new_pick(driver, picked):
+    """The pick panel's pixel once it shows a pixel not in `picked` with its 81-bin spectrum
+    (the panel is redrawn after every pass, so it is read in one script call)."""
+    where = driver.execute_script(
+        "const w = document.getElementById('pick-where');"
+        "return document.body.dataset.spectrum === '81' && w ? w.textContent : null;")
+    return where if where and where not in picked else None
+
+
 def run(driver, url, a):
     driver.get(url)
     wait("three passes", lambda: passes_shown(driver, 1, a.passes))
@@ -141,14 +150,16 @@ def run(driver, url, a):
     assert after < 0.9 * before, f"melanin 0.12: mean sRGB {after:.1f}, before {before:.1f}"
     assert driver.find_element(By.ID, "error").text == ""
 
-    # Click a pixel: the spectrum and the colour of that pixel appear.
+    # Click pixels: the spectrum and the colour of each appear. Several clicks, so some land
+    # while the next pass's image is loading (the element's natural size then reads 0).
     overlay = driver.find_element(By.ID, "overlay")
-    ActionChains(driver).move_to_element_with_offset(overlay, 10, 5).click().perform()
-    wait("the spectrum", lambda: driver.find_element(By.TAG_NAME, "body")
-         .get_attribute("data-spectrum") == "81")
-    # (The panel is redrawn after every pass, so read it in one script call.)
-    where = driver.execute_script("return document.getElementById('pick-where').textContent")
-    assert where.startswith("pixel ("), where
+    picked = set()
+    for dx, dy in [(x, y) for x in (-120, -60, 10, 70, 120) for y in (-50, 5, 50)]:
+        ActionChains(driver).move_to_element_with_offset(overlay, dx, dy).click().perform()
+        where = wait(f"the spectrum of the click at {dx}, {dy}",
+                     lambda: new_pick(driver, picked), timeout=20)
+        assert where.startswith("pixel ("), where
+        picked.add(where)
     info = driver.execute_script("return document.getElementById('pixel-info').textContent")
     assert "L*a*b*" in info, info
 

@@ -6,7 +6,7 @@ const controls = Array.from(document.querySelectorAll("[data-key]"));
 const numeric = new Set(["melanin", "blood_scale", "saturation", "corneum_mm", "surface_roughness",
   "light_angle_deg", "camera_angle_deg", "passes", "width", "height", "seed"]);
 const viewer = {
-  state: null, shownKey: "", initialised: false, pick: null, box: null, drag: null,
+  state: null, shownKey: "", initialised: false, pick: null, box: null, drag: null, size: null,
   exposure() { return this.state ? this.state.exposure * Math.pow(2, Number($("exposure").value)) : 1; },
 };
 window.dermaViewer = viewer;
@@ -211,20 +211,28 @@ async function pickAgain() {
 }
 
 const overlay = $("overlay");
+// The size of the last image shown: while the next pass's image loads, the element's natural size
+// reads 0, and a click then must still land on the image the user sees. A pick does not outlive
+// a change of the image's size.
+$("image").addEventListener("load", () => {
+  const img = $("image"), s = viewer.size;
+  if (s && (s[0] !== img.naturalWidth || s[1] !== img.naturalHeight)) { viewer.pick = null; drawBox(); }
+  viewer.size = [img.naturalWidth, img.naturalHeight];
+});
 function pixelAt(ev) {
-  const img = $("image"), b = overlay.getBoundingClientRect();
-  if (!img.naturalWidth) return null;
-  const px = Math.floor((ev.clientX - b.left) / b.width * img.naturalWidth);
-  const py = Math.floor((ev.clientY - b.top) / b.height * img.naturalHeight);
-  return [Math.min(Math.max(px, 0), img.naturalWidth - 1), Math.min(Math.max(py, 0), img.naturalHeight - 1)];
+  const s = viewer.size, b = overlay.getBoundingClientRect();
+  if (!s) return null;
+  const px = Math.floor((ev.clientX - b.left) / b.width * s[0]);
+  const py = Math.floor((ev.clientY - b.top) / b.height * s[1]);
+  return [Math.min(Math.max(px, 0), s[0] - 1), Math.min(Math.max(py, 0), s[1] - 1)];
 }
 function drawBox() {
-  const ctx = overlay.getContext("2d"), b = overlay.getBoundingClientRect(), img = $("image");
+  const ctx = overlay.getContext("2d"), b = overlay.getBoundingClientRect(), s = viewer.size;
   overlay.width = b.width; overlay.height = b.height;
   ctx.clearRect(0, 0, b.width, b.height);
   const p = viewer.drag || (viewer.pick && viewer.pick.length === 4 ? viewer.pick : null);
-  if (!p || !img.naturalWidth) return;
-  const sx = b.width / img.naturalWidth, sy = b.height / img.naturalHeight;
+  if (!p || !s) return;
+  const sx = b.width / s[0], sy = b.height / s[1];
   ctx.strokeStyle = "#e0a27c"; ctx.lineWidth = 1.5;
   ctx.strokeRect(Math.min(p[0], p[2]) * sx, Math.min(p[1], p[3]) * sy,
     (Math.abs(p[2] - p[0]) + 1) * sx, (Math.abs(p[3] - p[1]) + 1) * sy);
