@@ -284,3 +284,273 @@ fn the_command_line_fits_and_writes_a_scene_that_loads() {
         .unwrap();
     assert!((epi.melanin - m).abs() < 1e-12);
 }
+
+/// The tabulated forward model against the path cache it tabulates, at parameters spread over
+/// the whole composition range: its interpolation error is a small fraction of the cache's own
+/// Monte Carlo error, and its gradient follows the cache's.
+#[test]
+fn the_table_follows_the_path_cache() {
+    let (a, cache) = forearm();
+    let table = fit::Table::new(cache, a, true);
+    let mut s: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut uniform = |lo: f64, hi: f64| {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        lo + (hi - lo) * ((s >> 11) as f64 / (1u64 << 53) as f64)
+    };
+    let (mut worst_r, mut worst_g, mut worst_abs) = (0.0f64, 0.0f64, 0.0f64);
+    for _ in 0..200 {
+        let p = Params {
+            melanin: uniform(0.0, a.melanin_max).powi(2) / a.melanin_max,
+            blood: uniform(0.0, a.blood_max.min(0.2)).powi(2) / a.blood_max.min(0.2),
+            saturation: uniform(0.0, 1.0),
+        };
+        for b in 0..N_BINS {
+            let c = cache.reflectance(a, b, &p);
+            let t = fit::Forward::reflectance(&table, a, b, &p);
+            worst_r = worst_r.max((t.r - c.r).abs() / c.se.max(1e-12));
+            worst_abs = worst_abs.max((t.r - c.r).abs());
+            for k in 0..3 {
+                // Relative to the gradient's scale at this bin (a component can cross zero).
+                let scale = c.grad.iter().fold(0.0f64, |m, g| m.max(g.abs())).max(1e-9);
+                worst_g = worst_g.max((t.grad[k] - c.grad[k]).abs() / scale);
+            }
+            assert!(
+                (t.se - c.se).abs() <= 0.05 * c.se + 1e-9,
+                "bin {b}: se {} vs {}",
+                t.se,
+                c.se
+            );
+        }
+    }
+    eprintln!("table vs cache: worst |ΔR| {worst_abs:.2e}, {worst_r:.4} of the cache's SE, worst gradient error {worst_g:.2e} of its scale");
+    assert!(worst_r < 0.03, "interpolation error {worst_r:.3} SE");
+    assert!(worst_g < 0.01, "gradient error {worst_g:.2e}");
+}
+
+/// `derma fit-image`'s per-pixel fit on an image whose pixels are direct simulations (the walk
+/// with the absorption in it, not the reweighted cache) at known chromophores, written in the
+/// film's units: every parameter is recovered within 4 of its stated standard errors, and a
+/// black, a NaN and an over-range pixel are skipped and said.
+#[test]
+fn an_image_of_direct_spectra_is_mapped_back_to_its_chromophores() {
+    let (a, cache) = forearm();
+    let table = fit::Table::new(cache, a, false);
+    let truth = [
+        Params {
+            melanin: 0.01,
+            blood: 0.004,
+            saturation: 0.9,
+        },
+        Params {
+            melanin: 0.04,
+            blood: 0.012,
+            saturation: 0.6,
+        },
+        Params {
+            melanin: 0.12,
+            blood: 0.008,
+            saturation: 0.75,
+        },
+        Params {
+            melanin: 0.025,
+            blood: 0.03,
+            saturation: 0.5,
+        },
+    ];
+    let white = derma::spectrum::cie::lambertian_white();
+    let mut pixels: Vec<[f64; N_BINS]> = truth
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            // The diffuse part: what a camera off the highlight sees.
+            let setup = site_setup(
+                &a.config_with(p),
+                1.0,
+                fit::absorption::STACK_DEPTH_MM,
+                GeometryMode::Mesh,
+                0.0,
+                0,
+            )
+            .unwrap();
+            let (skin, _) = setup
+                .skin_for(
+                    derma::scene::PhaseModel::Hg,
+                    Capture::Implicit {
+                        expected_exits: true,
+                    },
+                    0.0,
+                )
+                .unwrap();
+            let rows = run_spectrum(&skin, &setup, DIRECT_PHOTONS, 7000 + i as u64).rows;
+            std::array::from_fn(|b| rows[b].diffuse.0 * white[b])
+        })
+        .collect();
+    pixels.push([0.0; N_BINS]);
+    let mut nan = pixels[0];
+    nan[40] = f64::NAN;
+    pixels.push(nan);
+    pixels.push(std::array::from_fn(|b| 2.0 * white[b]));
+    let (w, h) = (pixels.len() as u32, 1u32);
+    let d = tempfile::tempdir().unwrap();
+    let path = d.path().join("image.exr");
+    let channels = (0..N_BINS)
+        .map(|b| {
+            derma::output::f32_channel(
+                &derma::output::spectral_channel_name(b),
+                pixels.iter().map(|p| p[b] as f32).collect(),
+            )
+        })
+        .collect();
+    derma::output::write_exr_channels(
+        &path,
+        (w, h),
+        channels,
+        &[],
+        exr::prelude::Encoding::FAST_LOSSLESS,
+    )
+    .unwrap();
+    let img = fit::image::read_spectral(&path, fit::image::Units::Film).unwrap();
+    let fits = fit::image::fit_image(&table, a, &img);
+    for (i, p) in truth.iter().enumerate() {
+        let f = fits[i].as_ref().expect("a skin pixel is fitted");
+        assert!(f.converged);
+        for k in 0..3 {
+            let z = (f.params[k] - p.to_array()[k]) / f.se[k];
+            eprintln!(
+                "pixel {i} {}: {:.5} ± {:.5} (true {:.5}, {z:+.2} σ), rms {:.5}",
+                fit::PARAM_NAMES[k],
+                f.params[k],
+                f.se[k],
+                p.to_array()[k],
+                f.rms
+            );
+            assert!(
+                f.se[k] > 0.0 && z.abs() < 4.0,
+                "pixel {i} {} {z:.2} σ off",
+                fit::PARAM_NAMES[k]
+            );
+        }
+    }
+    use fit::image::Skipped;
+    assert_eq!(fits[4], Err(Skipped::Dark));
+    assert_eq!(fits[5], Err(Skipped::NotFinite));
+    assert_eq!(fits[6], Err(Skipped::OutOfRange));
+}
+
+/// `derma fit-image` end to end: a 3×2 film-unit image of the model's own diffuse spectra (one
+/// pixel black) gives the maps EXR, the PNGs and the JSON summary; an RGB-only EXR is refused
+/// with one line that says why.
+#[test]
+fn the_command_line_maps_an_image_and_refuses_an_rgb_one() {
+    let d = tempfile::tempdir().unwrap();
+    let a = Absorption::new(&ModelConfig {
+        site: Site::Forearm,
+        ..Default::default()
+    })
+    .unwrap();
+    let cache = PathCache::build(&a, 2000, 1).unwrap();
+    std::fs::write(d.path().join("c.bin"), cache.to_bytes()).unwrap();
+    let table = fit::Table::new(&cache, &a, false);
+    let white = derma::spectrum::cie::lambertian_white();
+    let truth: Vec<Option<Params>> = (0..6)
+        .map(|i| {
+            (i != 4).then_some(Params {
+                melanin: 0.01 + 0.02 * i as f64,
+                blood: 0.004 + 0.002 * i as f64,
+                saturation: 0.5 + 0.08 * i as f64,
+            })
+        })
+        .collect();
+    let channels = (0..N_BINS)
+        .map(|b| {
+            let v = truth
+                .iter()
+                .map(|p| {
+                    p.map_or(0.0, |p| {
+                        (fit::Forward::reflectance(&table, &a, b, &p).r * white[b]) as f32
+                    })
+                })
+                .collect();
+            derma::output::f32_channel(&derma::output::spectral_channel_name(b), v)
+        })
+        .collect();
+    let enc = exr::prelude::Encoding::FAST_LOSSLESS;
+    derma::output::write_exr_channels(&d.path().join("img.exr"), (3, 2), channels, &[], enc)
+        .unwrap();
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+            .args(args)
+            .current_dir(d.path())
+            .output()
+            .unwrap()
+    };
+    let o = run(&[
+        "fit-image",
+        "img.exr",
+        "--out",
+        "maps.exr",
+        "--png",
+        "maps",
+        "--json",
+        "--photons",
+        "2000",
+        "--cache",
+        "c.bin",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["fitted"], 5);
+    assert_eq!(j["skipped"]["dark"], 1);
+    assert!(
+        j["path_cache"]["status"]
+            .as_str()
+            .unwrap()
+            .starts_with("read"),
+        "{j}"
+    );
+    for k in fit::PARAM_NAMES {
+        assert!(d.path().join(format!("maps-{k}.png")).exists());
+    }
+    let maps = derma::output::read_exr(&d.path().join("maps.exr")).unwrap();
+    for (i, p) in truth.iter().enumerate() {
+        let fitted = maps.channel("fitted").unwrap()[i];
+        match p {
+            None => assert_eq!(fitted, 0.0),
+            Some(p) => {
+                assert_eq!(fitted, 1.0);
+                for (k, name) in fit::PARAM_NAMES.iter().enumerate() {
+                    let v = maps.channel(name).unwrap()[i] as f64;
+                    // The model's own spectrum: recovered to the solver's and f32's precision.
+                    assert!(
+                        (v - p.to_array()[k]).abs() < 1e-4 * (1.0 + p.to_array()[k]),
+                        "pixel {i} {name}: {v} vs {}",
+                        p.to_array()[k]
+                    );
+                }
+            }
+        }
+    }
+    let rgb = (0..3)
+        .map(|c| derma::output::f32_channel(["R", "G", "B"][c], vec![0.3; 6]))
+        .collect();
+    derma::output::write_exr_channels(&d.path().join("rgb.exr"), (3, 2), rgb, &[], enc).unwrap();
+    let o = run(&[
+        "fit-image",
+        "rgb.exr",
+        "--out",
+        "m2.exr",
+        "--photons",
+        "2000",
+        "--cache",
+        "c.bin",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("three numbers per pixel") && err.lines().count() == 1,
+        "{err}"
+    );
+}

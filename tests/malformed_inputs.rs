@@ -321,6 +321,10 @@ fn cases() -> Vec<Case> {
         Case { name: "fit unknown column", scene: None, files: vec![("r.csv", obj("nm,a\n400,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--column", "b", "--no-cache"], want: vec!["r.csv", "no column"] },
         Case { name: "fit plot not png", scene: None, files: vec![("r.csv", obj("400,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--plot", "{dir}/p.jpg", "--no-cache"], want: vec!["--plot", ".png"] },
         Case { name: "fit zero photons", scene: None, files: vec![("r.csv", obj("400,0.3\n405,0.3\n410,0.3\n415,0.3\n420,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--photons", "0", "--no-cache"], want: vec!["photons"] },
+        Case { name: "fit-image missing image", scene: None, files: vec![], args: vec!["fit-image", "{dir}/none.exr", "--out", "{dir}/m.exr", "--no-cache"], want: vec!["none.exr", "not found"] },
+        Case { name: "fit-image not an EXR", scene: None, files: vec![("i.exr", obj("not an image"))], args: vec!["fit-image", "{dir}/i.exr", "--out", "{dir}/m.exr", "--no-cache"], want: vec!["i.exr", "cannot read EXR"] },
+        Case { name: "fit-image maps not exr", scene: None, files: vec![("i.exr", obj("x"))], args: vec!["fit-image", "{dir}/i.exr", "--out", "{dir}/m.png", "--no-cache"], want: vec!["--out", ".exr"] },
+        Case { name: "fit-image maps over the image", scene: None, files: vec![("i.exr", obj("x"))], args: vec!["fit-image", "{dir}/i.exr", "--out", "{dir}/i.exr", "--no-cache"], want: vec!["--out", "input"] },
         // Partial renders and pass ranges.
         Case { name: "merge garbage partial", scene: None, files: vec![("p.exr", obj("garbage"))], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr"] },
         Case { name: "merge plain exr", scene: None, files: vec![("p.exr", plain_exr())], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr", "not a derma partial"] },

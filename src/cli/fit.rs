@@ -24,20 +24,8 @@ pub struct Args {
     /// three-column file without `--column`).
     #[arg(long)]
     pub sd_column: Option<String>,
-    /// Photons per wavelength bin of the forward model's path cache.
-    #[arg(long, default_value_t = 50_000)]
-    pub photons: u64,
-    /// Seed of the path cache.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// The path cache file [default: $XDG_CACHE_HOME/derma or ~/.cache/derma, named by the
-    /// stack's key]; read when it holds exactly this stack, photon count and seed, else built
-    /// and written.
-    #[arg(long)]
-    pub cache: Option<PathBuf>,
-    /// Build the path cache in memory and write no cache file.
-    #[arg(long, conflicts_with = "cache")]
-    pub no_cache: bool,
+    #[command(flatten)]
+    pub cache: CacheArgs,
     /// Print JSON (the default is a short table).
     #[arg(long)]
     pub json: bool,
@@ -60,6 +48,91 @@ fn default_cache(key: u64, site: &str) -> Option<PathBuf> {
     )
 }
 
+/// The path cache options both fit commands share.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CacheArgs {
+    /// Photons per wavelength bin of the forward model's path cache.
+    #[arg(long, default_value_t = 50_000)]
+    pub photons: u64,
+    /// Seed of the path cache.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The path cache file [default: $XDG_CACHE_HOME/derma or ~/.cache/derma, named by the
+    /// stack's key]; read when it holds exactly this stack, photon count and seed, else built
+    /// and written.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Build the path cache in memory and write no cache file.
+    #[arg(long, conflicts_with = "cache")]
+    pub no_cache: bool,
+}
+
+impl Args {
+    fn cache_args(&self) -> CacheArgs {
+        self.cache.clone()
+    }
+}
+
+/// A path cache read or built, where it lives, and what was done to get it.
+pub struct Loaded {
+    pub cache: PathCache,
+    pub file: Option<PathBuf>,
+    pub line: String,
+    pub seconds: f64,
+}
+
+/// Reads the stack's path cache, or builds (and writes) it with a progress bar.
+pub fn load_cache(
+    absorption: &Absorption,
+    cfg: &crate::model::ModelConfig,
+    a: &CacheArgs,
+) -> anyhow::Result<Loaded> {
+    let t = Instant::now();
+    let key = fit::paths::cache_key(absorption, a.photons, a.seed);
+    let site = cfg.site.name();
+    let file = if a.no_cache {
+        None
+    } else {
+        a.cache.clone().or_else(|| default_cache(key, site))
+    };
+    let bar = indicatif::ProgressBar::new(crate::spectrum::N_BINS as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "path cache {bar:30} {pos}/{len} wavelength bins, {eta} left",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |k: usize| bar.set_position(k as u64);
+    let (cache, status) = match &file {
+        Some(f) => {
+            let (c, s) = PathCache::load_or_build(absorption, a.photons, a.seed, f, &progress)?;
+            (c, Some(s))
+        }
+        None => (
+            PathCache::build_with(absorption, a.photons, a.seed, &progress)?,
+            None,
+        ),
+    };
+    bar.finish_and_clear();
+    let seconds = t.elapsed().as_secs_f64();
+    let line = match (&file, &status) {
+        (Some(f), Some(CacheStatus::Read)) => format!("read {}", f.display()),
+        (Some(f), Some(CacheStatus::Built)) => {
+            format!("built in {seconds:.1} s, written to {}", f.display())
+        }
+        (Some(f), Some(CacheStatus::Rebuilt(why))) => format!(
+            "{} was not usable ({why}): rebuilt in {seconds:.1} s",
+            f.display()
+        ),
+        _ => format!("built in {seconds:.1} s, not written"),
+    };
+    Ok(Loaded {
+        cache,
+        file,
+        line,
+        seconds,
+    })
+}
+
 pub fn run(a: &Args) -> anyhow::Result<()> {
     for (flag, p, ext, what) in [
         ("--plot", &a.plot, "png", "a PNG plot"),
@@ -77,7 +150,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         &[
             ("--plot", a.plot.as_deref()),
             ("--scene-out", a.scene_out.as_deref()),
-            ("--cache", a.cache.as_deref()),
+            ("--cache", a.cache.cache.as_deref()),
         ],
         &inputs,
     )?;
@@ -105,44 +178,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     fit::solve::check_fittable(&measured)?;
     let absorption = Absorption::new(&cfg)?;
-    let t = Instant::now();
-    let key = fit::paths::cache_key(&absorption, a.photons, a.seed);
+    let c = load_cache(&absorption, &cfg, &a.cache_args())?;
+    let (cache, file, cache_line, cache_secs) = (c.cache, c.file, c.line, c.seconds);
     let site = cfg.site.name();
-    let file = if a.no_cache {
-        None
-    } else {
-        a.cache.clone().or_else(|| default_cache(key, site))
-    };
-    let bar = indicatif::ProgressBar::new(crate::spectrum::N_BINS as u64).with_style(
-        indicatif::ProgressStyle::with_template(
-            "path cache {bar:30} {pos}/{len} wavelength bins, {eta} left",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let progress = |k: usize| bar.set_position(k as u64);
-    let (cache, status) = match &file {
-        Some(f) => {
-            let (c, s) = PathCache::load_or_build(&absorption, a.photons, a.seed, f, &progress)?;
-            (c, Some(s))
-        }
-        None => (
-            PathCache::build_with(&absorption, a.photons, a.seed, &progress)?,
-            None,
-        ),
-    };
-    bar.finish_and_clear();
-    let cache_secs = t.elapsed().as_secs_f64();
-    let cache_line = match (&file, &status) {
-        (Some(f), Some(CacheStatus::Read)) => format!("read {}", f.display()),
-        (Some(f), Some(CacheStatus::Built)) => {
-            format!("built in {cache_secs:.1} s, written to {}", f.display())
-        }
-        (Some(f), Some(CacheStatus::Rebuilt(why))) => format!(
-            "{} was not usable ({why}): rebuilt in {cache_secs:.1} s",
-            f.display()
-        ),
-        _ => format!("built in {cache_secs:.1} s, not written"),
-    };
     let t = Instant::now();
     let result = fit::fit(&cache, &absorption, &measured)?;
     let fit_secs = t.elapsed().as_secs_f64();
@@ -161,8 +199,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 serde_json::json!({
                     "file": file,
                     "status": cache_line,
-                    "photons_per_bin": a.photons,
-                    "seed": a.seed,
+                    "photons_per_bin": a.cache.photons,
+                    "seed": a.cache.seed,
                     "cells": cache.cells(),
                     "seconds": cache_secs,
                 }),

@@ -6,6 +6,7 @@ mod child;
 mod compare;
 mod experiment;
 mod fit;
+mod fit_image;
 mod merge;
 mod model;
 mod optics;
@@ -180,6 +181,12 @@ enum Command {
         after_help = "Outputs: the parameters with standard errors on standard output (JSON with --json); with --plot a PNG of measured and fitted spectra, with --scene-out the scene with the fitted chromophores. The forward model's path cache is kept in --cache."
     )]
     Fit(fit::Args),
+    /// Per-pixel melanin, blood and saturation maps from a spectral EXR.
+    #[command(
+        name = "fit-image",
+        after_help = "Outputs: the maps EXR (--out: melanin, blood, saturation, their standard errors, rms, fitted, converged), optionally false-colour PNGs (--png PREFIX), a summary on standard output (JSON with --json). The forward model's path cache is kept in --cache."
+    )]
+    FitImage(fit_image::Args),
     /// The transport-only ground truth of a periodic patch: radiance factor per view direction.
     #[command(after_help = "Outputs: a table, or JSON with --json, on standard output.")]
     Oracle(oracle::Args),
@@ -273,6 +280,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Slab(a) => slab::run(&a),
         Command::Oracle(a) => oracle::run(&a),
         Command::Fit(a) => fit::run(&a),
+        Command::FitImage(a) => fit_image::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Experiment(a) => experiment::run(&a),

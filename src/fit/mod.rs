@@ -5,9 +5,12 @@ pub mod paths;
 
 pub use absorption::{Absorption, Params, PARAM_NAMES};
 pub use paths::{PathCache, Reflectance};
+pub mod image;
 pub mod measured;
 pub mod report;
 pub mod solve;
+pub mod table;
 
 pub use measured::{Columns, Measured};
-pub use solve::{fit, Fit};
+pub use solve::{fit, fit_from, Fit, Forward};
+pub use table::Table;

@@ -3,8 +3,20 @@
 //! errors and correlations from the Jacobian at the optimum.
 use super::absorption::{Absorption, Params, PARAM_NAMES};
 use super::measured::Measured;
-use super::paths::PathCache;
+use super::paths::{PathCache, Reflectance};
 use crate::error::{Error, Result};
+
+/// A forward model: a bin's reflectance at some parameters, with its error and gradient.
+pub trait Forward: Sync {
+    /// Bin `b` at parameters `p`.
+    fn reflectance(&self, a: &Absorption, b: usize, p: &Params) -> Reflectance;
+}
+
+impl Forward for PathCache {
+    fn reflectance(&self, a: &Absorption, b: usize, p: &Params) -> Reflectance {
+        PathCache::reflectance(self, a, b, p)
+    }
+}
 
 /// Most iterations from one start.
 pub const MAX_ITERATIONS: usize = 200;
@@ -56,7 +68,7 @@ struct Eval {
     cost: f64,
 }
 
-fn evaluate(cache: &PathCache, a: &Absorption, m: &Measured, p: &Params) -> Eval {
+fn evaluate<F: Forward>(cache: &F, a: &Absorption, m: &Measured, p: &Params) -> Eval {
     let n = m.bins.len();
     let mut e = Eval {
         r: Vec::with_capacity(n),
@@ -122,8 +134,8 @@ fn normal_equations(e: &Eval) -> ([[f64; 3]; 3], [f64; 3]) {
 
 /// One Levenberg–Marquardt descent from `start`: (best point, its evaluation, converged,
 /// iterations, evaluations).
-fn descend(
-    cache: &PathCache,
+fn descend<F: Forward>(
+    cache: &F,
     a: &Absorption,
     m: &Measured,
     start: Params,
@@ -221,22 +233,37 @@ pub fn check_fittable(m: &Measured) -> Result<()> {
     Ok(())
 }
 
-/// Fits `m` with the model `a` (its photons in `cache`).
+/// The starts of a single-spectrum fit (each capped at half the composition's limit).
+pub const STARTS: [[f64; 3]; 4] = [
+    [0.02, 0.006, 0.7],
+    [0.10, 0.006, 0.7],
+    [0.02, 0.03, 0.5],
+    [0.005, 0.002, 0.9],
+];
+
+/// Fits `m` with the model `a` (its photons in `cache`) from [`STARTS`].
 pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
+    let hi = [a.melanin_max, a.blood_max, 1.0];
+    let starts = STARTS.map(|s| Params::from_array(std::array::from_fn(|i| s[i].min(0.5 * hi[i]))));
+    fit_from(cache, a, m, &starts)
+}
+
+/// Fits `m` with the forward model `model` of `a`, descending from each of `starts` and keeping
+/// the best.
+pub fn fit_from<F: Forward>(
+    model: &F,
+    a: &Absorption,
+    m: &Measured,
+    starts: &[Params],
+) -> Result<Fit> {
     check_fittable(m)?;
     let n = m.bins.len();
     let hi = [a.melanin_max, a.blood_max, 1.0];
-    let starts: [[f64; 3]; 4] = [
-        [0.02, 0.006, 0.7],
-        [0.10, 0.006, 0.7],
-        [0.02, 0.03, 0.5],
-        [0.005, 0.002, 0.9],
-    ];
     let mut best: Option<(Params, Eval, bool, usize)> = None;
     let mut evaluations = 0;
-    for s in starts {
-        let s: [f64; 3] = std::array::from_fn(|i| s[i].min(0.5 * hi[i]));
-        let (p, e, conv, it, ev) = descend(cache, a, m, Params::from_array(s), hi);
+    for &s in starts {
+        let s = Params::from_array(std::array::from_fn(|i| s.to_array()[i].clamp(0.0, hi[i])));
+        let (p, e, conv, it, ev) = descend(model, a, m, s, hi);
         evaluations += ev;
         if best.as_ref().map_or(true, |b| e.cost < b.1.cost) {
             best = Some((p, e, conv, it));

@@ -298,6 +298,47 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     }
     let rate = photons as f64 * crate::spectrum::N_BINS as f64 / build;
     let (fwd, fit) = (median(forward), median(fits));
+    // The image fit: the table, its forward spectrum, and a 64×64 image of its own diffuse
+    // spectra at parameters spread over the range, with noise of 0.003 in every bin.
+    use crate::fit::{image, Forward, Table};
+    let t = Instant::now();
+    let table = Table::new(&cache, &absorption, false);
+    let table_build = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let reps = 10_000;
+    for _ in 0..reps {
+        for b in 0..crate::spectrum::N_BINS {
+            std::hint::black_box(table.reflectance(&absorption, b, std::hint::black_box(&p)));
+        }
+    }
+    let table_fwd = t.elapsed().as_secs_f64() / reps as f64;
+    let side = 64u32;
+    let mut rng = crate::rng::Sampler::seeded(7);
+    let img = image::SpectralImage {
+        width: side,
+        height: side,
+        r: (0..side * side)
+            .map(|_| {
+                let q = Params {
+                    melanin: 0.005 + 0.15 * rng.uniform(),
+                    blood: 0.002 + 0.03 * rng.uniform(),
+                    saturation: 0.4 + 0.6 * rng.uniform(),
+                };
+                std::array::from_fn(|b| {
+                    let g = (0..12).map(|_| rng.uniform()).sum::<f64>() - 6.0;
+                    (table.reflectance(&absorption, b, &q).r + 0.003 * g).max(0.0)
+                })
+            })
+            .collect(),
+    };
+    let mut image_secs = Vec::new();
+    for _ in 0..a.repeat {
+        let t = Instant::now();
+        std::hint::black_box(image::fit_image(&table, &absorption, &img));
+        image_secs.push(t.elapsed().as_secs_f64());
+    }
+    let image_secs = median(image_secs);
+    let px_rate = (side * side) as f64 / image_secs;
     out(&format!(
         "path cache: {photons} photons × 81 bins in {build:.1} s ({rate:.0} photons/s), {} cells",
         cache.cells()
@@ -306,6 +347,12 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     out(&format!(
         "fit of a model spectrum: {:.1} ms ({evaluations} evaluations)",
         fit * 1e3
+    ));
+    out(&format!(
+        "image fit: table {:.2} s to build, forward spectrum + Jacobian {:.1} µs; {side}×{side} pixels in {image_secs:.3} s = {px_rate:.0} pixels/s on {} threads",
+        table_build,
+        table_fwd * 1e6,
+        rayon::current_num_threads()
     ));
     if let Some(p) = &a.json {
         let j = serde_json::json!({
@@ -316,6 +363,12 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
             "forward_seconds": fwd,
             "fit_seconds": fit,
             "fit_evaluations": evaluations,
+            "table_build_seconds": table_build,
+            "table_forward_seconds": table_fwd,
+            "image_pixels": side * side,
+            "image_fit_seconds": image_secs,
+            "image_pixels_per_second": px_rate,
+            "threads": rayon::current_num_threads(),
         });
         crate::output::write_atomic(
             p,

@@ -111,6 +111,14 @@ pub fn d65_white() -> [f64; 3] {
     reflectance_to_xyz(&Spectrum::constant(1.0), d65())
 }
 
+/// The spectrum of a white Lambertian reflector under D65 in the film's units (Y = 1): a
+/// pixel's spectrum divided by it is its radiance factor π·L/E, comparable with a reflectance.
+pub fn lambertian_white() -> [f64; N_BINS] {
+    let d = d65();
+    let y: f64 = (0..N_BINS).map(|b| d.0[b] * cmf_weight(b)[1]).sum();
+    std::array::from_fn(|b| d.0[b] / y)
+}
+
 /// XYZ → linear sRGB (D65 white), IEC 61966-2-1.
 pub const XYZ_TO_SRGB: [[f64; 3]; 3] = [
     [3.2406, -1.5372, -0.4986],

@@ -259,18 +259,10 @@ fn image_png(
         .map_err(|e| Reply::error(500, e))
 }
 
-/// The spectrum of a white Lambertian reflector under D65 in the film's units (Y = 1): a
-/// pixel's spectrum divided by it is its radiance factor, comparable with a reflectance.
-fn white_spectrum() -> [f64; N_BINS] {
-    let d65 = cie::d65();
-    let y: f64 = (0..N_BINS).map(|b| d65.0[b] * cie::cmf_weight(b)[1]).sum();
-    std::array::from_fn(|b| d65.0[b] / y)
-}
-
 fn colour_json(xyz: [f64; 3], spectrum: Option<[f64; N_BINS]>, e: f64) -> serde_json::Value {
     let rgb = cie::xyz_to_linear_srgb(xyz);
     let srgb8 = output::to_srgb8(&[rgb], e);
-    let white = white_spectrum();
+    let white = cie::lambertian_white();
     serde_json::json!({
         "xyz": xyz,
         "linear_srgb": rgb,

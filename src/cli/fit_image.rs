@@ -1,0 +1,200 @@
+//! `derma fit-image`: per-pixel melanin, blood and saturation maps from a spectral EXR.
+use super::fit::{load_cache, CacheArgs};
+use crate::fit::image::{self, Skipped, Units, MAP_CHANNELS};
+use crate::fit::{Absorption, Table, PARAM_NAMES};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `derma fit-image`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The image: an EXR with the 81 spectral channels of the OpenEXR spectral layout, as
+    /// `derma render --spectral` writes.
+    pub image: PathBuf,
+    /// The site whose stack is fitted.
+    #[arg(long, value_enum, default_value = "forearm")]
+    pub site: crate::model::Site,
+    /// Take the stack (site and layer overrides) from this scene instead of a preset.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// What the pixel values are: derma's film (radiance scaled so a white Lambertian reflector
+    /// reads 1) or reflectance.
+    #[arg(long, value_enum, default_value = "film")]
+    pub units: Units,
+    /// The maps: an EXR with channels melanin, blood, saturation, their standard errors, rms,
+    /// fitted and converged.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write false-colour PNGs PREFIX-melanin.png, PREFIX-blood.png, PREFIX-saturation.png.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Print JSON (the default is a short table).
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub cache: CacheArgs,
+}
+
+/// The median and the 5th and 95th percentiles of `v` (sorted in place).
+fn quantiles(v: &mut [f64]) -> Option<[f64; 3]> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    Some([q(0.5), q(0.05), q(0.95)])
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    super::check_extension("--out", &a.out, "exr", "an EXR of maps")?;
+    let pngs: Vec<(usize, PathBuf)> = match &a.png {
+        Some(p) => (0..3)
+            .map(|k| {
+                let mut name = p.as_os_str().to_owned();
+                name.push(format!("-{}.png", PARAM_NAMES[k]));
+                (k, PathBuf::from(name))
+            })
+            .collect(),
+        None => vec![],
+    };
+    let mut inputs = vec![a.image.as_path()];
+    if let Some(s) = &a.scene {
+        inputs.push(s);
+    }
+    let mut outputs = vec![
+        ("--out", Some(a.out.as_path())),
+        ("--cache", a.cache.cache.as_deref()),
+    ];
+    outputs.extend(pngs.iter().map(|(_, p)| ("--png", Some(p.as_path()))));
+    super::check_distinct(&outputs, &inputs)?;
+    let cfg = match &a.scene {
+        Some(p) => crate::scene::SceneConfig::load(p)?.model,
+        None => crate::model::ModelConfig {
+            site: a.site,
+            ..Default::default()
+        },
+    };
+    let img = image::read_spectral(&a.image, a.units)?;
+    let absorption = Absorption::new(&cfg)?;
+    let loaded = load_cache(&absorption, &cfg, &a.cache)?;
+    let t = Instant::now();
+    let table = Table::new(&loaded.cache, &absorption, false);
+    let table_secs = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let fits = image::fit_image(&table, &absorption, &img);
+    let fit_secs = t.elapsed().as_secs_f64();
+    let channels = image::map_channels(&fits)
+        .into_iter()
+        .map(|(n, v)| crate::output::f32_channel(&n, v))
+        .collect();
+    crate::output::write_exr_channels(
+        &a.out,
+        (img.width, img.height),
+        channels,
+        &[(
+            "derma.fit",
+            "per-pixel fit of a laterally uniform stack, highlight excluded",
+        )],
+        exr::prelude::Encoding::FAST_LOSSLESS,
+    )?;
+    let ranges: Vec<Option<(f64, f64)>> = (0..3).map(|k| image::map_range(&fits, k)).collect();
+    for (k, p) in &pngs {
+        let range = ranges[*k].unwrap_or((0.0, 1.0));
+        let rgb = image::false_colour(&fits, *k, range);
+        crate::output::write_png_rgb8(p, img.width, img.height, rgb)?;
+    }
+    let n = fits.len();
+    let count = |s: Skipped| fits.iter().filter(|f| f.as_ref().err() == Some(&s)).count();
+    let (dark, not_finite, out_of_range) = (
+        count(Skipped::Dark),
+        count(Skipped::NotFinite),
+        count(Skipped::OutOfRange),
+    );
+    let ok: Vec<&image::PixelFit> = fits.iter().filter_map(|f| f.as_ref().ok()).collect();
+    let not_converged = ok.iter().filter(|f| !f.converged).count();
+    let stats = |get: &dyn Fn(&image::PixelFit) -> f64| {
+        quantiles(&mut ok.iter().map(|f| get(f)).collect::<Vec<_>>())
+    };
+    let per_param: Vec<_> = (0..3)
+        .map(|k| (stats(&|f| f.params[k]), stats(&|f| f.se[k])))
+        .collect();
+    let rms = stats(&|f| f.rms);
+    let rate = ok.len() as f64 / fit_secs.max(1e-9);
+    if a.json {
+        let q = |v: Option<[f64; 3]>| {
+            v.map(|v| serde_json::json!({"median": v[0], "p5": v[1], "p95": v[2]}))
+        };
+        let params: serde_json::Map<String, serde_json::Value> = (0..3)
+            .map(|k| {
+                (
+                    PARAM_NAMES[k].to_string(),
+                    serde_json::json!({"value": q(per_param[k].0), "se": q(per_param[k].1)}),
+                )
+            })
+            .collect();
+        let j = serde_json::json!({
+            "image": a.image,
+            "width": img.width,
+            "height": img.height,
+            "pixels": n,
+            "fitted": ok.len(),
+            "skipped": {"dark": dark, "not_finite": not_finite, "out_of_range": out_of_range},
+            "not_converged": not_converged,
+            "params": params,
+            "rms": q(rms),
+            "maps": a.out,
+            "channels": MAP_CHANNELS,
+            "pngs": pngs.iter().map(|(_, p)| p).collect::<Vec<_>>(),
+            "png_ranges": ranges,
+            "path_cache": {"file": loaded.file, "status": loaded.line,
+                "photons_per_bin": a.cache.photons, "seed": a.cache.seed},
+            "table_seconds": table_secs,
+            "fit_seconds": fit_secs,
+            "pixels_per_second": rate,
+        });
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        println!(
+            "{}: {}×{} pixels, {} stack; path cache: {}",
+            a.image.display(),
+            img.width,
+            img.height,
+            cfg.site.name(),
+            loaded.line
+        );
+        println!(
+            "fitted {} of {n} pixels in {fit_secs:.2} s ({rate:.0} pixels/s; table {table_secs:.2} s); skipped: {dark} dark, {not_finite} not finite, {out_of_range} outside [0, {}]; {not_converged} not converged",
+            ok.len(),
+            crate::fit::measured::MAX_REFLECTANCE
+        );
+        for k in 0..3 {
+            if let (Some(v), Some(s)) = per_param[k] {
+                println!(
+                    "  {:<11} median {:.5} (5–95 %: {:.5}–{:.5}), median standard error {:.5}",
+                    PARAM_NAMES[k], v[0], v[1], v[2], s[0]
+                );
+            }
+        }
+        if let Some(r) = rms {
+            println!("residual RMS median {:.5} (95 %: {:.5})", r[0], r[2]);
+        }
+        for (k, p) in &pngs {
+            if let Some((lo, hi)) = ranges[*k] {
+                println!(
+                    "{}: {} from {lo:.5} (dark) to {hi:.5} (yellow)",
+                    p.display(),
+                    PARAM_NAMES[*k]
+                );
+            }
+        }
+        println!("maps: {}", a.out.display());
+    }
+    if ok.is_empty() {
+        anyhow::bail!(
+            "{}: no pixel could be fitted ({dark} dark, {not_finite} not finite, {out_of_range} outside [0, {}])",
+            a.image.display(),
+            crate::fit::measured::MAX_REFLECTANCE
+        );
+    }
+    Ok(())
+}
