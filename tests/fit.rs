@@ -440,10 +440,11 @@ fn an_image_of_direct_spectra_is_mapped_back_to_its_chromophores() {
 }
 
 /// `derma fit-image` end to end: a 3×2 film-unit image of the model's own diffuse spectra (one
-/// pixel black) gives the maps EXR, the PNGs and the JSON summary; an RGB-only EXR is refused
-/// with one line that says why.
+/// pixel black) gives the maps EXR, the PNGs and the JSON summary; a linear sRGB image of the
+/// model's colours gives melanin and blood with the saturation held; an image with two channels
+/// is refused with one line that says why.
 #[test]
-fn the_command_line_maps_an_image_and_refuses_an_rgb_one() {
+fn the_command_line_maps_spectral_and_colour_images() {
     let d = tempfile::tempdir().unwrap();
     let a = Absorption::new(&ModelConfig {
         site: Site::Forearm,
@@ -533,8 +534,27 @@ fn the_command_line_maps_an_image_and_refuses_an_rgb_one() {
             }
         }
     }
+    // The same pixels as linear sRGB only: melanin and blood come back, the saturation is held.
+    let colour = fit::image::ColourModel::new(&table, fit::image::ColourSpace::LinearSrgb);
+    let held = Params {
+        saturation: 0.7,
+        ..truth[0].unwrap()
+    };
+    let rgb_truth: Vec<Params> = (0..6)
+        .map(|i| Params {
+            melanin: 0.01 + 0.03 * i as f64,
+            blood: 0.003 + 0.003 * i as f64,
+            ..held
+        })
+        .collect();
     let rgb = (0..3)
-        .map(|c| derma::output::f32_channel(["R", "G", "B"][c], vec![0.3; 6]))
+        .map(|c| {
+            let v = rgb_truth
+                .iter()
+                .map(|p| fit::Forward::reflectance(&colour, &a, c, p).r as f32)
+                .collect();
+            derma::output::f32_channel(["R", "G", "B"][c], v)
+        })
         .collect();
     derma::output::write_exr_channels(&d.path().join("rgb.exr"), (3, 2), rgb, &[], enc).unwrap();
     let o = run(&[
@@ -542,6 +562,47 @@ fn the_command_line_maps_an_image_and_refuses_an_rgb_one() {
         "rgb.exr",
         "--out",
         "m2.exr",
+        "--png",
+        "m2",
+        "--saturation",
+        "0.7",
+        "--json",
+        "--photons",
+        "2000",
+        "--cache",
+        "c.bin",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        j["values"].as_str().unwrap().contains("R, G, B only"),
+        "{j}"
+    );
+    assert!(!d.path().join("m2-saturation.png").exists());
+    let maps = derma::output::read_exr(&d.path().join("m2.exr")).unwrap();
+    for (i, p) in rgb_truth.iter().enumerate() {
+        for (k, name) in fit::PARAM_NAMES.iter().enumerate() {
+            let v = maps.channel(name).unwrap()[i] as f64;
+            // f32 colours of the model itself: melanin and blood to 1e-3 relative.
+            assert!(
+                (v - p.to_array()[k]).abs() < 1e-3 * p.to_array()[k],
+                "rgb pixel {i} {name}: {v} vs {}",
+                p.to_array()[k]
+            );
+        }
+        assert_eq!(maps.channel("saturation.se").unwrap()[i], 0.0);
+    }
+    // Two channels are neither a spectrum nor a colour.
+    let rg = (0..2)
+        .map(|c| derma::output::f32_channel(["R", "G"][c], vec![0.3; 6]))
+        .collect();
+    derma::output::write_exr_channels(&d.path().join("rg.exr"), (3, 2), rg, &[], enc).unwrap();
+    let o = run(&[
+        "fit-image",
+        "rg.exr",
+        "--out",
+        "m3.exr",
         "--photons",
         "2000",
         "--cache",
@@ -550,7 +611,7 @@ fn the_command_line_maps_an_image_and_refuses_an_rgb_one() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(
-        err.contains("three numbers per pixel") && err.lines().count() == 1,
+        err.contains("nor X, Y, Z or R, G, B") && err.lines().count() == 1,
         "{err}"
     );
 }

@@ -9,7 +9,8 @@ use std::time::Instant;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The image: an EXR with the 81 spectral channels of the OpenEXR spectral layout, as
-    /// `derma render --spectral` writes.
+    /// `derma render --spectral` writes; or, fitting melanin and blood only, X, Y, Z or R, G, B
+    /// (linear, a white at 1, as `derma render --exr` writes).
     pub image: PathBuf,
     /// The site whose stack is fitted.
     #[arg(long, value_enum, default_value = "forearm")]
@@ -17,17 +18,22 @@ pub struct Args {
     /// Take the stack (site and layer overrides) from this scene instead of a preset.
     #[arg(long)]
     pub scene: Option<PathBuf>,
-    /// What the pixel values are: derma's film (radiance scaled so a white Lambertian reflector
-    /// reads 1) or reflectance.
+    /// What a spectral image's values are: derma's film (radiance scaled so a white Lambertian
+    /// reflector reads 1) or reflectance.
     #[arg(long, value_enum, default_value = "film")]
     pub units: Units,
     /// The maps: an EXR with channels melanin, blood, saturation, their standard errors, rms,
     /// fitted and converged.
     #[arg(long)]
     pub out: PathBuf,
-    /// Also write false-colour PNGs PREFIX-melanin.png, PREFIX-blood.png, PREFIX-saturation.png.
+    /// Also write false-colour PNGs PREFIX-melanin.png, PREFIX-blood.png and, for a spectral
+    /// image, PREFIX-saturation.png.
     #[arg(long)]
     pub png: Option<PathBuf>,
+    /// For a colour image (X, Y, Z or R, G, B only): the oxygen saturation held fixed while
+    /// melanin and blood are fitted [default: the stack's configured saturation].
+    #[arg(long)]
+    pub saturation: Option<f64>,
     /// Print JSON (the default is a short table).
     #[arg(long)]
     pub json: bool,
@@ -74,14 +80,39 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             ..Default::default()
         },
     };
-    let img = image::read_spectral(&a.image, a.units)?;
+    let img = image::read_image(&a.image, a.units)?;
     let absorption = Absorption::new(&cfg)?;
+    let saturation = match a.saturation {
+        Some(s) if !(0.0..=1.0).contains(&s) => {
+            anyhow::bail!("--saturation {s}: a saturation lies in [0, 1]")
+        }
+        Some(s) => s,
+        None => absorption.configured()?.saturation,
+    };
+    let (width, height, what, free) = match &img {
+        image::Image::Spectral(s) => (s.width, s.height, "81 bins".to_string(), 3),
+        image::Image::Colour(c) => (
+            c.width,
+            c.height,
+            format!(
+                "{} only: melanin and blood fitted, saturation held at {saturation:.3} (three numbers cannot also separate it)",
+                c.space.channels().join(", ")
+            ),
+            2,
+        ),
+    };
+    if a.saturation.is_some() && free == 3 {
+        eprintln!("note: --saturation applies to colour images; this one is spectral and the saturation is fitted");
+    }
     let loaded = load_cache(&absorption, &cfg, &a.cache)?;
     let t = Instant::now();
     let table = Table::new(&loaded.cache, &absorption, false);
     let table_secs = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let fits = image::fit_image(&table, &absorption, &img);
+    let fits = match &img {
+        image::Image::Spectral(s) => image::fit_image(&table, &absorption, s),
+        image::Image::Colour(c) => image::fit_colour_image(&table, &absorption, c, saturation),
+    };
     let fit_secs = t.elapsed().as_secs_f64();
     let channels = image::map_channels(&fits)
         .into_iter()
@@ -89,7 +120,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .collect();
     crate::output::write_exr_channels(
         &a.out,
-        (img.width, img.height),
+        (width, height),
         channels,
         &[(
             "derma.fit",
@@ -98,10 +129,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         exr::prelude::Encoding::FAST_LOSSLESS,
     )?;
     let ranges: Vec<Option<(f64, f64)>> = (0..3).map(|k| image::map_range(&fits, k)).collect();
+    let pngs: Vec<(usize, PathBuf)> = pngs.into_iter().filter(|(k, _)| *k < free).collect();
     for (k, p) in &pngs {
         let range = ranges[*k].unwrap_or((0.0, 1.0));
         let rgb = image::false_colour(&fits, *k, range);
-        crate::output::write_png_rgb8(p, img.width, img.height, rgb)?;
+        crate::output::write_png_rgb8(p, width, height, rgb)?;
     }
     let n = fits.len();
     let count = |s: Skipped| fits.iter().filter(|f| f.as_ref().err() == Some(&s)).count();
@@ -134,8 +166,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             .collect();
         let j = serde_json::json!({
             "image": a.image,
-            "width": img.width,
-            "height": img.height,
+            "width": width,
+            "height": height,
+            "values": what,
+            "fitted_parameters": &PARAM_NAMES[..free],
             "pixels": n,
             "fitted": ok.len(),
             "skipped": {"dark": dark, "not_finite": not_finite, "out_of_range": out_of_range},
@@ -155,10 +189,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         println!(
-            "{}: {}×{} pixels, {} stack; path cache: {}",
+            "{}: {width}×{height} pixels, {what}; {} stack; path cache: {}",
             a.image.display(),
-            img.width,
-            img.height,
             cfg.site.name(),
             loaded.line
         );
@@ -167,7 +199,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             ok.len(),
             crate::fit::measured::MAX_REFLECTANCE
         );
-        for k in 0..3 {
+        for k in 0..free {
             if let (Some(v), Some(s)) = per_param[k] {
                 println!(
                     "  {:<11} median {:.5} (5–95 %: {:.5}–{:.5}), median standard error {:.5}",

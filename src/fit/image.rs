@@ -4,7 +4,7 @@
 //! skin (it blurs the maps) and the surface's highlight are not modelled.
 use super::absorption::{Absorption, Params};
 use super::measured::Measured;
-use super::solve::{fit_from, Forward};
+use super::solve::Forward;
 use super::table::Table;
 use crate::error::{Error, Result};
 use crate::output::{self, spectral_channel_name};
@@ -33,52 +33,161 @@ pub struct SpectralImage {
     pub r: Vec<[f64; N_BINS]>,
 }
 
-/// Reads the 81 spectral channels of `path` (OpenEXR spectral layout, as `derma render
-/// --spectral` writes them).
-pub fn read_spectral(path: &Path, units: Units) -> Result<SpectralImage> {
+/// The three numbers per pixel of a colour image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ColourSpace {
+    /// CIE XYZ under D65, a perfect white at Y = 1.
+    Xyz,
+    /// Linear sRGB (D65 white at 1, 1, 1).
+    LinearSrgb,
+}
+
+impl ColourSpace {
+    /// Channel names.
+    pub fn channels(self) -> [&'static str; 3] {
+        match self {
+            ColourSpace::Xyz => ["X", "Y", "Z"],
+            ColourSpace::LinearSrgb => ["R", "G", "B"],
+        }
+    }
+}
+
+/// A colour image: three numbers per pixel, in a white-normalised colour space.
+#[derive(Clone, Debug)]
+pub struct ColourImage {
+    /// Width [pixels].
+    pub width: u32,
+    /// Height [pixels].
+    pub height: u32,
+    /// Which three numbers.
+    pub space: ColourSpace,
+    /// Row-major values.
+    pub v: Vec<[f64; 3]>,
+}
+
+/// What an image file holds.
+#[derive(Clone, Debug)]
+pub enum Image {
+    /// All 81 bins per pixel.
+    Spectral(SpectralImage),
+    /// Only three numbers per pixel.
+    Colour(ColourImage),
+}
+
+/// Reads `path`: its 81 spectral channels (OpenEXR spectral layout, as `derma render
+/// --spectral` writes them) if it has them, else X, Y, Z, else R, G, B (as `derma render
+/// --exr` writes them: film units are already white-normalised, so `units` does not apply).
+pub fn read_image(path: &Path, units: Units) -> Result<Image> {
     let img = output::read_exr(path)?;
     let names: Vec<String> = (0..N_BINS).map(spectral_channel_name).collect();
     let missing = names.iter().filter(|n| img.channel(n).is_none()).count();
-    if missing > 0 {
-        let has: Vec<&str> = img
-            .channels
-            .iter()
-            .map(|(n, _)| n.as_str())
-            .take(8)
-            .collect();
-        let three = ["R", "G", "B", "X", "Y", "Z"]
-            .iter()
-            .any(|c| img.channel(c).is_some());
-        return Err(Error::Invalid(format!(
-            "{}: {missing} of the 81 spectral channels ({} … {}) missing (it has {}{}){}",
-            path.display(),
-            names[0],
-            names[N_BINS - 1],
-            has.join(", "),
-            if img.channels.len() > 8 { ", …" } else { "" },
-            if three {
-                "; three numbers per pixel cannot separate melanin, blood and saturation: \
-                 fit a spectral EXR (`derma render --spectral`)"
-            } else {
-                ""
-            }
-        )));
-    }
-    let white = cie::lambertian_white();
-    let scale: [f64; N_BINS] = match units {
-        Units::Film => std::array::from_fn(|b| 1.0 / white[b]),
-        Units::Reflectance => [1.0; N_BINS],
-    };
-    let channels: Vec<&[f32]> = names.iter().filter_map(|n| img.channel(n)).collect();
     let n = img.width as usize * img.height as usize;
-    let r = (0..n)
-        .map(|i| std::array::from_fn(|b| channels[b][i] as f64 * scale[b]))
+    if missing == 0 {
+        let white = cie::lambertian_white();
+        let scale: [f64; N_BINS] = match units {
+            Units::Film => std::array::from_fn(|b| 1.0 / white[b]),
+            Units::Reflectance => [1.0; N_BINS],
+        };
+        let channels: Vec<&[f32]> = names.iter().filter_map(|n| img.channel(n)).collect();
+        let r = (0..n)
+            .map(|i| std::array::from_fn(|b| channels[b][i] as f64 * scale[b]))
+            .collect();
+        return Ok(Image::Spectral(SpectralImage {
+            width: img.width,
+            height: img.height,
+            r,
+        }));
+    }
+    for space in [ColourSpace::Xyz, ColourSpace::LinearSrgb] {
+        let c: Vec<&[f32]> = space
+            .channels()
+            .iter()
+            .filter_map(|n| img.channel(n))
+            .collect();
+        if c.len() == 3 {
+            return Ok(Image::Colour(ColourImage {
+                width: img.width,
+                height: img.height,
+                space,
+                v: (0..n)
+                    .map(|i| std::array::from_fn(|k| c[k][i] as f64))
+                    .collect(),
+            }));
+        }
+    }
+    let has: Vec<&str> = img
+        .channels
+        .iter()
+        .map(|(n, _)| n.as_str())
+        .take(8)
         .collect();
-    Ok(SpectralImage {
-        width: img.width,
-        height: img.height,
-        r,
-    })
+    Err(Error::Invalid(format!(
+        "{}: neither the 81 spectral channels ({} … {}, {missing} missing) nor X, Y, Z or R, G, B \
+         (it has {}{})",
+        path.display(),
+        names[0],
+        names[N_BINS - 1],
+        has.join(", "),
+        if img.channels.len() > 8 { ", …" } else { "" },
+    )))
+}
+
+/// Reads the 81 spectral channels of `path` ([`read_image`], refusing a colour image).
+pub fn read_spectral(path: &Path, units: Units) -> Result<SpectralImage> {
+    match read_image(path, units)? {
+        Image::Spectral(s) => Ok(s),
+        Image::Colour(c) => Err(Error::Invalid(format!(
+            "{}: {} only, not the 81 spectral channels",
+            path.display(),
+            c.space.channels().join(", ")
+        ))),
+    }
+}
+
+/// The colour of a forward model's reflectance under D65: bin b's reflectance weighted into
+/// three channels (XYZ with a perfect white at Y = 1, or linear sRGB), with the gradient and
+/// error carried through the same linear map.
+pub struct ColourModel<'a, F> {
+    inner: &'a F,
+    w: [[f64; N_BINS]; 3],
+}
+
+impl<'a, F: Forward> ColourModel<'a, F> {
+    /// `inner`'s reflectance seen in `space`.
+    pub fn new(inner: &'a F, space: ColourSpace) -> Self {
+        let d = cie::d65();
+        let y: f64 = (0..N_BINS).map(|b| d.0[b] * cie::cmf_weight(b)[1]).sum();
+        let xyz: [[f64; N_BINS]; 3] =
+            std::array::from_fn(|c| std::array::from_fn(|b| d.0[b] * cie::cmf_weight(b)[c] / y));
+        let w = match space {
+            ColourSpace::Xyz => xyz,
+            ColourSpace::LinearSrgb => {
+                let m = &cie::XYZ_TO_SRGB;
+                std::array::from_fn(|r| {
+                    std::array::from_fn(|b| (0..3).map(|c| m[r][c] * xyz[c][b]).sum())
+                })
+            }
+        };
+        ColourModel { inner, w }
+    }
+}
+
+impl<F: Forward> Forward for ColourModel<'_, F> {
+    fn reflectance(&self, a: &Absorption, c: usize, p: &Params) -> super::paths::Reflectance {
+        let mut out = super::paths::Reflectance::default();
+        let mut var = 0.0;
+        for b in 0..N_BINS {
+            let w = self.w[c][b];
+            let f = self.inner.reflectance(a, b, p);
+            out.r += w * f.r;
+            var += (w * f.se).powi(2);
+            for k in 0..3 {
+                out.grad[k] += w * f.grad[k];
+            }
+        }
+        out.se = var.sqrt();
+        out
+    }
 }
 
 /// One pixel's fit.
@@ -107,21 +216,26 @@ pub enum Skipped {
     OutOfRange,
 }
 
-/// The library the descents start from: model spectra on a coarse parameter grid.
+/// The library the descents start from: model values on a coarse parameter grid.
 pub struct Starts {
     params: Vec<Params>,
-    spectra: Vec<[f64; N_BINS]>,
+    spectra: Vec<Vec<f64>>,
 }
 
 impl Starts {
-    /// Model spectra of `model` on a grid over the composition's range, denser at low melanin
-    /// and blood where the spectrum changes fastest.
-    pub fn new<F: Forward>(model: &F, a: &Absorption) -> Starts {
+    /// The first `values` outputs of `model` on a grid over the composition's range, denser at
+    /// low melanin and blood where the spectrum changes fastest, at each of `saturations`.
+    pub fn new<F: Forward>(
+        model: &F,
+        a: &Absorption,
+        values: usize,
+        saturations: &[f64],
+    ) -> Starts {
         let q = |max: f64, k: usize, n: usize| max * ((k as f64 + 0.5) / n as f64).powi(2);
         let mut params = Vec::new();
         for i in 0..8 {
             for j in 0..8 {
-                for s in [0.4, 0.6, 0.8, 0.95] {
+                for &s in saturations {
                     params.push(Params {
                         melanin: q(a.melanin_max, i, 8),
                         blood: q(a.blood_max.min(0.25), j, 8),
@@ -132,16 +246,16 @@ impl Starts {
         }
         let spectra = params
             .iter()
-            .map(|p| std::array::from_fn(|b| model.reflectance(a, b, p).r))
+            .map(|p| (0..values).map(|b| model.reflectance(a, b, p).r).collect())
             .collect();
         Starts { params, spectra }
     }
 
-    /// The library's parameters whose spectrum is closest to `r` (least squares).
-    pub fn nearest(&self, r: &[f64; N_BINS]) -> Params {
+    /// The library's parameters whose values are closest to `r` (least squares).
+    pub fn nearest(&self, r: &[f64]) -> Params {
         let mut best = (f64::INFINITY, self.params[0]);
         for (p, s) in self.params.iter().zip(&self.spectra) {
-            let d: f64 = (0..N_BINS).map(|b| (r[b] - s[b]).powi(2)).sum();
+            let d: f64 = r.iter().zip(s).map(|(r, s)| (r - s).powi(2)).sum();
             if d < best.0 {
                 best = (d, *p);
             }
@@ -150,13 +264,15 @@ impl Starts {
     }
 }
 
-/// Fits one pixel's reflectance spectrum (unit weights: an image carries no per-bin errors, so
-/// the standard errors are scaled by the residual's χ²/dof).
-pub fn fit_pixel(
-    table: &Table,
+/// Fits one pixel's values `r` (a spectrum, or a colour) with `model`, only the `free`
+/// parameters (unit weights: an image carries no per-value errors, so the standard errors are
+/// scaled by the residual's χ²/dof).
+pub fn fit_values<F: Forward>(
+    model: &F,
     a: &Absorption,
     starts: &Starts,
-    r: &[f64; N_BINS],
+    r: &[f64],
+    free: [bool; 3],
 ) -> std::result::Result<PixelFit, Skipped> {
     if r.iter().any(|v| !v.is_finite()) {
         return Err(Skipped::NotFinite);
@@ -171,12 +287,13 @@ pub fn fit_pixel(
     }
     let m = Measured {
         source: String::new(),
-        bins: (0..N_BINS).collect(),
+        bins: (0..r.len()).collect(),
         r: r.to_vec(),
         sd: None,
         notes: vec![],
     };
-    let f = fit_from(table, a, &m, &[starts.nearest(r)]).map_err(|_| Skipped::Dark)?;
+    let f = super::solve::fit_masked(model, a, &m, &[starts.nearest(r)], free)
+        .map_err(|_| Skipped::Dark)?;
     Ok(PixelFit {
         params: f.params.to_array(),
         se: f.se.map(|s| s.unwrap_or(0.0)),
@@ -193,11 +310,29 @@ pub fn fit_image(
     a: &Absorption,
     img: &SpectralImage,
 ) -> Vec<std::result::Result<PixelFit, Skipped>> {
-    let starts = Starts::new(table, a);
+    let starts = Starts::new(table, a, N_BINS, &[0.4, 0.6, 0.8, 0.95]);
     img.r
         .par_iter()
         .with_min_len(64)
-        .map(|r| fit_pixel(table, a, &starts, r))
+        .map(|r| fit_values(table, a, &starts, r, [true; 3]))
+        .collect()
+}
+
+/// Fits melanin and blood to every pixel of a colour image, the saturation held at
+/// `saturation`: three numbers per pixel cannot also separate the saturation, whose spectral
+/// signature (the Q bands' shape) a colour integrates away.
+pub fn fit_colour_image(
+    table: &Table,
+    a: &Absorption,
+    img: &ColourImage,
+    saturation: f64,
+) -> Vec<std::result::Result<PixelFit, Skipped>> {
+    let model = ColourModel::new(table, img.space);
+    let starts = Starts::new(&model, a, 3, &[saturation]);
+    img.v
+        .par_iter()
+        .with_min_len(64)
+        .map(|v| fit_values(&model, a, &starts, v, [true, true, false]))
         .collect()
 }
 

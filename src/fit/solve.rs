@@ -140,6 +140,7 @@ fn descend<F: Forward>(
     m: &Measured,
     start: Params,
     hi: [f64; 3],
+    free: [bool; 3],
 ) -> (Params, Eval, bool, usize, usize) {
     let mut x = start.to_array();
     let mut e = evaluate(cache, a, m, &start);
@@ -153,7 +154,7 @@ fn descend<F: Forward>(
         let projected = (0..3)
             .map(|i| {
                 let gi = g[i];
-                let blocked = (x[i] <= 0.0 && gi > 0.0) || (x[i] >= hi[i] && gi < 0.0);
+                let blocked = !free[i] || (x[i] <= 0.0 && gi > 0.0) || (x[i] >= hi[i] && gi < 0.0);
                 if blocked {
                     0.0
                 } else {
@@ -166,8 +167,9 @@ fn descend<F: Forward>(
         }
         // Coordinates on a bound whose descent direction points out of the box are held
         // there for this step (an active set), so the step is a descent for the free ones.
-        let active: [bool; 3] =
-            std::array::from_fn(|i| (x[i] <= 0.0 && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0));
+        let active: [bool; 3] = std::array::from_fn(|i| {
+            !free[i] || (x[i] <= 0.0 && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)
+        });
         let mut improved = false;
         for _ in 0..30 {
             let mut aa = jtj;
@@ -257,13 +259,32 @@ pub fn fit_from<F: Forward>(
     starts: &[Params],
 ) -> Result<Fit> {
     check_fittable(m)?;
+    fit_masked(model, a, m, starts, [true; 3])
+}
+
+/// [`fit_from`] with only the parameters marked in `free` fitted (the others stay at their
+/// start, with no standard error); `m` needs more values than free parameters.
+pub fn fit_masked<F: Forward>(
+    model: &F,
+    a: &Absorption,
+    m: &Measured,
+    starts: &[Params],
+    free: [bool; 3],
+) -> Result<Fit> {
     let n = m.bins.len();
+    let n_free = free.iter().filter(|&&f| f).count();
+    if n <= n_free {
+        return Err(Error::Invalid(format!(
+            "{}: {n} values for {n_free} free parameters",
+            m.source
+        )));
+    }
     let hi = [a.melanin_max, a.blood_max, 1.0];
     let mut best: Option<(Params, Eval, bool, usize)> = None;
     let mut evaluations = 0;
     for &s in starts {
         let s = Params::from_array(std::array::from_fn(|i| s.to_array()[i].clamp(0.0, hi[i])));
-        let (p, e, conv, it, ev) = descend(model, a, m, s, hi);
+        let (p, e, conv, it, ev) = descend(model, a, m, s, hi, free);
         evaluations += ev;
         if best.as_ref().map_or(true, |b| e.cost < b.1.cost) {
             best = Some((p, e, conv, it));
@@ -271,13 +292,21 @@ pub fn fit_from<F: Forward>(
     }
     let (params, e, converged, iterations) =
         best.ok_or_else(|| Error::Invalid("no start".into()))?;
-    let dof = n - 3;
+    let dof = n - n_free;
     let weighted = m.sd.is_some();
-    // Covariance (JᵀJ)⁻¹, scaled by χ²/dof when the data give no uncertainty (unit weights).
-    let (jtj, _) = normal_equations(&e);
+    // Covariance (JᵀJ)⁻¹ over the free parameters, scaled by χ²/dof when the data give no
+    // uncertainty (unit weights).
+    let (mut jtj, _) = normal_equations(&e);
+    for i in (0..3).filter(|&i| !free[i]) {
+        for k in 0..3 {
+            jtj[i][k] = 0.0;
+            jtj[k][i] = 0.0;
+        }
+        jtj[i][i] = 1.0;
+    }
     let s2 = if weighted { 1.0 } else { e.cost / dof as f64 };
     let x = params.to_array();
-    let at_bound: [bool; 3] = std::array::from_fn(|i| x[i] <= 0.0 || x[i] >= hi[i]);
+    let at_bound: [bool; 3] = std::array::from_fn(|i| free[i] && (x[i] <= 0.0 || x[i] >= hi[i]));
     let mut cov = [[f64::NAN; 3]; 3];
     for c in 0..3 {
         let mut unit = [0.0; 3];
@@ -290,7 +319,7 @@ pub fn fit_from<F: Forward>(
     }
     let se: [Option<f64>; 3] = std::array::from_fn(|i| {
         let v = cov[i][i];
-        (v.is_finite() && v > 0.0).then(|| v.sqrt())
+        (free[i] && v.is_finite() && v > 0.0).then(|| v.sqrt())
     });
     let corr: [[f64; 3]; 3] = std::array::from_fn(|i| {
         std::array::from_fn(|k| match (se[i], se[k]) {
