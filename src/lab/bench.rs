@@ -80,6 +80,40 @@ pub const PEER_SLABS: [(f64, f64, f64, f64, f64); 3] = [
     (0.1, 10.0, 0.9, 1.0, 1.0),
 ];
 
+/// MCML's measured runs on one of [`PEER_SLABS`] (`data/mcml_peer_runs.csv`, with its source).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct McmlRun {
+    /// Photons per run.
+    pub photons: f64,
+    /// Wall time per run, process start included [s].
+    pub seconds: f64,
+    /// Diffuse reflectance as MCML reports it.
+    pub rd: f64,
+    /// derma's FOM(Rd) over MCML's, as measured then.
+    pub fom_ratio: f64,
+}
+
+/// The MCML run measured on the slab (μa, μs, g, n, d), if any.
+pub fn mcml_run(slab: (f64, f64, f64, f64, f64)) -> Option<McmlRun> {
+    include_str!("../../data/mcml_peer_runs.csv")
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("mua"))
+        .find_map(|l| {
+            let v: Vec<f64> = l.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+            let same = v.len() == 9
+                && [slab.0, slab.1, slab.2, slab.3, slab.4]
+                    .iter()
+                    .zip(&v)
+                    .all(|(a, b)| (a - b).abs() < 1e-9);
+            same.then(|| McmlRun {
+                photons: v[5],
+                seconds: v[6],
+                rd: v[7],
+                fom_ratio: v[8],
+            })
+        })
+}
+
 fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     let one = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -88,6 +122,7 @@ fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     let all = rayon::current_num_threads();
     let plural = if all == 1 { "" } else { "s" };
     let mut rows = Vec::new();
+    let mut against_mcml = Vec::new();
     out(&format!(
         "| slab (μa, μs, g, n, d) | photons | Rd ± σ (σ if independent) | A ± σ (σ if independent) | photons/s, 1 thread | FOM(Rd), 1 thread | FOM(A), 1 thread | FOM(A), {all} thread{plural} |\n|---|---|---|---|---|---|---|---|"
     ));
@@ -147,7 +182,34 @@ fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
                 let t = slab::run(&skin, &setup, a.photons, 1, 0);
                 Ok::<_, Error>((t.diffuse_reflectance().1, t.absorbed_fraction().1))
             });
-            let mcml = mcml.transpose()?.map(
+            let mcml = mcml.transpose()?;
+            if let (Some((rd_se, _)), Some(m)) = (mcml, mcml_run((mua, mus, g, n, d))) {
+                // MCML's σ per photon is its estimator's (emulated above, independent photons);
+                // its time is the measured one, so its FOM per core follows for any run size.
+                let per_photon = rd_se * (t1.photons as f64).sqrt();
+                let sigma_run = per_photon / m.photons.sqrt();
+                let fom_mcml = 1.0 / (sigma_run * sigma_run * m.seconds);
+                let fom_derma = fom(se, s1);
+                against_mcml.push((
+                    format!(
+                        "| {mua}, {mus}, {g}, {n}, {d} | {:.3e} | {:.5} | {per_photon:.4} | {:.3e} | {fom_derma:.3e} | **{:.2}** | {:.2} |",
+                        m.photons / m.seconds,
+                        m.rd,
+                        fom_mcml,
+                        fom_derma / fom_mcml,
+                        m.fom_ratio
+                    ),
+                    serde_json::json!({
+                        "mua_per_mm": mua, "mus_per_mm": mus, "g": g, "n": n, "thickness_mm": d,
+                        "mcml_photons_per_s": m.photons / m.seconds, "mcml_seconds_per_run": m.seconds,
+                        "mcml_photons_per_run": m.photons, "mcml_rd": m.rd,
+                        "mcml_rd_sigma_per_photon": per_photon, "mcml_fom_rd": fom_mcml,
+                        "derma_fom_rd_1_thread": fom_derma, "fom_ratio": fom_derma / fom_mcml,
+                        "fom_ratio_measured_then": m.fom_ratio,
+                    }),
+                ));
+            }
+            let mcml = mcml.map(
                 |(r, a)| serde_json::json!({"rd_se_independent": r, "absorbed_se_independent": a}),
             );
             out(&format!(
@@ -178,11 +240,24 @@ fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         a.repeat,
         env!("CARGO_PKG_VERSION")
     ));
+    out("\n| slab (μa, μs, g, n, d) | MCML photons/s (measured) | MCML Rd | MCML σ(Rd) per photon (its estimator) | MCML FOM(Rd) | derma FOM(Rd), weighted, 1 thread | derma / MCML | as measured beside MCML |\n|---|---|---|---|---|---|---|---|");
+    for (line, _) in &against_mcml {
+        out(line);
+    }
+    out(
+        "\nMCML 1.2.2 (-O3, one core): photons/s and Rd measured beside derma on 2026-12-17 \
+         (data/mcml_peer_runs.csv, from ../shared/peers/README.md; its wall time includes process \
+         start); its σ per photon is that of its estimator (weighted photons, exits decided by a \
+         draw, independent photons) traced here; the last column is the ratio measured then with \
+         σ from the spread of 50 runs of each program (known to about ±28 %). The ratio depends on \
+         this machine's speed against the one MCML was timed on.",
+    );
     write_json(
         &a.json,
         &serde_json::json!({
             "workload": "slabs", "version": env!("CARGO_PKG_VERSION"), "threads": all,
             "repeat": a.repeat, "machine": machine(), "rows": rows,
+            "against_mcml": against_mcml.iter().map(|x| x.1.clone()).collect::<Vec<_>>(),
         }),
     )
 }
