@@ -585,3 +585,19 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_peer_slab_has_its_mcml_run() {
+        for s in PEER_SLABS {
+            let m = mcml_run(s).unwrap_or_else(|| panic!("no MCML run for {s:?}"));
+            assert!(m.photons > 0.0 && m.seconds > 0.0 && m.fom_ratio > 0.0);
+            assert!((0.0..1.0).contains(&m.rd));
+        }
+        assert_eq!(mcml_run((1.0, 9.0, 0.75, 1.4, 0.2)), None);
+        assert_eq!(mcml_run(PEER_SLABS[0]).unwrap().rd, 0.09730);
+    }
+}
