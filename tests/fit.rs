@@ -26,9 +26,13 @@ fn forearm() -> &'static (Absorption, PathCache) {
     })
 }
 
-/// The total reflectance of the stack at `p` by the walk with the absorption in it (weighted
-/// photons, expected-value exits: a different estimator from the cache's), value and error.
-fn direct(a: &Absorption, p: &Params, seed: u64) -> Vec<(f64, f64)> {
+/// The stack at `p` by the walk with the absorption in it (weighted photons, expected-value
+/// exits: a different estimator from the cache's): every bin's row.
+fn direct_rows(
+    a: &Absorption,
+    p: &Params,
+    seed: u64,
+) -> Vec<derma::lab::slab::spectrum::SpectrumRow> {
     let setup = site_setup(
         &a.config_with(p),
         1.0,
@@ -47,11 +51,12 @@ fn direct(a: &Absorption, p: &Params, seed: u64) -> Vec<(f64, f64)> {
             0.0,
         )
         .unwrap();
-    run_spectrum(&skin, &setup, DIRECT_PHOTONS, seed)
-        .rows
-        .iter()
-        .map(|r| r.total)
-        .collect()
+    run_spectrum(&skin, &setup, DIRECT_PHOTONS, seed).rows
+}
+
+/// The total reflectance of the stack at `p` by a direct simulation, value and error.
+fn direct(a: &Absorption, p: &Params, seed: u64) -> Vec<(f64, f64)> {
+    direct_rows(a, p, seed).iter().map(|r| r.total).collect()
 }
 
 /// A simulated spectrum as a measurement, its standard errors as the SD column.
@@ -365,25 +370,7 @@ fn an_image_of_direct_spectra_is_mapped_back_to_its_chromophores() {
         .enumerate()
         .map(|(i, p)| {
             // The diffuse part: what a camera off the highlight sees.
-            let setup = site_setup(
-                &a.config_with(p),
-                1.0,
-                fit::absorption::STACK_DEPTH_MM,
-                GeometryMode::Mesh,
-                0.0,
-                0,
-            )
-            .unwrap();
-            let (skin, _) = setup
-                .skin_for(
-                    derma::scene::PhaseModel::Hg,
-                    Capture::Implicit {
-                        expected_exits: true,
-                    },
-                    0.0,
-                )
-                .unwrap();
-            let rows = run_spectrum(&skin, &setup, DIRECT_PHOTONS, 7000 + i as u64).rows;
+            let rows = direct_rows(a, p, 7000 + i as u64);
             std::array::from_fn(|b| rows[b].diffuse.0 * white[b])
         })
         .collect();

@@ -5,10 +5,10 @@ use std::path::PathBuf;
 /// Arguments of `derma bench`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Which workload: `transport`, `slabs`, `original` or `fit`.
+    /// Which workload: `transport`, `slabs`, `original`, `fit` or `phase`.
     #[arg(default_value = "transport")]
     pub what: String,
-    /// `original`: passes (the paper's 100).
+    /// `original`: passes (the paper's 100); `phase`: passes of each half of a reference.
     #[arg(long, default_value_t = 100)]
     pub passes: u32,
     /// `original`: the scene (the paper's set-up is scenes/forearm.toml).
@@ -20,7 +20,8 @@ pub struct Args {
     /// Repetitions (the median is reported).
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
-    /// Also render this scene with PM and report its time.
+    /// Also render this scene with PM and report its time; `phase`: the scene to compare on
+    /// (default: scenes/forearm.toml and scenes/cheek.toml).
     #[arg(long)]
     pub scene: Option<PathBuf>,
     /// Write the JSON here.

@@ -14,6 +14,7 @@ use crate::error::{Error, Result};
 use crate::lab::slab::{self, Quantity, SlabLayer, SlabSetup};
 use crate::light::{Light, LightConfig};
 use crate::model::{ModelConfig, Site, SkinModel};
+use crate::output::read_exr;
 use crate::photon::{trace_pass, BinSampler, WavelengthSampling};
 use crate::transport::{Capture, GeometryMode, Skin, SkinOptions, Voxels};
 use std::path::{Path, PathBuf};
@@ -455,6 +456,207 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     Ok(())
 }
 
+/// Per-pass wall times [s] from a render's pass log (`NAME.passes.csv`).
+fn pass_seconds(log: &Path) -> Result<Vec<f64>> {
+    let text = std::fs::read_to_string(log).map_err(|e| Error::io(log, e))?;
+    let mut lines = text.lines();
+    let col = lines
+        .next()
+        .and_then(|h| h.split(',').position(|c| c == "seconds"))
+        .ok_or_else(|| Error::Invalid(format!("{}: no seconds column", log.display())))?;
+    Ok(lines
+        .filter_map(|l| l.split(',').nth(col)?.parse().ok())
+        .collect())
+}
+
+/// Luminance and CIELAB chroma (a*, b*) per pixel of a render's EXR (X, Y, Z channels; a white
+/// Lambertian reflector at Y = 1).
+fn y_and_chroma(img: &crate::output::ExrImage) -> Result<(Vec<f64>, Vec<[f64; 2]>)> {
+    let ch = |n: &str| {
+        img.channel(n)
+            .ok_or_else(|| Error::Invalid(format!("the render's EXR has no {n} channel")))
+    };
+    let (x, y, z) = (ch("X")?, ch("Y")?, ch("Z")?);
+    let white = crate::spectrum::cie::d65_white();
+    let lab: Vec<[f64; 2]> = (0..x.len())
+        .map(|i| {
+            let l =
+                crate::spectrum::cie::xyz_to_lab([x[i] as f64, y[i] as f64, z[i] as f64], white);
+            [l[1], l[2]]
+        })
+        .collect();
+    Ok((y.iter().map(|&v| v as f64).collect(), lab))
+}
+
+/// Y RMSE and chroma RMSE (√ mean of Δa*² + Δb*²) of `a` against `b` over `mask`.
+fn y_chroma_rmse(
+    a: &(Vec<f64>, Vec<[f64; 2]>),
+    b: &(Vec<f64>, Vec<[f64; 2]>),
+    mask: &[bool],
+) -> (f64, f64) {
+    let (mut sy, mut sc, mut n) = (0.0, 0.0, 0.0);
+    for i in (0..mask.len()).filter(|&i| mask[i]) {
+        sy += (a.0[i] - b.0[i]).powi(2);
+        sc += (a.1[i][0] - b.1[i][0]).powi(2) + (a.1[i][1] - b.1[i][1]).powi(2);
+        n += 1.0;
+    }
+    ((sy / n).sqrt(), (sc / n).sqrt())
+}
+
+/// The exact phase function against delta–Eddington at equal wall time, on the shipped scenes
+/// (or `--scene`): each phase renders against its own converged reference (two halves of
+/// `--passes` passes each at half the scene's Δx, made once and kept in
+/// `target/bench-phase/`, keyed by the scene, the overrides, the passes and the version), the
+/// delta–Eddington render with the scene's passes, the exact one with as many passes as fit in
+/// the same photon-pass time; prints each one's Y RMSE and chroma RMSE and the references' own
+/// noise (the halves' RMS difference / 2).
+fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) -> Result<()> {
+    let scenes: Vec<PathBuf> = match &a.scene {
+        Some(s) => vec![s.clone()],
+        None => vec!["scenes/forearm.toml".into(), "scenes/cheek.toml".into()],
+    };
+    let root = PathBuf::from("target/bench-phase");
+    std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
+    let phases = [("delta_eddington", "delta–Eddington"), ("hg", "exact HG")];
+    out("| scene | phase | passes | photon-pass s | Y RMSE | chroma RMSE (ΔE*ab of a*, b*) | reference: halves × passes, Y noise, chroma noise | Y, chroma RMSE without the reference's noise |\n|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for scene in &scenes {
+        let text = crate::output::read_input_text(scene, 1 << 20, "scene file")?;
+        let cfg = crate::scene::SceneConfig::load_with(scene, &a.sets)?;
+        let stem = scene
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("scene")
+            .to_string();
+        let dir = root.join(&stem);
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let mut de_photon_seconds: Option<f64> = None;
+        for (phase, label) in phases {
+            let mut sets = a.sets.clone();
+            sets.push(format!("render.phase=\"{phase}\""));
+            // The reference, made once per scene text, overrides, passes and version.
+            let key = crate::integrator::checkpoint::fnv1a(
+                format!(
+                    "{text}\n{:?}\n{}\n{}",
+                    sets,
+                    a.passes,
+                    env!("CARGO_PKG_VERSION")
+                )
+                .as_bytes(),
+            );
+            let ref_dir = dir.join(format!("reference-{phase}-{key:016x}"));
+            let ref_json = ref_dir.join("reference.json");
+            if !ref_json.exists() {
+                out(&format!(
+                    "{stem}, {label}: making the reference ({} passes × 2) in {} …",
+                    a.passes,
+                    ref_dir.display()
+                ));
+                super::reference::make_reference(
+                    renderer,
+                    &|_| {},
+                    scene,
+                    &sets,
+                    &ref_dir,
+                    a.passes,
+                    None,
+                )?;
+            }
+            let rj: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(&ref_json).map_err(|e| Error::io(&ref_json, e))?,
+            )
+            .map_err(Error::invalid)?;
+            let reference = y_and_chroma(&read_exr(&ref_dir.join("reference.exr"))?)?;
+            let halves = [
+                y_and_chroma(&read_exr(&ref_dir.join("half-1.exr"))?)?,
+                y_and_chroma(&read_exr(&ref_dir.join("half-2.exr"))?)?,
+            ];
+            // Skin pixels: the reference's luminance above 1e-3 of its largest.
+            let peak = reference.0.iter().cloned().fold(0.0, f64::max);
+            let mask: Vec<bool> = reference.0.iter().map(|&y| y > 1e-3 * peak).collect();
+            let (hy, hc) = y_chroma_rmse(&halves[0], &halves[1], &mask);
+            // The timed render: the scene's passes for delta–Eddington; for the exact phase,
+            // the passes whose photon-pass time matches delta–Eddington's.
+            let name = format!("timed-{phase}");
+            let mut passes = cfg.ppm.passes;
+            let mut r = renderer.render(&RenderJob {
+                scene,
+                sets: &sets,
+                args: &[],
+                dir: &dir,
+                name: &name,
+            })?;
+            let mut secs = pass_seconds(&dir.join(format!("{name}.passes.csv")))?;
+            // Pass times shrink as the radii do, so the match is refined up to three times, until
+            // the photon-pass times agree within 5 %.
+            if let Some(target) = de_photon_seconds {
+                for _ in 0..3 {
+                    let total: f64 = secs.iter().sum();
+                    if (total - target).abs() <= 0.05 * target {
+                        break;
+                    }
+                    let per_pass = secs[1..].iter().sum::<f64>() / (secs.len().max(2) - 1) as f64;
+                    let k = (passes as f64 + (target - total) / per_pass.max(1e-9))
+                        .round()
+                        .max(1.0) as u32;
+                    if k == passes {
+                        break;
+                    }
+                    passes = k;
+                    let mut s2 = sets.clone();
+                    s2.push(format!("ppm.passes={k}"));
+                    r = renderer.render(&RenderJob {
+                        scene,
+                        sets: &s2,
+                        args: &[],
+                        dir: &dir,
+                        name: &name,
+                    })?;
+                    secs = pass_seconds(&dir.join(format!("{name}.passes.csv")))?;
+                }
+            }
+            let photon_seconds: f64 = secs.iter().sum();
+            if de_photon_seconds.is_none() {
+                de_photon_seconds = Some(photon_seconds);
+            }
+            let timed = y_and_chroma(&read_exr(&r.exr)?)?;
+            let (ey, ec) = y_chroma_rmse(&timed, &reference, &mask);
+            let mean_y = mask
+                .iter()
+                .zip(&reference.0)
+                .filter(|(m, _)| **m)
+                .map(|(_, y)| y)
+                .sum::<f64>()
+                / mask.iter().filter(|m| **m).count().max(1) as f64;
+            let clean = |e: f64, noise: f64| (e * e - noise * noise).max(0.0).sqrt();
+            let (cy, cc) = (clean(ey, hy / 2.0), clean(ec, hc / 2.0));
+            out(&format!(
+                "| {stem} | {label} | {passes} | {photon_seconds:.1} | {ey:.5} ({:.2} % of mean Y) | {ec:.3} | 2 × {}, {:.5}, {:.3} | {cy:.5}, {cc:.3} |",
+                100.0 * ey / mean_y,
+                a.passes,
+                hy / 2.0,
+                hc / 2.0
+            ));
+            rows.push(serde_json::json!({
+                "scene": scene, "phase": phase, "passes": passes, "photon_pass_seconds": photon_seconds,
+                "render_seconds": r.sidecar["seconds"]["total"], "y_rmse": ey, "chroma_rmse": ec,
+                "y_rmse_without_reference_noise": cy, "chroma_rmse_without_reference_noise": cc,
+                "mean_y": mean_y, "reference": {"dir": ref_dir, "passes_per_half": a.passes,
+                "y_noise": hy / 2.0, "chroma_noise": hc / 2.0, "seconds": rj["seconds"]},
+            }));
+        }
+    }
+    out(
+        "\nEach render against its own phase's reference (a bias both share is not seen); the \
+         references' noise adds to the RMSEs in quadrature. Photon-pass time from the pass logs.",
+    );
+    write_json(
+        &a.json,
+        &serde_json::json!({"workload": "phase", "version": env!("CARGO_PKG_VERSION"),
+            "machine": machine(), "overrides": a.sets, "rows": rows}),
+    )
+}
+
 /// Runs the benchmark `a.what`, printing its table through `out`.
 pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) -> Result<()> {
     if a.photons == 0 || a.repeat == 0 {
@@ -466,6 +668,12 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
         "transport" => {}
         "slabs" => return run_slabs(a, out),
         "fit" => return run_fit(a, out),
+        "phase" => {
+            if a.passes == 0 {
+                return Err(Error::Invalid("--passes must be ≥ 1".to_string()));
+            }
+            return run_phase(a, renderer, out);
+        }
         "original" => {
             if a.passes == 0 {
                 return Err(Error::Invalid("--passes must be ≥ 1".to_string()));
@@ -474,7 +682,7 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
         }
         w => {
             return Err(Error::Invalid(format!(
-                "unknown benchmark {w:?} (available: transport, slabs, original, fit)"
+                "unknown benchmark {w:?} (available: transport, slabs, original, fit, phase)"
             )))
         }
     }
@@ -599,5 +807,28 @@ mod tests {
         }
         assert_eq!(mcml_run((1.0, 9.0, 0.75, 1.4, 0.2)), None);
         assert_eq!(mcml_run(PEER_SLABS[0]).unwrap().rd, 0.09730);
+    }
+
+    #[test]
+    fn phase_metrics_are_rms_over_the_mask() {
+        let a = (
+            vec![0.5, 0.2, 9.0],
+            vec![[1.0, 2.0], [0.0, 0.0], [50.0, 50.0]],
+        );
+        let b = (
+            vec![0.4, 0.2, 0.0],
+            vec![[1.0, -1.0], [4.0, 0.0], [0.0, 0.0]],
+        );
+        let (y, c) = y_chroma_rmse(&a, &b, &[true, true, false]);
+        assert!((y - (0.01f64 / 2.0).sqrt()).abs() < 1e-12);
+        assert!((c - ((9.0 + 16.0) / 2.0f64).sqrt()).abs() < 1e-12);
+        let d = tempfile::tempdir().unwrap();
+        let log = d.path().join("r.passes.csv");
+        std::fs::write(
+            &log,
+            "pass,photons_emitted,seconds,mean_y\n1,10,2.5,0.1\n2,20,1.25,0.1\n",
+        )
+        .unwrap();
+        assert_eq!(pass_seconds(&log).unwrap(), vec![2.5, 1.25]);
     }
 }
