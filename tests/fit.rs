@@ -474,22 +474,15 @@ fn the_command_line_maps_spectral_and_colour_images() {
             .output()
             .unwrap()
     };
-    let o = run(&[
-        "fit-image",
-        "img.exr",
-        "--out",
-        "maps.exr",
-        "--png",
-        "maps",
-        "--json",
-        "--photons",
-        "2000",
-        "--cache",
-        "c.bin",
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // A run that succeeds, its JSON summary; the path cache is the one written above.
+    let run_json = |args: &[&str]| -> serde_json::Value {
+        let mut all = args.to_vec();
+        all.extend(["--json", "--photons", "2000", "--cache", "c.bin"]);
+        let o = run(&all);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let j = run_json(&["fit-image", "img.exr", "--out", "maps.exr", "--png", "maps"]);
     assert_eq!(j["fitted"], 5);
     assert_eq!(j["skipped"]["dark"], 1);
     assert!(
@@ -544,7 +537,7 @@ fn the_command_line_maps_spectral_and_colour_images() {
         })
         .collect();
     derma::output::write_exr_channels(&d.path().join("rgb.exr"), (3, 2), rgb, &[], enc).unwrap();
-    let o = run(&[
+    let j = run_json(&[
         "fit-image",
         "rgb.exr",
         "--out",
@@ -553,15 +546,7 @@ fn the_command_line_maps_spectral_and_colour_images() {
         "m2",
         "--saturation",
         "0.7",
-        "--json",
-        "--photons",
-        "2000",
-        "--cache",
-        "c.bin",
     ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(
         j["values"].as_str().unwrap().contains("R, G, B only"),
         "{j}"
