@@ -247,7 +247,7 @@ fn run_slabs(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     }
     out(
         "\nMCML 1.2.2 (-O3, one core): photons/s and Rd measured beside derma on 2026-12-17 \
-         (data/mcml_peer_runs.csv, from ../shared/peers/README.md; its wall time includes process \
+         (data/mcml_peer_runs.csv, with how they were measured; its wall time includes process \
          start); its σ per photon is that of its estimator (weighted photons, exits decided by a \
          draw, independent photons) traced here; the last column is the ratio measured then with \
          σ from the spread of 50 runs of each program (known to about ±28 %). The ratio depends on \
