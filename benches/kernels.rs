@@ -6,6 +6,7 @@ use derma::film::Film;
 use derma::integrator::ppm::{
     gather_pass, pass_map, PointWeights, Progressive, WEIGHT_CACHE_BYTES,
 };
+use derma::integrator::pm::phase_tables;
 use derma::optics::phase::hg_sample;
 use derma::photon::{trace_pass, BinSampler};
 use derma::scene::{Scene, SceneConfig};
@@ -42,8 +43,11 @@ fn gather(c: &mut Criterion) {
     let mut warm = prog.points.clone();
     let weights = PointWeights::new(&scene.skin, &warm, WEIGHT_CACHE_BYTES);
     let first = pass_map(pass.clone(), &warm, layers, 1.0);
+    let exact = phase_tables(&scene.skin, 0.0);
+    let blurred = phase_tables(&scene.skin, 20f64.to_radians());
     gather_pass(
         &scene.skin,
+        &exact,
         &mut warm,
         None,
         &weights,
@@ -63,23 +67,30 @@ fn gather(c: &mut Criterion) {
         )
     });
     g.throughput(Throughput::Elements(warm.len() as u64));
-    g.bench_function("forearm_160x120_pass", |b| {
-        b.iter_batched_ref(
-            || warm.clone(),
-            |pts| {
-                gather_pass(
-                    &scene.skin,
-                    pts,
-                    None,
-                    &weights,
-                    &map,
-                    s.alpha,
-                    s.initial_nearest,
-                )
-            },
-            BatchSize::LargeInput,
-        )
-    });
+    // The exact phase function, and the 20° angular kernel's tables (one lookup per photon and bin).
+    for (name, phase) in [
+        ("forearm_160x120_pass", &exact),
+        ("forearm_160x120_pass_kernel_20deg", &blurred),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter_batched_ref(
+                || warm.clone(),
+                |pts| {
+                    gather_pass(
+                        &scene.skin,
+                        phase,
+                        pts,
+                        None,
+                        &weights,
+                        &map,
+                        s.alpha,
+                        s.initial_nearest,
+                    )
+                },
+                BatchSize::LargeInput,
+            )
+        });
+    }
     g.finish();
 }
 

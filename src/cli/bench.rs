@@ -32,6 +32,13 @@ pub struct Args {
     /// original method did), e.g. `ppm.store_probability=0.1` for the scene file's thinning.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// `phase`: also time the exact phase function with these space-separated overrides
+    /// (e.g. "ppm.angular_kernel_deg=20"), against the exact reference (repeatable).
+    #[arg(long = "exact-candidate", value_name = "KEY=VALUE ...")]
+    pub exact_candidates: Vec<String>,
+    /// `phase`: passes of each half of the exact phase function's reference (default: --passes).
+    #[arg(long, default_value_t = 0)]
+    pub exact_reference_passes: u32,
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -44,6 +51,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         scene: a.scene.clone(),
         json: a.json.clone(),
         sets: a.sets.clone(),
+        exact_candidates: a.exact_candidates.clone(),
+        exact_reference_passes: a.exact_reference_passes,
     };
     crate::lab::bench::run(&o, &mut Children, &|line| println!("{line}"))?;
     Ok(())

@@ -41,6 +41,13 @@ pub struct BenchOptions {
     /// the workload's own `ppm.store_probability=1` (storing at every scattering event as the
     /// original method did), e.g. `ppm.store_probability=0.1` for the scene file's thinning.
     pub sets: Vec<String>,
+    /// `phase`: further renders with the exact phase function, each a space-separated list of
+    /// `KEY=VALUE` overrides (e.g. `ppm.angular_kernel_deg=20`), timed like the exact one and
+    /// judged against the exact reference.
+    pub exact_candidates: Vec<String>,
+    /// `phase`: passes of each half of the exact phase function's reference (0: `passes`); it
+    /// needs more than delta–Eddington's for the same remaining noise.
+    pub exact_reference_passes: u32,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -517,7 +524,20 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
     };
     let root = PathBuf::from("target/bench-phase");
     std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
-    let phases = [("delta_eddington", "delta–Eddington"), ("hg", "exact HG")];
+    // (phase, the render's own overrides, label); each timed against its phase's reference.
+    let mut candidates: Vec<(&str, Vec<String>, String)> = vec![
+        ("delta_eddington", vec![], "delta–Eddington".to_string()),
+        ("hg", vec![], "exact HG".to_string()),
+    ];
+    for c in &a.exact_candidates {
+        let own: Vec<String> = c.split_whitespace().map(str::to_string).collect();
+        if own.is_empty() || own.iter().any(|kv| !kv.contains('=')) {
+            return Err(Error::Invalid(format!(
+                "--exact-candidate {c:?}: expected space-separated KEY=VALUE overrides"
+            )));
+        }
+        candidates.push(("hg", own, format!("exact HG, {c}")));
+    }
     out("| scene | phase | passes | photon-pass s | Y RMSE | chroma RMSE (ΔE*ab of a*, b*) | reference: halves × passes, Y noise, chroma noise | Y, chroma RMSE without the reference's noise |\n|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for scene in &scenes {
@@ -531,7 +551,12 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
         let dir = root.join(&stem);
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         let mut de_photon_seconds: Option<f64> = None;
-        for (phase, label) in phases {
+        for (n, (phase, own, label)) in candidates.iter().enumerate() {
+            let (phase, label) = (*phase, label.as_str());
+            let ref_passes = match (phase, a.exact_reference_passes) {
+                ("hg", p) if p > 0 => p,
+                _ => a.passes,
+            };
             let mut sets = a.sets.clone();
             sets.push(format!("render.phase=\"{phase}\""));
             // The reference, made once per scene text, overrides, passes and version.
@@ -539,7 +564,7 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
                 format!(
                     "{text}\n{:?}\n{}\n{}",
                     sets,
-                    a.passes,
+                    ref_passes,
                     env!("CARGO_PKG_VERSION")
                 )
                 .as_bytes(),
@@ -549,7 +574,7 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
             if !ref_json.exists() {
                 out(&format!(
                     "{stem}, {label}: making the reference ({} passes × 2) in {} …",
-                    a.passes,
+                    ref_passes,
                     ref_dir.display()
                 ));
                 super::reference::make_reference(
@@ -558,10 +583,11 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
                     scene,
                     &sets,
                     &ref_dir,
-                    a.passes,
+                    ref_passes,
                     None,
                 )?;
             }
+            sets.extend(own.iter().cloned());
             let rj: serde_json::Value = serde_json::from_str(
                 &std::fs::read_to_string(&ref_json).map_err(|e| Error::io(&ref_json, e))?,
             )
@@ -577,7 +603,10 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
             let (hy, hc) = y_chroma_rmse(&halves[0], &halves[1], &mask);
             // The timed render: the scene's passes for delta–Eddington; for the exact phase,
             // the passes whose photon-pass time matches delta–Eddington's.
-            let name = format!("timed-{phase}");
+            let name = match n {
+                0 | 1 => format!("timed-{phase}"),
+                n => format!("timed-{phase}-candidate-{}", n - 1),
+            };
             let mut passes = cfg.ppm.passes;
             let mut r = renderer.render(&RenderJob {
                 scene,
@@ -633,15 +662,15 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
             out(&format!(
                 "| {stem} | {label} | {passes} | {photon_seconds:.1} | {ey:.5} ({:.2} % of mean Y) | {ec:.3} | 2 × {}, {:.5}, {:.3} | {cy:.5}, {cc:.3} |",
                 100.0 * ey / mean_y,
-                a.passes,
+                ref_passes,
                 hy / 2.0,
                 hc / 2.0
             ));
             rows.push(serde_json::json!({
-                "scene": scene, "phase": phase, "passes": passes, "photon_pass_seconds": photon_seconds,
+                "scene": scene, "phase": phase, "overrides": own, "passes": passes, "photon_pass_seconds": photon_seconds,
                 "render_seconds": r.sidecar["seconds"]["total"], "y_rmse": ey, "chroma_rmse": ec,
                 "y_rmse_without_reference_noise": cy, "chroma_rmse_without_reference_noise": cc,
-                "mean_y": mean_y, "reference": {"dir": ref_dir, "passes_per_half": a.passes,
+                "mean_y": mean_y, "reference": {"dir": ref_dir, "passes_per_half": ref_passes,
                 "y_noise": hy / 2.0, "chroma_noise": hc / 2.0, "seconds": rj["seconds"]},
             }));
         }

@@ -1,5 +1,6 @@
 //! Per-wavelength physics without geometry: chromophore absorption, layer optics from
 //! composition, the Henyey–Greenstein phase function and Fresnel refraction.
+pub mod angular_kernel;
 pub mod chromophores;
 pub mod fresnel;
 pub mod layer;

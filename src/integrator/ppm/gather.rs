@@ -2,10 +2,10 @@
 //! radii), each point's flux from its layer's photons within its radius, the volumetric
 //! progressive update, and the pass schedule's independent per-pass estimates.
 use super::super::partial::PassSums;
-use super::super::pm::{hg_tables, in_scatter};
+use super::super::pm::in_scatter;
 use super::FIRST_PASS_SHRINK;
 use crate::film::Film;
-use crate::optics::phase::HgTable;
+use crate::optics::angular_kernel::GatherPhase;
 use crate::photon::{LayerView, PhotonMap, PhotonPass};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
@@ -18,7 +18,7 @@ use super::points::{first_radius, Point, PointWeights};
 /// The flux a point receives from the photons of its layer within `r` (per bin, times the
 /// point's weights `w`, not yet divided by the volume). Returns the number of photons found.
 pub(super) fn point_flux(
-    hg: &[HgTable<N_BINS>],
+    hg: &[GatherPhase<N_BINS>],
     pt: &Point,
     w: &[f32; N_BINS],
     lm: &LayerView<'_>,
@@ -81,10 +81,13 @@ pub fn progressive_update(n: f64, r: f64, m: f64, alpha: f64) -> (f64, f64) {
     (n + alpha * m, r * ((n + alpha * m) / (n + m)).cbrt())
 }
 
-/// Gathers one pass's photons at every point and applies the progressive update. With
+/// Gathers one pass's photons at every point and applies the progressive update, weighting
+/// photons with `hg` (each medium's phase function for this pass, [`super::super::pm::phase_tables`]). With
 /// `spectral`, each point's flux is also kept per bin (one entry per point).
+#[allow(clippy::too_many_arguments)]
 pub fn gather_pass(
     skin: &Skin,
+    hg: &[GatherPhase<N_BINS>],
     points: &mut [Point],
     spectral: Option<&mut [[f32; N_BINS]]>,
     weights: &PointWeights,
@@ -93,7 +96,6 @@ pub fn gather_pass(
     initial_nearest: usize,
 ) {
     let cmf: Vec<[f64; 3]> = (0..N_BINS).map(cie::cmf_weight).collect();
-    let hg = hg_tables(skin);
     let update = |i: usize,
                   pt: &mut Point,
                   tau_s: Option<&mut [f32; N_BINS]>,
@@ -109,7 +111,7 @@ pub fn gather_pass(
         }
         let mut phi_s = [0.0f64; N_BINS];
         let m = weights.with(skin, i, pt, |w| {
-            point_flux(&hg, pt, w, &lm, pt.r, &mut phi_s)
+            point_flux(hg, pt, w, &lm, pt.r, &mut phi_s)
         }) as f64;
         if m == 0.0 {
             return;
@@ -150,11 +152,13 @@ pub fn gather_pass(
 }
 
 /// One pass of the pass schedule: every point gathers within R_0·`scale` and the pixel sums of
-/// Φ/V(R) are added, exactly, to `sums` (`k` converts to the sums' fixed-point scale).
+/// Φ/V(R) are added, exactly, to `sums` (`k` converts to the sums' fixed-point scale), photons
+/// weighted with `hg` as in [`gather_pass`].
 /// `pixel_start[p]..pixel_start[p + 1]` are pixel p's points.
 #[allow(clippy::too_many_arguments)]
 pub fn gather_pass_sums(
     skin: &Skin,
+    hg: &[GatherPhase<N_BINS>],
     points: &[Point],
     weights: &PointWeights,
     pixel_start: &[usize],
@@ -164,7 +168,6 @@ pub fn gather_pass_sums(
     sums: &mut PassSums,
 ) {
     let w = sums.width as usize;
-    let hg = hg_tables(skin);
     let rejected: u64 = sums
         .sums
         .par_chunks_mut(w)
@@ -185,7 +188,7 @@ pub fn gather_pass_sums(
                     let r = pt.r as f64 * scale;
                     let mut phi = [0.0f64; N_BINS];
                     let found = weights.with(skin, i, pt, |w| {
-                        point_flux(&hg, pt, w, &lm, r as f32, &mut phi)
+                        point_flux(hg, pt, w, &lm, r as f32, &mut phi)
                     });
                     if found == 0 {
                         continue;

@@ -28,12 +28,13 @@ pub use points::{eye_pass, point_weights, Point, PointWeights, VolumeCache, WEIG
 use points::{first_radius, pass_base};
 
 use super::partial::PassSums;
-use super::pm::white_reference;
+use super::pm::{phase_tables, white_reference};
 use super::settings::EyeSettings;
 use super::volume::GatherVolume;
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
+use crate::optics::angular_kernel::kernel_width;
 use crate::photon::{trace_pass, BinSampler, PhotonMap, WavelengthSampling};
 use crate::spectrum::N_BINS;
 use crate::transport::Skin;
@@ -69,6 +70,10 @@ pub struct PpmSettings {
     pub initial_nearest: usize,
     /// Radius schedule: `per_point` (the original rule) or `pass` (splittable).
     pub radius_schedule: RadiusSchedule,
+    /// First width σ₀ [degrees] of the angular kernel the gathers blur the phase function with
+    /// (`optics::angular_kernel`), shrinking with the passes as the pass schedule's radius does;
+    /// 0: the phase function itself at every pass.
+    pub angular_kernel_deg: f64,
     /// The eye pass and the photons, as PM has them. The points are placed once, so their
     /// placement noise does not fall with passes — only with `spp`.
     pub eye: EyeSettings,
@@ -91,6 +96,7 @@ struct PpmFile {
     spp: u32,
     radius_schedule: RadiusSchedule,
     gather_volume: GatherVolume,
+    angular_kernel_deg: f64,
 }
 
 impl Default for PpmFile {
@@ -107,6 +113,7 @@ impl From<PpmFile> for PpmSettings {
             alpha: f.alpha,
             initial_nearest: f.initial_nearest,
             radius_schedule: f.radius_schedule,
+            angular_kernel_deg: f.angular_kernel_deg,
             eye: EyeSettings {
                 step_mm: f.step_mm,
                 cutoff: f.cutoff,
@@ -138,6 +145,7 @@ impl From<PpmSettings> for PpmFile {
             spp: e.spp,
             radius_schedule: s.radius_schedule,
             gather_volume: e.gather_volume,
+            angular_kernel_deg: s.angular_kernel_deg,
         }
     }
 }
@@ -150,6 +158,7 @@ impl Default for PpmSettings {
             alpha: 0.7,
             initial_nearest: 100,
             radius_schedule: RadiusSchedule::PerPoint,
+            angular_kernel_deg: 0.0,
             eye: EyeSettings::default(),
         }
     }
@@ -178,6 +187,10 @@ impl PpmSettings {
                 "ppm.initial_nearest = {} must be in 1..=100000",
                 self.initial_nearest
             ));
+        }
+        let a = self.angular_kernel_deg;
+        if !(a.is_finite() && (0.0..=45.0).contains(&a)) {
+            return bad(format!("ppm.angular_kernel_deg = {a} must be in [0, 45]"));
         }
         self.eye.validate("ppm")
     }
@@ -519,6 +532,8 @@ impl<'a> Progressive<'a> {
         }
         self.stats.emitted += emitted;
         self.stats.stored += stored;
+        let sigma = kernel_width(s.angular_kernel_deg.to_radians(), i, s.alpha);
+        let phase = phase_tables(self.skin, sigma);
         if self.sums.is_some() {
             if !self.radii_ready {
                 self.set_first_radii(&map);
@@ -527,6 +542,7 @@ impl<'a> Progressive<'a> {
             let sums = self.sums.as_mut().expect("pass schedule");
             gather_pass_sums(
                 self.skin,
+                &phase,
                 &self.points,
                 &self.weights,
                 &self.pixel_start,
@@ -539,6 +555,7 @@ impl<'a> Progressive<'a> {
         } else {
             gather_pass(
                 self.skin,
+                &phase,
                 &mut self.points,
                 self.tau_spectral.as_deref_mut(),
                 &self.weights,
