@@ -137,10 +137,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     let n = fits.len();
     let count = |s: Skipped| fits.iter().filter(|f| f.as_ref().err() == Some(&s)).count();
-    let (dark, not_finite, out_of_range) = (
+    let (dark, not_finite, out_of_range, no_fit) = (
         count(Skipped::Dark),
         count(Skipped::NotFinite),
         count(Skipped::OutOfRange),
+        count(Skipped::NoFit),
     );
     let ok: Vec<&image::PixelFit> = fits.iter().filter_map(|f| f.as_ref().ok()).collect();
     let not_converged = ok.iter().filter(|f| !f.converged).count();
@@ -172,7 +173,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             "fitted_parameters": &PARAM_NAMES[..free],
             "pixels": n,
             "fitted": ok.len(),
-            "skipped": {"dark": dark, "not_finite": not_finite, "out_of_range": out_of_range},
+            "skipped": {"dark": dark, "not_finite": not_finite, "out_of_range": out_of_range, "no_fit": no_fit},
             "not_converged": not_converged,
             "params": params,
             "rms": q(rms),
@@ -195,7 +196,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             loaded.line
         );
         println!(
-            "fitted {} of {n} pixels in {fit_secs:.2} s ({rate:.0} pixels/s; table {table_secs:.2} s); skipped: {dark} dark, {not_finite} not finite, {out_of_range} outside [0, {}]; {not_converged} not converged",
+            "fitted {} of {n} pixels in {fit_secs:.2} s ({rate:.0} pixels/s; table {table_secs:.2} s); skipped: {dark} dark, {not_finite} not finite, {out_of_range} outside [0, {}], {no_fit} without a fit; {not_converged} not converged",
             ok.len(),
             crate::fit::measured::MAX_REFLECTANCE
         );
@@ -223,7 +224,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     if ok.is_empty() {
         anyhow::bail!(
-            "{}: no pixel could be fitted ({dark} dark, {not_finite} not finite, {out_of_range} outside [0, {}])",
+            "{}: no pixel could be fitted ({dark} dark, {not_finite} not finite, {out_of_range} outside [0, {}], {no_fit} without a fit)",
             a.image.display(),
             crate::fit::measured::MAX_REFLECTANCE
         );

@@ -174,19 +174,35 @@ impl<'a, F: Forward> ColourModel<'a, F> {
 
 impl<F: Forward> Forward for ColourModel<'_, F> {
     fn reflectance(&self, a: &Absorption, c: usize, p: &Params) -> super::paths::Reflectance {
-        let mut out = super::paths::Reflectance::default();
-        let mut var = 0.0;
-        for b in 0..N_BINS {
-            let w = self.w[c][b];
-            let f = self.inner.reflectance(a, b, p);
-            out.r += w * f.r;
-            var += (w * f.se).powi(2);
-            for k in 0..3 {
-                out.grad[k] += w * f.grad[k];
-            }
-        }
-        out.se = var.sqrt();
-        out
+        self.reflectances(a, &[c], p).remove(0)
+    }
+
+    /// The inner model's spectrum once, projected on every channel asked for.
+    fn reflectances(
+        &self,
+        a: &Absorption,
+        channels: &[usize],
+        p: &Params,
+    ) -> Vec<super::paths::Reflectance> {
+        let spectrum: Vec<_> = (0..N_BINS)
+            .map(|b| self.inner.reflectance(a, b, p))
+            .collect();
+        channels
+            .iter()
+            .map(|&c| {
+                let mut out = super::paths::Reflectance::default();
+                let mut var = 0.0;
+                for (f, &w) in spectrum.iter().zip(&self.w[c]) {
+                    out.r += w * f.r;
+                    var += (w * f.se).powi(2);
+                    for k in 0..3 {
+                        out.grad[k] += w * f.grad[k];
+                    }
+                }
+                out.se = var.sqrt();
+                out
+            })
+            .collect()
     }
 }
 
@@ -214,6 +230,8 @@ pub enum Skipped {
     Dark,
     /// A value outside [0, 1.5].
     OutOfRange,
+    /// The solver found no fit (a singular system from every start).
+    NoFit,
 }
 
 /// The library the descents start from: model values on a coarse parameter grid.
@@ -246,7 +264,10 @@ impl Starts {
         }
         let spectra = params
             .iter()
-            .map(|p| (0..values).map(|b| model.reflectance(a, b, p).r).collect())
+            .map(|p| {
+                let all: Vec<usize> = (0..values).collect();
+                model.reflectances(a, &all, p).iter().map(|f| f.r).collect()
+            })
             .collect();
         Starts { params, spectra }
     }
@@ -293,7 +314,7 @@ pub fn fit_values<F: Forward>(
         notes: vec![],
     };
     let f = super::solve::fit_masked(model, a, &m, &[starts.nearest(r)], free)
-        .map_err(|_| Skipped::Dark)?;
+        .map_err(|_| Skipped::NoFit)?;
     Ok(PixelFit {
         params: f.params.to_array(),
         se: f.se.map(|s| s.unwrap_or(0.0)),

@@ -10,6 +10,12 @@ use crate::error::{Error, Result};
 pub trait Forward: Sync {
     /// Bin `b` at parameters `p`.
     fn reflectance(&self, a: &Absorption, b: usize, p: &Params) -> Reflectance;
+
+    /// Bins `bins` at parameters `p`: what the solver asks for at each step (a model whose
+    /// outputs share work, as colours share one spectrum, computes it once).
+    fn reflectances(&self, a: &Absorption, bins: &[usize], p: &Params) -> Vec<Reflectance> {
+        bins.iter().map(|&b| self.reflectance(a, b, p)).collect()
+    }
 }
 
 impl Forward for PathCache {
@@ -77,8 +83,7 @@ fn evaluate<F: Forward>(cache: &F, a: &Absorption, m: &Measured, p: &Params) -> 
         model_se: Vec::with_capacity(n),
         cost: 0.0,
     };
-    for (k, &b) in m.bins.iter().enumerate() {
-        let f = cache.reflectance(a, b, p);
+    for (k, f) in cache.reflectances(a, &m.bins, p).into_iter().enumerate() {
         let sigma = match &m.sd {
             Some(sd) => (sd[k] * sd[k] + f.se * f.se).sqrt().max(1e-6),
             None => 1.0,
