@@ -49,19 +49,36 @@ pub fn make_reference(
             format!("ppm.passes={passes}"),
             format!("render.seed={s}"),
         ]);
-        progress(&format!(
-            "half {} of 2 ({passes} passes, Δx {step} mm) …",
-            k + 1
-        ));
-        let r = renderer.render(&RenderJob {
-            scene,
-            sets: &all,
-            args: &[],
-            dir: out,
-            name: &format!("half-{}", k + 1),
-        })?;
-        seconds += r.sidecar["seconds"]["total"].as_f64().unwrap_or(0.0);
-        halves.push(read_exr(&r.exr)?);
+        let name = format!("half-{}", k + 1);
+        // A half finished before (its sidecar, written after its image, records these very
+        // overrides) is kept: a long reference survives an interruption between its halves.
+        let (side, exr) = (out.join(format!("{name}.json")), out.join(format!("{name}.exr")));
+        let done = std::fs::read_to_string(&side)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .filter(|j| j["overrides"] == serde_json::json!(all) && exr.exists());
+        let sidecar = match done {
+            Some(j) => {
+                progress(&format!("half {} of 2: kept from {}", k + 1, side.display()));
+                j
+            }
+            None => {
+                progress(&format!(
+                    "half {} of 2 ({passes} passes, Δx {step} mm) …",
+                    k + 1
+                ));
+                let r = renderer.render(&RenderJob {
+                    scene,
+                    sets: &all,
+                    args: &[],
+                    dir: out,
+                    name: &name,
+                })?;
+                r.sidecar
+            }
+        };
+        seconds += sidecar["seconds"]["total"].as_f64().unwrap_or(0.0);
+        halves.push(read_exr(&exr)?);
     }
     let c = compare(&halves[0], &halves[1], None)?;
     let est = c.channel("Y").map_or(f64::NAN, |e| e.rmse) / 2.0;
