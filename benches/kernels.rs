@@ -3,10 +3,10 @@
 //! sampling, and film accumulation.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use derma::film::Film;
+use derma::integrator::pm::phase_tables;
 use derma::integrator::ppm::{
     gather_pass, pass_map, PointWeights, Progressive, WEIGHT_CACHE_BYTES,
 };
-use derma::integrator::pm::phase_tables;
 use derma::optics::phase::hg_sample;
 use derma::photon::{trace_pass, BinSampler};
 use derma::scene::{Scene, SceneConfig};

@@ -68,6 +68,8 @@ struct Case {
     oracle_photons: u64,
     /// Relative spread of the rendered mean Y over seeds at these settings.
     render_se: f64,
+    /// `render.phase` of both the oracle and the render.
+    phase: &'static str,
 }
 
 impl Case {
@@ -87,6 +89,7 @@ impl Case {
             cone_deg: 20.0,
             oracle_photons: 1_000_000,
             render_se: RENDER_SE,
+            phase: "delta_eddington",
         }
     }
 }
@@ -119,7 +122,7 @@ width = {w}
 height = {h}
 [render]
 method = "ppm"
-phase = "delta_eddington"
+phase = "{phase}"
 geometry = "{geometry}"
 [ppm]
 passes = {passes}
@@ -132,6 +135,7 @@ spp = 2
 "#,
         site = c.site,
         geometry = c.geometry,
+        phase = c.phase,
         mesh = c.mesh_mm,
         voxel = c.voxel_mm,
         per_pass = c.photons_per_pass,
@@ -312,6 +316,63 @@ fn deep_furrows_need_the_relief_volume() {
     assert!(
         (planes - want).abs() > tol,
         "the two-plane volume {planes:.4} also passes: the test no longer sees the volume"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The exact phase function, bare and through PPM's angular kernel, against the exact oracle
+/// (forearm, mesh, light along the normal, view cos 0.9). The exact-HG render's mean spreads by
+/// 2.1 % between seeds (1–3: −1.05, −0.71, −4.44 % against the oracle's 0.1907 ± 0.0013,
+/// 2026-12-18): its heavy forward-peak photons. The kernel reads brighter than the bare render
+/// of the same seed by +0.4, +1.4, +2.9, +10.5 % at σ₀ = 5, 10, 15, 30° (means of seeds 1–3;
+/// at 10° +1.27, +0.93, +1.94 %, spread 0.5 %): about +1.4 % × (σ₀/10°)², the blur reaching
+/// radiance further from the view direction (docs/PHYSICS.md, "The angular kernel"). So: the
+/// bare render within 4σ of the oracle; the 10° kernel within 4σ of the oracle plus its stated
+/// bias, and its shift from the bare render of the same seed within 4 × 0.5 % of that bias; the
+/// 30° kernel's shift outside that band (the test sees the kernel's width; a kernel that is
+/// not applied shifts nothing at either width).
+#[test]
+fn exact_phase_matches_the_oracle_bare_and_through_the_angular_kernel() {
+    const KERNEL_BIAS_10DEG: f64 = 0.014;
+    const SHIFT_SE: f64 = 0.005;
+    let c = Case {
+        phase: "hg",
+        render_se: 0.021,
+        ..Case::preset("forearm", "mesh", 0.0, 0.9)
+    };
+    let dir = workdir(&c);
+    let (want, se, bare) = oracle_and_render(&dir, &c, &[]);
+    let s = scene(&dir, &c);
+    let narrow = render(&dir, &s, &["ppm.angular_kernel_deg=10"]);
+    let wide = render(&dir, &s, &["ppm.angular_kernel_deg=30"]);
+    let tol = tolerance(&c, want, se);
+    let shift = |v: f64| (v - bare) / want;
+    eprintln!(
+        "exact HG: oracle {want:.4} ± {se:.4}; bare {bare:.4} ({:+.2} %, tolerance {:.2} %); kernel 10° {narrow:.4} (shift {:+.2} %), 30° {wide:.4} (shift {:+.2} %)",
+        100.0 * (bare / want - 1.0),
+        100.0 * tol / want,
+        100.0 * shift(narrow),
+        100.0 * shift(wide),
+    );
+    assert!(
+        (bare - want).abs() <= tol,
+        "bare: {bare:.4} vs {want:.4} ± {se:.4}"
+    );
+    let kernel_want = want * (1.0 + KERNEL_BIAS_10DEG);
+    assert!(
+        (narrow - kernel_want).abs() <= tol,
+        "kernel 10°: {narrow:.4} vs {kernel_want:.4} (the oracle's {want:.4} ± {se:.4} + the stated bias)"
+    );
+    assert!(
+        (shift(narrow) - KERNEL_BIAS_10DEG).abs() <= 4.0 * SHIFT_SE,
+        "kernel 10° shifts the mean by {:+.2} %, not the stated {:+.1} %",
+        100.0 * shift(narrow),
+        100.0 * KERNEL_BIAS_10DEG
+    );
+    assert!(
+        (shift(wide) - KERNEL_BIAS_10DEG).abs() > 4.0 * SHIFT_SE,
+        "the 30° kernel shifts the mean by {:+.2} %, as little as the 10° one: the test does not see the kernel's width",
+        100.0 * shift(wide)
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

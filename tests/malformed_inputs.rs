@@ -331,6 +331,7 @@ fn cases() -> Vec<Case> {
         Case { name: "merge missing part", scene: None, files: vec![], args: vec!["merge", "{dir}/p.exr", "--out", "{dir}/out.png"], want: vec!["p.exr"] },
         Case { name: "reversed pass range", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[ppm]\nradius_schedule = \"pass\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--passes", "3..2"], want: vec!["3..2"] },
         Case { name: "partial under per-point schedule", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]")), files: vec![], args: vec!["render", "{scene}", "--passes", "1..2", "--partial", "{dir}/part.exr"], want: vec!["radius_schedule"] },
+        Case { name: "angular kernel too wide", scene: Some(base().replace("[pm]", "[ppm]\nangular_kernel_deg = 90.0\n[pm]")), files: vec![], args: render(), want: vec!["angular_kernel_deg", "[0, 45]"] },
         Case { name: "unknown radius schedule", scene: Some(base().replace("[pm]", "[ppm]\nradius_schedule = \"shrinking\"\n[pm]")), files: vec![], args: render(), want: vec!["radius_schedule", "shrinking"] },
         Case { name: "resume partial of a pm scene", scene: Some(base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[ppm]\nradius_schedule = \"pass\"\n[pm]")), files: vec![("p.ckpt", plain_exr())], args: vec!["render", "{scene}", "--out", "{dir}/out.png", "--resume", "{dir}/p.ckpt"], want: vec!["p.ckpt"] },
         // Checkpoints.

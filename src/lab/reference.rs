@@ -52,14 +52,21 @@ pub fn make_reference(
         let name = format!("half-{}", k + 1);
         // A half finished before (its sidecar, written after its image, records these very
         // overrides) is kept: a long reference survives an interruption between its halves.
-        let (side, exr) = (out.join(format!("{name}.json")), out.join(format!("{name}.exr")));
+        let (side, exr) = (
+            out.join(format!("{name}.json")),
+            out.join(format!("{name}.exr")),
+        );
         let done = std::fs::read_to_string(&side)
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
             .filter(|j| j["overrides"] == serde_json::json!(all) && exr.exists());
         let sidecar = match done {
             Some(j) => {
-                progress(&format!("half {} of 2: kept from {}", k + 1, side.display()));
+                progress(&format!(
+                    "half {} of 2: kept from {}",
+                    k + 1,
+                    side.display()
+                ));
                 j
             }
             None => {

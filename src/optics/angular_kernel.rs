@@ -12,11 +12,13 @@
 //!
 //! The kernel is the heat kernel on the sphere (the spherical Gaussian: Legendre coefficients
 //! e^{−l(l+1)t}, for small t a Gaussian of standard deviation σ = √(2t) per tangent axis).
-//! Unlike blurring with another HG lobe (HG_g ⊛ HG_κ = HG_{gκ}, whose first moment falls by κ),
-//! it keeps the low moments of p — the ones a near-diffuse radiance sees — almost intact while it
-//! flattens the peak: at g = 0.9 and σ = 18° the variance factor falls from 50 to 6.7 while the
-//! mean cosine falls only by 9.5 %. p ⊛ K = Σ_l (2l + 1)/(4π) g^l e^{−l(l+1)t} P_l(μ), tabulated
-//! per distinct g in u = sin(θ/2), where the HG peak is resolved uniformly.
+//! Unlike blurring with another HG lobe (HG_g ⊛ HG_κ = HG_{gκ}, whose tail is raised everywhere)
+//! it only spreads the peak, by about σ: at g = 0.9 and σ = 18° the variance factor falls from
+//! 50 to 6.7 and the mean cosine by 9.5 %. The price is a bias of the last scattering: under
+//! skin's surface the radiance varies with direction on the scale of the escape cone, and the
+//! rendered forearm reads about +1.4 % × (σ/10°)² against the exact oracle
+//! (`tests/curved_oracle.rs`). p ⊛ K = Σ_l (2l + 1)/(4π) g^l e^{−l(l+1)t} P_l(μ), tabulated per
+//! distinct g in u = sin(θ/2), where the HG peak is resolved uniformly.
 use super::phase::HgTable;
 
 /// Below this kernel width [rad] the gathers use the exact phase function: the blur's bias is
