@@ -422,6 +422,30 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     }
     let image_secs = median(image_secs);
     let px_rate = (side * side) as f64 / image_secs;
+    // The same pixels as XYZ (the table's colour under D65), fitted with the saturation held.
+    let d65 = crate::spectrum::cie::d65();
+    let white_y = crate::spectrum::cie::spectrum_to_xyz(d65)[1];
+    let cimg = image::ColourImage {
+        width: side,
+        height: side,
+        space: image::ColourSpace::Xyz,
+        v: img
+            .r
+            .iter()
+            .map(|r| {
+                let lit = crate::spectrum::Spectrum(std::array::from_fn(|b| r[b] * d65.0[b]));
+                crate::spectrum::cie::spectrum_to_xyz(&lit).map(|v| v / white_y)
+            })
+            .collect(),
+    };
+    let mut colour_secs = Vec::new();
+    for _ in 0..a.repeat {
+        let t = Instant::now();
+        std::hint::black_box(image::fit_colour_image(&table, &absorption, &cimg, 0.7));
+        colour_secs.push(t.elapsed().as_secs_f64());
+    }
+    let colour_secs = median(colour_secs);
+    let colour_rate = (side * side) as f64 / colour_secs;
     out(&format!(
         "path cache: {photons} photons × 81 bins in {build:.1} s ({rate:.0} photons/s), {} cells",
         cache.cells()
@@ -437,6 +461,9 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         table_fwd * 1e6,
         rayon::current_num_threads()
     ));
+    out(&format!(
+        "colour image fit (XYZ, saturation held): {side}×{side} pixels in {colour_secs:.3} s = {colour_rate:.0} pixels/s"
+    ));
     if let Some(p) = &a.json {
         let j = serde_json::json!({
             "photons_per_bin": photons,
@@ -451,6 +478,8 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
             "image_pixels": side * side,
             "image_fit_seconds": image_secs,
             "image_pixels_per_second": px_rate,
+            "colour_image_fit_seconds": colour_secs,
+            "colour_image_pixels_per_second": colour_rate,
             "threads": rayon::current_num_threads(),
         });
         crate::output::write_atomic(
