@@ -70,6 +70,11 @@ height = 8
 /// `derma slab --scene SCENE --spectrum --angular-bins 5 --phase delta-eddington --photons 30000
 /// --json`: the slab instrument's exit-cosine bins of a scene's stack made laterally uniform.
 pub fn slab_angular_bins(scene: &std::path::Path) -> serde_json::Value {
+    slab_angular_bins_with(scene, "delta-eddington")
+}
+
+/// [`slab_angular_bins`] with `derma slab --phase PHASE`.
+pub fn slab_angular_bins_with(scene: &std::path::Path, phase: &str) -> serde_json::Value {
     let slab = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
         .args(["slab", "--scene"])
         .arg(scene)
@@ -78,7 +83,7 @@ pub fn slab_angular_bins(scene: &std::path::Path) -> serde_json::Value {
             "--angular-bins",
             "5",
             "--phase",
-            "delta-eddington",
+            phase,
             "--photons",
             "30000",
             "--json",
