@@ -16,8 +16,8 @@
 //! it only spreads the peak, by about σ: at g = 0.9 and σ = 18° the variance factor falls from
 //! 50 to 6.7 and the mean cosine by 9.5 %. The price is a bias of the last scattering: under
 //! skin's surface the radiance varies with direction on the scale of the escape cone, and the
-//! rendered forearm reads about +1.4 % × (σ/10°)² against the exact oracle
-//! (`tests/curved_oracle.rs`). p ⊛ K = Σ_l (2l + 1)/(4π) g^l e^{−l(l+1)t} P_l(μ), tabulated per
+//! rendered forearm reads about +1.4 % × (σ₀/10°)² brighter than without the kernel, in the
+//! exact oracle's set-up (`tests/curved_oracle.rs`). p ⊛ K = Σ_l (2l + 1)/(4π) g^l e^{−l(l+1)t} P_l(μ), tabulated per
 //! distinct g in u = sin(θ/2), where the HG peak is resolved uniformly.
 use super::phase::HgTable;
 
