@@ -204,11 +204,13 @@ fn render(dir: &std::path::Path, scene: &std::path::Path, set: &[&str]) -> f64 {
     side["mean_y"].as_f64().unwrap() - side["ppm"]["highlight_mean_y"].as_f64().unwrap()
 }
 
+/// A directory of its own for each case (site, geometry, phase, relief): the tests run in parallel.
 fn workdir(c: &Case) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!(
-        "derma-curved-{}-{}-{}-{}",
+        "derma-curved-{}-{}-{}-{}-{}",
         c.site,
         c.geometry,
+        c.phase,
         c.relief.len(),
         std::process::id()
     ));
