@@ -42,6 +42,24 @@ roughness = 0.001
     p
 }
 
+/// Renders `scene` with `seed` to `out` and returns the image's mean Y (no contribution rejected).
+fn render_mean_y(scene: &std::path::Path, seed: u64, out: &std::path::Path) -> f64 {
+    let (ok, err) = derma(&[
+        "render",
+        scene.to_str().unwrap(),
+        "--set",
+        &format!("render.seed={seed}"),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(side["rejected_contributions"].as_u64(), Some(0));
+    side["mean_y"].as_f64().unwrap()
+}
+
 #[test]
 fn rendered_radiance_matches_slab_angular_bins() {
     let dir = std::env::temp_dir().join(format!("derma-rvt-{}", std::process::id()));
@@ -59,21 +77,7 @@ fn rendered_radiance_matches_slab_angular_bins() {
             let mut got = 0.0;
             for seed in [1, 2] {
                 let out = dir.join(format!("r-{cos}-{geometry}-{seed}.png"));
-                let (ok, err) = derma(&[
-                    "render",
-                    s.to_str().unwrap(),
-                    "--set",
-                    &format!("render.seed={seed}"),
-                    "--out",
-                    out.to_str().unwrap(),
-                ]);
-                assert!(ok, "{err}");
-                let side: serde_json::Value = serde_json::from_str(
-                    &std::fs::read_to_string(out.with_extension("json")).unwrap(),
-                )
-                .unwrap();
-                assert_eq!(side["rejected_contributions"].as_u64(), Some(0));
-                got += 0.5 * side["mean_y"].as_f64().unwrap();
+                got += 0.5 * render_mean_y(&s, seed, &out);
             }
             let tol = 4.0 * se + 0.03 * want;
             eprintln!(
@@ -108,20 +112,7 @@ fn exact_phase_rendered_radiance_matches_slab_angular_bins() {
     let mut got = Vec::new();
     for seed in seeds {
         let out = dir.join(format!("r-{seed}.png"));
-        let (ok, err) = derma(&[
-            "render",
-            s.to_str().unwrap(),
-            "--set",
-            &format!("render.seed={seed}"),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(ok, "{err}");
-        let side: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
-                .unwrap();
-        assert_eq!(side["rejected_contributions"].as_u64(), Some(0));
-        got.push(side["mean_y"].as_f64().unwrap());
+        got.push(render_mean_y(&s, seed, &out));
     }
     let mean = got.iter().sum::<f64>() / got.len() as f64;
     let render_se = RENDER_SE * want / (seeds.len() as f64).sqrt();
