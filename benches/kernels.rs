@@ -3,9 +3,8 @@
 //! sampling, and film accumulation.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use derma::film::Film;
-use derma::integrator::pm::phase_tables;
 use derma::integrator::ppm::{
-    gather_pass, pass_map, PointWeights, Progressive, WEIGHT_CACHE_BYTES,
+    gather_pass, pass_map, phase_tables, PointWeights, Progressive, WEIGHT_CACHE_BYTES,
 };
 use derma::optics::phase::hg_sample;
 use derma::photon::{trace_pass, BinSampler};
@@ -91,6 +90,13 @@ fn gather(c: &mut Criterion) {
             )
         });
     }
+    // What each pass pays to tabulate the kernel's phase functions (every medium).
+    g.bench_function("phase_tables_kernel_20deg", |b| {
+        b.iter(|| phase_tables(&scene.skin, std::hint::black_box(20f64.to_radians())))
+    });
+    g.bench_function("phase_tables_kernel_1deg", |b| {
+        b.iter(|| phase_tables(&scene.skin, std::hint::black_box(1f64.to_radians())))
+    });
     g.finish();
 }
 

@@ -138,7 +138,7 @@ fn cached_point_weights_equal_weights_computed_per_pass() {
             let map = ppm::pass_map(photons, &points, layers, 1.0);
             ppm::gather_pass(
                 &scene.skin,
-                &derma::integrator::pm::phase_tables(&scene.skin, 0.0),
+                &ppm::phase_tables(&scene.skin, 0.0),
                 &mut points,
                 None,
                 &weights,

@@ -10,7 +10,8 @@ use super::volume::{in_layer_volume, GatherVolume};
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::{Light, LightConfig};
-use crate::optics::angular_kernel::GatherPhase;
+use crate::optics::angular_kernel::Phase4;
+use crate::optics::phase::HgTable;
 use crate::photon::{trace_pass, BinSampler, PhotonMap, StoredPhoton, WavelengthSampling};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::{Skin, MAX_HEROES};
@@ -179,24 +180,15 @@ pub fn white_reference(light: &Light, extent: [f64; 4]) -> f64 {
 
 /// What each carried slot of a stored photon of the sample point's own layer adds to
 /// σs·∫p L dω there, per unit of gather volume: p(ω_p·wo)·ΔΦ_p with the phase table `hg` of
-/// the sample point's medium ([`phase_tables`]: exact, or blurred by PPM's angular kernel), the four hero slots at once in f32 (unused slots have power 0).
+/// the sample point's medium (exact, or blurred by PPM's angular kernel: `ppm::phase_tables`), the
+/// four hero slots at once in f32 (unused slots have power 0).
 /// Gathers take photons of the same layer only (the basal band shares its layer's μs and n), so
 /// no rescaling between media is needed. Both gathers, PM's and PPM's, use it.
 #[inline]
-pub fn in_scatter(ph: &StoredPhoton, wo: [f32; 3], hg: &GatherPhase<N_BINS>) -> [f32; MAX_HEROES] {
+pub fn in_scatter<P: Phase4>(ph: &StoredPhoton, wo: [f32; 3], hg: &P) -> [f32; MAX_HEROES] {
     let cos = ph.dir[0] * wo[0] + ph.dir[1] * wo[1] + ph.dir[2] * wo[2];
     let p = hg.eval4(ph.bins, cos);
     std::array::from_fn(|k| p[k] * ph.power[k])
-}
-
-/// The phase-function table of every medium, for [`in_scatter`], with an angular kernel of
-/// width `sigma_rad` (0: the exact phase function).
-pub fn phase_tables(skin: &Skin, sigma_rad: f64) -> Vec<GatherPhase<N_BINS>> {
-    skin.table()
-        .g
-        .iter()
-        .map(|g| GatherPhase::new(g, sigma_rad))
-        .collect()
 }
 
 /// Volume of the part of a gather sphere of radius `r` inside a locally flat layer whose top and
@@ -259,7 +251,7 @@ pub fn render_with(
     let t = Instant::now();
     let norm = 1.0 / white_reference(light, skin.extent());
     let inv_emitted = 1.0 / map.emitted.max(1) as f64;
-    let hg = phase_tables(skin, 0.0);
+    let hg: Vec<HgTable<N_BINS>> = skin.table().g.iter().map(HgTable::new).collect();
     let w = camera.width as usize;
     let rows: Vec<(Film, Film, u64)> = (0..camera.height as usize)
         .into_par_iter()

@@ -53,7 +53,7 @@ pub fn blurred_hg_eval(g: f64, sigma_rad: f64, mu: f64) -> f64 {
 
 /// p ⊛ K tabulated for one g, linear in u = sin(θ/2).
 #[derive(Clone, Debug)]
-pub struct Curve {
+struct Curve {
     g: f32,
     values: Box<[f32]>,
 }
@@ -78,19 +78,42 @@ impl Curve {
     }
 }
 
-/// The phase function one medium's gathers use for each of `N` bins: exact HG, or HG ⊛ K with
-/// one curve per distinct g of the medium's bins.
+/// A phase function the gathers evaluate for four hero bins at once.
+pub trait Phase4 {
+    /// The weight of four bins at cos θ between the photon's and the outgoing direction.
+    fn eval4(&self, bins: [u8; 4], cos_theta: f32) -> [f32; 4];
+}
+
+impl<const N: usize> Phase4 for HgTable<N> {
+    #[inline]
+    fn eval4(&self, bins: [u8; 4], cos_theta: f32) -> [f32; 4] {
+        HgTable::eval4(self, bins, cos_theta)
+    }
+}
+
+/// HG ⊛ K for each of `N` bins: one curve per distinct g.
+#[derive(Clone, Debug)]
+pub struct BlurredHg<const N: usize> {
+    /// Index into `curves` per bin.
+    curve: Box<[u8; N]>,
+    curves: Vec<Curve>,
+}
+
+impl<const N: usize> Phase4 for BlurredHg<N> {
+    #[inline]
+    fn eval4(&self, bins: [u8; 4], cos_theta: f32) -> [f32; 4] {
+        std::array::from_fn(|k| self.curves[self.curve[bins[k] as usize] as usize].eval(cos_theta))
+    }
+}
+
+/// The phase function one medium's gathers use: exact HG, or HG ⊛ K. A gather matches on it
+/// once per sample point, not per photon.
 #[derive(Clone, Debug)]
 pub enum GatherPhase<const N: usize> {
     /// p itself (kernel width 0 or below [`EXACT_BELOW_RAD`]).
     Exact(HgTable<N>),
-    /// p ⊛ K: each bin's curve index, and the curves.
-    Blurred {
-        /// Index into `curves` per bin.
-        curve: Box<[u8; N]>,
-        /// One curve per distinct anisotropy.
-        curves: Vec<Curve>,
-    },
+    /// p ⊛ K.
+    Blurred(BlurredHg<N>),
 }
 
 impl<const N: usize> GatherPhase<N> {
@@ -101,7 +124,7 @@ impl<const N: usize> GatherPhase<N> {
             return GatherPhase::Exact(HgTable::new(g));
         }
         let mut curves: Vec<Curve> = Vec::new();
-        let mut index = Box::new([0u8; N]);
+        let mut curve = Box::new([0u8; N]);
         for (b, &gb) in g.iter().enumerate() {
             let k = match curves.iter().position(|c| c.g.to_bits() == gb.to_bits()) {
                 Some(k) => k,
@@ -111,42 +134,10 @@ impl<const N: usize> GatherPhase<N> {
                 }
             };
             // A medium has at most N ≤ 256 distinct anisotropies (the gathers use 81 bins).
-            index[b] = k as u8;
+            curve[b] = k as u8;
         }
-        GatherPhase::Blurred {
-            curve: index,
-            curves,
-        }
+        GatherPhase::Blurred(BlurredHg { curve, curves })
     }
-
-    /// The weight of four bins at cos θ between the photon's and the outgoing direction.
-    #[inline]
-    pub fn eval4(&self, bins: [u8; 4], cos_theta: f32) -> [f32; 4] {
-        match self {
-            GatherPhase::Exact(t) => t.eval4(bins, cos_theta),
-            GatherPhase::Blurred { curve, curves } => {
-                std::array::from_fn(|k| curves[curve[bins[k] as usize] as usize].eval(cos_theta))
-            }
-        }
-    }
-}
-
-/// The kernel width [rad] of PPM pass `pass` (0-based) for a first width `sigma0_rad`: in
-/// proportion to the pass schedule's radius, R_i/R_0 = (Π_{k<i} (k + 1 + α)/(k + 2))^{1/3}, so
-/// the angular and the spatial blur shrink together and the Cesàro mean of the passes' bias
-/// goes to zero.
-pub fn kernel_width(sigma0_rad: f64, pass: u32, alpha: f64) -> f64 {
-    if sigma0_rad <= 0.0 {
-        return 0.0;
-    }
-    let mut v = 1.0f64;
-    for k in 0..pass {
-        v *= (k as f64 + 1.0 + alpha) / (k as f64 + 2.0);
-        if v.cbrt() * sigma0_rad < EXACT_BELOW_RAD {
-            return 0.0;
-        }
-    }
-    sigma0_rad * v.cbrt()
 }
 
 #[cfg(test)]
@@ -196,11 +187,11 @@ mod tests {
     fn the_table_follows_the_series() {
         let gs: [f32; 6] = [0.9, 0.8, 0.9, 0.0, 0.95, -0.3];
         for sigma in [EXACT_BELOW_RAD, 0.05, 0.3] {
-            let table = GatherPhase::new(&gs, sigma);
-            match &table {
-                GatherPhase::Blurred { curves, .. } => assert_eq!(curves.len(), 5),
+            let table = match GatherPhase::new(&gs, sigma) {
+                GatherPhase::Blurred(t) => t,
                 GatherPhase::Exact(_) => panic!("σ {sigma} must blur"),
-            }
+            };
+            assert_eq!(table.curves.len(), 5);
             let mut worst = 0.0f64;
             for k in 0..=3000 {
                 let u = k as f64 / 3000.0 + 1e-4 * (k % 7) as f64;
@@ -217,23 +208,5 @@ mod tests {
             GatherPhase::new(&gs, 0.9 * EXACT_BELOW_RAD),
             GatherPhase::Exact(_)
         ));
-    }
-
-    #[test]
-    fn the_width_shrinks_with_the_radius_and_ends_exact() {
-        let s0 = 0.2;
-        assert_eq!(kernel_width(s0, 0, 0.7), s0);
-        let mut last = s0;
-        for i in 1..200 {
-            let w = kernel_width(s0, i, 0.7);
-            assert!(w < last || w == 0.0);
-            last = w;
-        }
-        assert_eq!(kernel_width(0.0, 5, 0.7), 0.0);
-        // (R_i/R_0)³ ≈ Γ(2)/Γ(1 + α) · i^{α − 1} for large i.
-        let i = 100_000;
-        let w = kernel_width(1.0, i, 0.5);
-        let want = (1.0 / 0.886_226_925_452_758 * (i as f64).powf(-0.5)).cbrt();
-        assert!((w - want).abs() < 1e-3 * want, "{w} vs {want}");
     }
 }

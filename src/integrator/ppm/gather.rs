@@ -5,7 +5,7 @@ use super::super::partial::PassSums;
 use super::super::pm::in_scatter;
 use super::FIRST_PASS_SHRINK;
 use crate::film::Film;
-use crate::optics::angular_kernel::GatherPhase;
+use crate::optics::angular_kernel::{GatherPhase, Phase4};
 use crate::photon::{LayerView, PhotonMap, PhotonPass};
 use crate::spectrum::{cie, N_BINS};
 use crate::transport::Skin;
@@ -15,8 +15,19 @@ use std::collections::BinaryHeap;
 
 use super::points::{first_radius, Point, PointWeights};
 
+/// The phase function of every medium for the gathers of one pass, with an angular kernel of
+/// width `sigma_rad` (0: the exact phase function).
+pub fn phase_tables(skin: &Skin, sigma_rad: f64) -> Vec<GatherPhase<N_BINS>> {
+    skin.table()
+        .g
+        .iter()
+        .map(|g| GatherPhase::new(g, sigma_rad))
+        .collect()
+}
+
 /// The flux a point receives from the photons of its layer within `r` (per bin, times the
-/// point's weights `w`, not yet divided by the volume). Returns the number of photons found.
+/// point's weights `w`, not yet divided by the volume), photons weighted with its medium's entry
+/// of `hg`. Returns the number of photons found.
 pub(super) fn point_flux(
     hg: &[GatherPhase<N_BINS>],
     pt: &Point,
@@ -25,11 +36,26 @@ pub(super) fn point_flux(
     r: f32,
     phi: &mut [f64; N_BINS],
 ) -> usize {
-    let g = &hg[pt.medium as usize];
+    match &hg[pt.medium as usize] {
+        GatherPhase::Exact(p) => flux_with(p, pt, w, lm, r, phi),
+        GatherPhase::Blurred(p) => flux_with(p, pt, w, lm, r, phi),
+    }
+}
+
+/// [`point_flux`] for one kind of phase function (chosen once per point, not per photon).
+#[inline]
+fn flux_with<P: Phase4>(
+    p: &P,
+    pt: &Point,
+    w: &[f32; N_BINS],
+    lm: &LayerView<'_>,
+    r: f32,
+    phi: &mut [f64; N_BINS],
+) -> usize {
     // Σ p(ω_p·wo)·ΔΦ_p per bin over the photons found, then weighted once per bin.
     let mut acc = [0.0f64; N_BINS];
     let found = lm.for_each_within(&pt.pos, r, |ph| {
-        for (&b, &v) in ph.bins.iter().zip(&in_scatter(ph, pt.wo, g)) {
+        for (&b, &v) in ph.bins.iter().zip(&in_scatter(ph, pt.wo, p)) {
             acc[b as usize] += v as f64;
         }
     });
@@ -82,8 +108,9 @@ pub fn progressive_update(n: f64, r: f64, m: f64, alpha: f64) -> (f64, f64) {
 }
 
 /// Gathers one pass's photons at every point and applies the progressive update, weighting
-/// photons with `hg` (each medium's phase function for this pass, [`super::super::pm::phase_tables`]). With
-/// `spectral`, each point's flux is also kept per bin (one entry per point).
+/// photons with `hg` (each medium's phase function for this pass,
+/// [`phase_tables`]). With `spectral`, each point's flux is also kept per bin
+/// (one entry per point).
 #[allow(clippy::too_many_arguments)]
 pub fn gather_pass(
     skin: &Skin,

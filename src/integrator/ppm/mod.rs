@@ -22,19 +22,20 @@ mod gather;
 mod points;
 
 use gather::radiance_scale;
-pub use gather::{gather_pass, gather_pass_sums, pass_map, progressive_update, resolve};
+pub use gather::{
+    gather_pass, gather_pass_sums, pass_map, phase_tables, progressive_update, resolve,
+};
 pub use points::radius_scale;
 pub use points::{eye_pass, point_weights, Point, PointWeights, VolumeCache, WEIGHT_CACHE_BYTES};
 use points::{first_radius, pass_base};
 
 use super::partial::PassSums;
-use super::pm::{phase_tables, white_reference};
+use super::pm::white_reference;
 use super::settings::EyeSettings;
 use super::volume::GatherVolume;
 use crate::camera::Camera;
 use crate::film::Film;
 use crate::light::Light;
-use crate::optics::angular_kernel::kernel_width;
 use crate::photon::{trace_pass, BinSampler, PhotonMap, WavelengthSampling};
 use crate::spectrum::N_BINS;
 use crate::transport::Skin;
@@ -532,7 +533,8 @@ impl<'a> Progressive<'a> {
         }
         self.stats.emitted += emitted;
         self.stats.stored += stored;
-        let sigma = kernel_width(s.angular_kernel_deg.to_radians(), i, s.alpha);
+        // The angular kernel shrinks as the pass schedule's radius does, in both schedules.
+        let sigma = s.angular_kernel_deg.to_radians() * radius_scale(i, s.alpha);
         let phase = phase_tables(self.skin, sigma);
         if self.sums.is_some() {
             if !self.radii_ready {
