@@ -50,16 +50,24 @@ pub fn make_reference(
             format!("render.seed={s}"),
         ]);
         let name = format!("half-{}", k + 1);
-        // A half finished before (its sidecar, written after its image, records these very
-        // overrides) is kept: a long reference survives an interruption between its halves.
+        // A half finished before is kept, so a long reference survives an interruption between
+        // its halves: its sidecar (written after its image) must hold this version and exactly
+        // the settings this half would render with — an edited scene renders again.
         let (side, exr) = (
             out.join(format!("{name}.json")),
             out.join(format!("{name}.exr")),
         );
+        let settings = serde_json::to_value(crate::scene::SceneConfig::load_with(scene, &all)?)
+            .map_err(Error::invalid)?;
         let done = std::fs::read_to_string(&side)
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .filter(|j| j["overrides"] == serde_json::json!(all) && exr.exists());
+            .filter(|j| {
+                j["settings"] == settings
+                    && j["version"] == env!("CARGO_PKG_VERSION")
+                    && j["interrupted"] != true
+                    && exr.exists()
+            });
         let sidecar = match done {
             Some(j) => {
                 progress(&format!(
@@ -121,4 +129,72 @@ pub fn make_reference(
         r.mean_y()
     ));
     Ok((path, est, seconds))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lab::Rendered;
+
+    /// Writes a flat image and the sidecar fields a render writes, counting its calls.
+    struct Fake(usize);
+
+    impl Renderer for Fake {
+        fn render(&mut self, job: &RenderJob) -> Result<Rendered> {
+            self.0 += 1;
+            let cfg = crate::scene::SceneConfig::load_with(job.scene, job.sets)?;
+            let mut film = Film::new(4, 3);
+            for i in 0..12 {
+                film.add(i, [0.2, 0.3, 0.1 * self.0 as f64]);
+            }
+            let exr = job.dir.join(format!("{}.exr", job.name));
+            output::write_exr(&exr, &film, true)?;
+            let sidecar = serde_json::json!({
+                "version": env!("CARGO_PKG_VERSION"), "settings": cfg,
+                "interrupted": false, "seconds": {"total": 1.0},
+            });
+            output::write_atomic(
+                &job.dir.join(format!("{}.json", job.name)),
+                sidecar.to_string().as_bytes(),
+            )?;
+            Ok(Rendered {
+                sidecar,
+                exr,
+                wall_seconds: 1.0,
+            })
+        }
+    }
+
+    #[test]
+    fn a_finished_half_is_kept_only_for_the_same_settings() {
+        let dir = std::env::temp_dir().join(format!("derma-reference-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let scene = dir.join("s.toml");
+        let text = include_str!("../../scenes/forearm.toml");
+        std::fs::write(&scene, text).unwrap();
+        let out = dir.join("ref");
+        let mut r = Fake(0);
+        let run = |r: &mut Fake| make_reference(r, &|_| {}, &scene, &[], &out, 2, None).unwrap();
+        run(&mut r);
+        assert_eq!(r.0, 2);
+        // Interrupted after half 1: only half 2 is rendered again.
+        std::fs::remove_file(out.join("half-2.json")).unwrap();
+        run(&mut r);
+        assert_eq!(r.0, 3);
+        // The scene changed: both halves are rendered again.
+        assert!(text.contains("vfov_deg = 27.0"));
+        std::fs::write(&scene, text.replace("vfov_deg = 27.0", "vfov_deg = 30.0")).unwrap();
+        run(&mut r);
+        assert_eq!(r.0, 5);
+        // A half whose render was interrupted is not kept.
+        let side = out.join("half-1.json");
+        let mut j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&side).unwrap()).unwrap();
+        j["interrupted"] = serde_json::Value::Bool(true);
+        std::fs::write(&side, j.to_string()).unwrap();
+        run(&mut r);
+        assert_eq!(r.0, 6);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
