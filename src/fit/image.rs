@@ -155,10 +155,9 @@ pub struct ColourModel<'a, F> {
 impl<'a, F: Forward> ColourModel<'a, F> {
     /// `inner`'s reflectance seen in `space`.
     pub fn new(inner: &'a F, space: ColourSpace) -> Self {
-        let d = cie::d65();
-        let y: f64 = (0..N_BINS).map(|b| d.0[b] * cie::cmf_weight(b)[1]).sum();
+        let white = cie::lambertian_white();
         let xyz: [[f64; N_BINS]; 3] =
-            std::array::from_fn(|c| std::array::from_fn(|b| d.0[b] * cie::cmf_weight(b)[c] / y));
+            std::array::from_fn(|c| std::array::from_fn(|b| white[b] * cie::cmf_weight(b)[c]));
         let w = match space {
             ColourSpace::Xyz => xyz,
             ColourSpace::LinearSrgb => {
@@ -262,12 +261,10 @@ impl Starts {
                 }
             }
         }
+        let all: Vec<usize> = (0..values).collect();
         let spectra = params
             .iter()
-            .map(|p| {
-                let all: Vec<usize> = (0..values).collect();
-                model.reflectances(a, &all, p).iter().map(|f| f.r).collect()
-            })
+            .map(|p| model.reflectances(a, &all, p).iter().map(|f| f.r).collect())
             .collect();
         Starts { params, spectra }
     }

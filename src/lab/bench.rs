@@ -423,8 +423,7 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     let image_secs = median(image_secs);
     let px_rate = (side * side) as f64 / image_secs;
     // The same pixels as XYZ (the table's colour under D65), fitted with the saturation held.
-    let d65 = crate::spectrum::cie::d65();
-    let white_y = crate::spectrum::cie::spectrum_to_xyz(d65)[1];
+    let white = crate::spectrum::cie::lambertian_white();
     let cimg = image::ColourImage {
         width: side,
         height: side,
@@ -433,8 +432,8 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
             .r
             .iter()
             .map(|r| {
-                let lit = crate::spectrum::Spectrum(std::array::from_fn(|b| r[b] * d65.0[b]));
-                crate::spectrum::cie::spectrum_to_xyz(&lit).map(|v| v / white_y)
+                let seen = crate::spectrum::Spectrum(std::array::from_fn(|b| r[b] * white[b]));
+                crate::spectrum::cie::spectrum_to_xyz(&seen)
             })
             .collect(),
     };
