@@ -156,6 +156,13 @@ impl Film {
     pub fn mean_y(&self) -> f64 {
         self.xyz.iter().map(|p| p[1]).sum::<f64>() / self.xyz.len().max(1) as f64
     }
+
+    /// Mean linear sRGB over the film (linear in XYZ, so the colour of the mean XYZ).
+    pub fn mean_linear_srgb(&self) -> [f64; 3] {
+        let n = self.xyz.len().max(1) as f64;
+        let m = [0, 1, 2].map(|c| self.xyz.iter().map(|p| p[c]).sum::<f64>() / n);
+        cie::xyz_to_linear_srgb(m)
+    }
 }
 
 #[cfg(test)]

@@ -21,8 +21,12 @@ use common::derma;
 use serde_json::Value;
 
 /// Relative spread of the rendered mean Y (less the highlight) between seeds at the test's
-/// settings: 0.2 % (forearm, seeds 1–3) and 0.7 % (cheek, seeds 1–3), the larger taken.
+/// settings, the largest over the cases at R ≈ 0.05 mm (seeds 1–3, 2026-12-18: 0.06–0.49 % for
+/// PPM, 0.31–0.60 % for PM; `seed_spreads` measures them), rounded up.
 const RENDER_SE: f64 = 0.008;
+/// The same for linear sRGB's R, G and B: the largest over those cases, 0.85 %, 0.62 % and
+/// 0.86 % (PM on the forearm, PM on the cheek, PM on the cheek).
+const RENDER_RGB_SE: [f64; 3] = [0.0085, 0.0062, 0.0086];
 // No bias term for the preset reliefs: the oracle's 20° cone departs from its axis only at
 // second order (the radiance factor changes by < 1 % between exit-cosine bins [0.6, 0.8] and
 // [0.8, 1] here), and the renders' kernel bias at R ≈ 0.05 mm is not resolved by the oracle
@@ -68,8 +72,14 @@ struct Case {
     oracle_photons: u64,
     /// Relative spread of the rendered mean Y over seeds at these settings.
     render_se: f64,
+    /// The same for linear sRGB's R, G and B.
+    rgb_se: [f64; 3],
     /// `render.phase` of both the oracle and the render.
     phase: &'static str,
+    /// `render.method`, and PM's stored photons and nearest photons per estimate.
+    method: &'static str,
+    pm_photons: u64,
+    pm_nearest: u32,
 }
 
 impl Case {
@@ -89,7 +99,11 @@ impl Case {
             cone_deg: 20.0,
             oracle_photons: 1_000_000,
             render_se: RENDER_SE,
+            rgb_se: RENDER_RGB_SE,
             phase: "delta_eddington",
+            method: "ppm",
+            pm_photons: 0,
+            pm_nearest: 0,
         }
     }
 }
@@ -121,7 +135,7 @@ height_mm = {hmm}
 width = {w}
 height = {h}
 [render]
-method = "ppm"
+method = "{method}"
 phase = "{phase}"
 geometry = "{geometry}"
 [ppm]
@@ -132,10 +146,13 @@ step_mm = 0.02
 cutoff = 0.001
 roughness = 0.001
 spp = 2
+{pm}
 "#,
         site = c.site,
         geometry = c.geometry,
         phase = c.phase,
+        method = c.method,
+        pm = pm_section(c),
         mesh = c.mesh_mm,
         voxel = c.voxel_mm,
         per_pass = c.photons_per_pass,
@@ -152,9 +169,31 @@ spp = 2
     p
 }
 
-/// The oracle's Y and standard error for the case's view, and the rendered mean Y less the
-/// highlight, with `--set` overrides.
-fn oracle_and_render(dir: &std::path::Path, c: &Case, set: &[&str]) -> (f64, f64, f64) {
+/// `[pm]` with the same eye settings as `[ppm]`, for a PM case ("" for PPM).
+fn pm_section(c: &Case) -> String {
+    if c.method != "pm" {
+        return String::new();
+    }
+    format!(
+        "[pm]\nphotons = {}\nnearest = {}\nstep_mm = 0.02\ncutoff = 0.001\nroughness = 0.001\nspp = 2\n",
+        c.pm_photons, c.pm_nearest
+    )
+}
+
+/// Y and linear sRGB, each a value with its standard error (the oracle's, from its blocks).
+struct Oracle {
+    y: (f64, f64),
+    rgb: [(f64, f64); 3],
+}
+
+/// A rendered image's mean Y and linear sRGB, less the highlight.
+struct Mean {
+    y: f64,
+    rgb: [f64; 3],
+}
+
+/// The oracle for the case's view, and the rendered mean, with `--set` overrides.
+fn oracle_and_render(dir: &std::path::Path, c: &Case, set: &[&str]) -> (Oracle, Mean) {
     let s = scene(dir, c);
     let theta_deg = c.view_cos.acos().to_degrees();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
@@ -174,17 +213,17 @@ fn oracle_and_render(dir: &std::path::Path, c: &Case, set: &[&str]) -> (f64, f64
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: Value = serde_json::from_slice(&o.stdout).unwrap();
     let v = &j["views"][0];
-    let got = render(dir, &s, set);
-    (
-        v["y"]["value"].as_f64().unwrap(),
-        v["y"]["se"].as_f64().unwrap(),
-        got,
-    )
+    let est = |e: &Value| (e["value"].as_f64().unwrap(), e["se"].as_f64().unwrap());
+    let oracle = Oracle {
+        y: est(&v["y"]),
+        rgb: std::array::from_fn(|k| est(&v["rgb"][k])),
+    };
+    (oracle, render(dir, &s, set))
 }
 
-/// The rendered mean Y less the highlight (the next-event estimate of the first-surface
+/// The rendered mean less the highlight (the next-event estimate of the first-surface
 /// reflection is the oracle's unscattered part, not its scattered one).
-fn render(dir: &std::path::Path, scene: &std::path::Path, set: &[&str]) -> f64 {
+fn render(dir: &std::path::Path, scene: &std::path::Path, set: &[&str]) -> Mean {
     let out = dir.join("r.png");
     let mut args = vec![
         "render",
@@ -201,15 +240,29 @@ fn render(dir: &std::path::Path, scene: &std::path::Path, set: &[&str]) -> f64 {
         serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
             .unwrap();
     assert_eq!(side["rejected_contributions"].as_u64(), Some(0));
-    side["mean_y"].as_f64().unwrap() - side["ppm"]["highlight_mean_y"].as_f64().unwrap()
+    let stats = if c_is_pm(&side) { &side } else { &side["ppm"] };
+    let f = |v: &Value| v.as_f64().unwrap();
+    Mean {
+        y: f(&side["mean_y"]) - f(&stats["highlight_mean_y"]),
+        rgb: std::array::from_fn(|k| {
+            f(&side["mean_linear_srgb"][k]) - f(&stats["highlight_mean_linear_srgb"][k])
+        }),
+    }
 }
 
-/// A directory of its own for each case (site, geometry, phase, relief): the tests run in parallel.
+/// Whether a sidecar is a PM render's (its highlight figures sit at the top level).
+fn c_is_pm(side: &Value) -> bool {
+    side["settings"]["render"]["method"].as_str() == Some("pm")
+}
+
+/// A directory of its own for each case (site, geometry, method, phase, relief): the tests run
+/// in parallel.
 fn workdir(c: &Case) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!(
-        "derma-curved-{}-{}-{}-{}-{}",
+        "derma-curved-{}-{}-{}-{}-{}-{}",
         c.site,
         c.geometry,
+        c.method,
         c.phase,
         c.relief.len(),
         std::process::id()
@@ -218,46 +271,84 @@ fn workdir(c: &Case) -> std::path::PathBuf {
     dir
 }
 
-/// The tolerance: 4 σ of both sides.
-fn tolerance(c: &Case, want: f64, se: f64) -> f64 {
-    4.0 * (se * se + (c.render_se * want).powi(2)).sqrt()
+/// The tolerance: 4 σ of both sides (the oracle's standard error `se`, the render's relative
+/// seed spread `rel`).
+fn tolerance(rel: f64, want: f64, se: f64) -> f64 {
+    4.0 * (se * se + (rel * want).powi(2)).sqrt()
+}
+
+/// One channel against the oracle: (relative error, relative tolerance, within).
+fn compare(got: f64, want: (f64, f64), rel: f64) -> (f64, f64, bool) {
+    let tol = tolerance(rel, want.0, want.1);
+    (
+        got / want.0 - 1.0,
+        tol / want.0,
+        (got - want.0).abs() <= tol,
+    )
 }
 
 fn check(c: Case) {
     let dir = workdir(&c);
-    let (want, se, got) = oracle_and_render(&dir, &c, &[]);
-    let tol = tolerance(&c, want, se);
-    eprintln!(
-        "{} {} light {}° view cos {}: rendered Y {got:.4}, oracle {want:.4} ± {se:.4} ({:+.2} %, tolerance {:.2} %)",
+    let (want, got) = oracle_and_render(&dir, &c, &[]);
+    let mut rows = vec![("Y", got.y, want.y, c.render_se)];
+    for (k, name) in ["R", "G", "B"].into_iter().enumerate() {
+        rows.push((name, got.rgb[k], want.rgb[k], c.rgb_se[k]));
+    }
+    let mut failed = Vec::new();
+    for (name, g, w, rel) in rows {
+        let (err, tol, ok) = compare(g, w, rel);
+        eprintln!(
+            "{} {} {} light {}° view cos {}: rendered {name} {g:.4}, oracle {:.4} ± {:.4} ({:+.2} %, tolerance {:.2} %)",
+            c.site,
+            c.geometry,
+            c.method,
+            c.light_deg,
+            c.view_cos,
+            w.0,
+            w.1,
+            100.0 * err,
+            100.0 * tol
+        );
+        if !ok {
+            failed.push(format!("{name} {g:.4} vs {:.4} ± {:.4}", w.0, w.1));
+        }
+    }
+    assert!(
+        failed.is_empty(),
+        "{} {} {}: {}",
         c.site,
         c.geometry,
-        c.light_deg,
-        c.view_cos,
-        100.0 * (got / want - 1.0),
-        100.0 * tol / want
-    );
-    assert!(
-        (got - want).abs() <= tol,
-        "{} {}: rendered Y {got:.4} vs oracle {want:.4} ± {se:.4}",
-        c.site,
-        c.geometry
+        c.method,
+        failed.join("; ")
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn forearm_mesh_matches_the_oracle() {
-    check(Case::preset("forearm", "mesh", 0.0, 0.9));
+    check(forearm_mesh());
+}
+
+fn forearm_mesh() -> Case {
+    Case::preset("forearm", "mesh", 0.0, 0.9)
 }
 
 #[test]
 fn forearm_voxel_matches_the_oracle() {
-    check(Case::preset("forearm", "voxel", 0.0, 0.9));
+    check(forearm_voxel());
+}
+
+fn forearm_voxel() -> Case {
+    Case::preset("forearm", "voxel", 0.0, 0.9)
 }
 
 #[test]
 fn cheek_mesh_matches_the_oracle() {
-    check(Case::preset("cheek", "mesh", 30.0, 0.7));
+    check(cheek_mesh());
+}
+
+fn cheek_mesh() -> Case {
+    Case::preset("cheek", "mesh", 30.0, 0.7)
 }
 
 /// The voxel staircase under oblique light: its near-surface photon density varies on the
@@ -272,7 +363,11 @@ fn cheek_mesh_matches_the_oracle() {
 /// radius's −2.1 %. docs/PHYSICS.md, "Ground truth on curved skin".
 #[test]
 fn cheek_voxel_matches_the_oracle() {
-    check(Case {
+    check(cheek_voxel());
+}
+
+fn cheek_voxel() -> Case {
+    Case {
         voxel_mm: 0.02,
         passes: 30,
         photons_per_pass: 2_000_000,
@@ -280,8 +375,101 @@ fn cheek_voxel_matches_the_oracle() {
         cone_deg: 10.0,
         oracle_photons: 16_000_000,
         render_se: 0.0026,
+        rgb_se: [0.0049, 0.0026, 0.0038],
         ..Case::preset("cheek", "voxel", 30.0, 0.7)
-    });
+    }
+}
+
+/// Photon mapping, with each site at the other light and view than its PPM case (so both sites
+/// are checked at light 0° and 30°, view cos 0.9 and 0.7), and voxel mode where its staircase
+/// carries no kernel bias (light along the normal).
+#[test]
+fn forearm_pm_mesh_matches_the_oracle() {
+    check(forearm_pm_mesh());
+}
+
+#[test]
+fn cheek_pm_mesh_matches_the_oracle() {
+    check(cheek_pm_mesh());
+}
+
+#[test]
+fn forearm_pm_voxel_matches_the_oracle() {
+    check(forearm_pm_voxel());
+}
+
+/// PM: one photon map of `pm_photons`, each estimate from its `pm_nearest` nearest (R ≈ 0.035 mm
+/// if the photons filled the 3 × 3 × 0.4 mm patch evenly; less near the top, where they crowd).
+fn pm(site: &'static str, geometry: &'static str, light_deg: f64, view_cos: f64) -> Case {
+    Case {
+        method: "pm",
+        pm_photons: 4_000_000,
+        pm_nearest: 200,
+        ..Case::preset(site, geometry, light_deg, view_cos)
+    }
+}
+
+fn forearm_pm_mesh() -> Case {
+    pm("forearm", "mesh", 30.0, 0.7)
+}
+
+fn cheek_pm_mesh() -> Case {
+    pm("cheek", "mesh", 0.0, 0.9)
+}
+
+fn forearm_pm_voxel() -> Case {
+    pm("forearm", "voxel", 0.0, 0.9)
+}
+
+/// The cases `check` runs, by name, for [`seed_spreads`].
+fn checked_cases() -> Vec<(&'static str, Case)> {
+    vec![
+        ("forearm_mesh", forearm_mesh()),
+        ("forearm_voxel", forearm_voxel()),
+        ("cheek_mesh", cheek_mesh()),
+        ("cheek_voxel", cheek_voxel()),
+        ("forearm_pm_mesh", forearm_pm_mesh()),
+        ("cheek_pm_mesh", cheek_pm_mesh()),
+        ("forearm_pm_voxel", forearm_pm_voxel()),
+    ]
+}
+
+/// Not a check: measures the render's seed spread that each case's `render_se` and `rgb_se`
+/// state (seeds 1–3; `DERMA_SPREAD_CASES=name,name` picks cases, default all). Run with
+/// `cargo test --test curved_oracle -- --ignored --nocapture seed_spreads`.
+#[test]
+#[ignore]
+fn seed_spreads() {
+    let pick = std::env::var("DERMA_SPREAD_CASES").unwrap_or_default();
+    for (name, c) in checked_cases() {
+        if !pick.is_empty() && !pick.split(',').any(|p| p == name) {
+            continue;
+        }
+        let dir = workdir(&c);
+        let s = scene(&dir, &c);
+        let means: Vec<Mean> = (1..=3)
+            .map(|seed| render(&dir, &s, &[&format!("render.seed={seed}")]))
+            .collect();
+        let rel = |f: &dyn Fn(&Mean) -> f64| {
+            let v: Vec<f64> = means.iter().map(f).collect();
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+            (m, var.sqrt() / m)
+        };
+        let (y, ry) = rel(&|m| m.y);
+        let rgb: Vec<(f64, f64)> = (0..3).map(|k| rel(&|m: &Mean| m.rgb[k])).collect();
+        eprintln!(
+            "{name}: Y {y:.4} spread {:.2} %; R {:.4} {:.2} %, G {:.4} {:.2} %, B {:.4} {:.2} %",
+            100.0 * ry,
+            rgb[0].0,
+            100.0 * rgb[0].1,
+            rgb[1].0,
+            100.0 * rgb[1].1,
+            rgb[2].0,
+            100.0 * rgb[2].1
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
 
 /// Deep furrows at the shipped scene's radii (R 0.16 → 0.12 mm): the gather sphere spans
@@ -302,9 +490,10 @@ fn deep_furrows_need_the_relief_volume() {
         ..Case::preset("forearm", "mesh", 0.0, 0.9)
     };
     let dir = workdir(&c);
-    let (want, se, got) = oracle_and_render(&dir, &c, &[]);
-    let planes = render(&dir, &scene(&dir, &c), &["ppm.gather_volume=\"planes\""]);
-    let tol = tolerance(&c, want, se);
+    let (oracle, rendered) = oracle_and_render(&dir, &c, &[]);
+    let ((want, se), got) = (oracle.y, rendered.y);
+    let planes = render(&dir, &scene(&dir, &c), &["ppm.gather_volume=\"planes\""]).y;
+    let tol = tolerance(c.render_se, want, se);
     eprintln!(
         "deep furrows: oracle {want:.4} ± {se:.4}; relief volume {got:.4} ({:+.2} %), two planes {planes:.4} ({:+.2} %); tolerance {:.2} %",
         100.0 * (got / want - 1.0),
@@ -343,11 +532,12 @@ fn exact_phase_matches_the_oracle_bare_and_through_the_angular_kernel() {
         ..Case::preset("forearm", "mesh", 0.0, 0.9)
     };
     let dir = workdir(&c);
-    let (want, se, bare) = oracle_and_render(&dir, &c, &[]);
+    let (oracle, rendered) = oracle_and_render(&dir, &c, &[]);
+    let ((want, se), bare) = (oracle.y, rendered.y);
     let s = scene(&dir, &c);
-    let narrow = render(&dir, &s, &["ppm.angular_kernel_deg=10"]);
-    let wide = render(&dir, &s, &["ppm.angular_kernel_deg=30"]);
-    let tol = tolerance(&c, want, se);
+    let narrow = render(&dir, &s, &["ppm.angular_kernel_deg=10"]).y;
+    let wide = render(&dir, &s, &["ppm.angular_kernel_deg=30"]).y;
+    let tol = tolerance(c.render_se, want, se);
     let shift = |v: f64| (v - bare) / want;
     eprintln!(
         "exact HG: oracle {want:.4} ± {se:.4}; bare {bare:.4} ({:+.2} %, tolerance {:.2} %); kernel 10° {narrow:.4} (shift {:+.2} %), 30° {wide:.4} (shift {:+.2} %)",

@@ -186,3 +186,32 @@ fn logged_mean_y_is_the_images() {
     };
     assert_eq!(run(1), run(2));
 }
+
+/// The report's highlight colour is the light's (the first-surface reflection of D65 by an
+/// index that does not vary with wavelength: linear sRGB (Y, Y, Y)), on the scale of its Y, for
+/// PM and PPM: what `tests/curved_oracle.rs` takes off each channel.
+#[test]
+fn the_reported_highlight_is_white_on_its_luminance_scale() {
+    let (_, cfg) = scene();
+    for method in [derma::scene::Method::Pm, derma::scene::Method::Ppm] {
+        let mut cfg = cfg.clone();
+        cfg.render.method = method;
+        let scene = Scene::build(cfg, Path::new(".")).unwrap();
+        let mut s = Session::new(&scene, SessionOptions::default()).unwrap();
+        s.run(&AtomicBool::new(false), |_, _| Ok(Control::Continue))
+            .unwrap();
+        let film = s.film().unwrap();
+        let j = s.report(&film);
+        let y = j["highlight_mean_y"].as_f64().unwrap();
+        let rgb: Vec<f64> = (0..3)
+            .map(|k| j["highlight_mean_linear_srgb"][k].as_f64().unwrap())
+            .collect();
+        assert!(y > 1e-4, "{method:?}: no highlight to check ({y})");
+        for c in &rgb {
+            assert!(
+                (c / y - 1.0).abs() < 0.01,
+                "{method:?}: highlight {rgb:?} vs Y {y}"
+            );
+        }
+    }
+}

@@ -142,6 +142,8 @@ pub struct PmStats {
     /// The image's mean Y from the surface highlight alone (the next-event estimate of the
     /// first-surface reflection), which a transport oracle counts apart from the scattered light.
     pub highlight_mean_y: f64,
+    /// The same as linear sRGB (the image's channels before the transfer curve).
+    pub highlight_mean_linear_srgb: [f64; 3],
     /// The photon pass found that the light does not reach the skin
     /// ([`crate::photon::PhotonPass::starved`]).
     #[serde(skip)]
@@ -341,7 +343,9 @@ pub fn render_with(
         .collect();
     stats.sample_points = rows.iter().map(|r| r.2).sum();
     let (films, highlights): (Vec<Film>, Vec<Film>) = rows.into_iter().map(|r| (r.0, r.1)).unzip();
-    stats.highlight_mean_y = Film::from_rows(highlights).mean_y();
+    let highlight = Film::from_rows(highlights);
+    stats.highlight_mean_y = highlight.mean_y();
+    stats.highlight_mean_linear_srgb = highlight.mean_linear_srgb();
     let film = Film::from_rows(films);
     stats.eye_seconds = t.elapsed().as_secs_f64();
     stats.rejected = film.rejected;

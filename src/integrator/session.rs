@@ -422,6 +422,7 @@ impl<'a> Session<'a> {
                     sample_points: s.sample_points,
                     rejected: s.rejected,
                     highlight_mean_y: s.highlight_mean_y,
+                    highlight_mean_linear_srgb: s.highlight_mean_linear_srgb,
                     ..Default::default()
                 }
             }
@@ -447,11 +448,6 @@ impl<'a> Session<'a> {
             s.rejected = film.rejected;
             s
         });
-        let mean_rgb = {
-            let rgb = film.linear_srgb();
-            let n = rgb.len().max(1) as f64;
-            [0, 1, 2].map(|c| rgb.iter().map(|p| p[c]).sum::<f64>() / n)
-        };
         let j = serde_json::json!({
             "version": env!("CARGO_PKG_VERSION"),
             "settings": cfg,
@@ -465,9 +461,10 @@ impl<'a> Session<'a> {
             "photon_map_bytes": stats.photon_map_bytes,
             "voxel_bytes": self.scene.skin.voxel_bytes(),
             "peak_rss_bytes": crate::output::peak_rss(),
-            "mean_linear_srgb": mean_rgb,
+            "mean_linear_srgb": film.mean_linear_srgb(),
             "mean_y": film.mean_y(),
             "highlight_mean_y": stats.highlight_mean_y,
+            "highlight_mean_linear_srgb": stats.highlight_mean_linear_srgb,
             "rejected_contributions": stats.rejected,
             "ppm": ppm,
         });

@@ -328,6 +328,8 @@ pub struct PpmStats {
     /// The image's mean Y from the surface highlight alone (the next-event estimate of the
     /// light's first-surface reflection), a part of the image's mean Y.
     pub highlight_mean_y: f64,
+    /// The same as linear sRGB (the image's channels before the transfer curve).
+    pub highlight_mean_linear_srgb: [f64; 3],
     /// Per-pass log.
     pub passes: Vec<PassLog>,
     /// Non-finite film contributions dropped.
@@ -412,8 +414,10 @@ impl<'a> Progressive<'a> {
         if per_point_spectral {
             bytes += (N_BINS * 4) as u64;
         }
+        let white = 1.0 / white_reference(light, skin.extent());
         let stats = PpmStats {
-            highlight_mean_y: specular.mean_y() / white_reference(light, skin.extent()),
+            highlight_mean_y: specular.mean_y() * white,
+            highlight_mean_linear_srgb: specular.mean_linear_srgb().map(|c| c * white),
             eye_seconds: t.elapsed().as_secs_f64(),
             sample_points: points.len() as u64,
             bytes_per_point: bytes,
