@@ -6,6 +6,7 @@ use derma::film::Film;
 use derma::integrator::ppm::{
     gather_pass, pass_map, phase_tables, PointWeights, Progressive, WEIGHT_CACHE_BYTES,
 };
+use derma::integrator::volume::in_layer_ratio;
 use derma::optics::phase::hg_sample;
 use derma::photon::{trace_pass, BinSampler};
 use derma::scene::{Scene, SceneConfig};
@@ -96,6 +97,24 @@ fn gather(c: &mut Criterion) {
     });
     g.bench_function("phase_tables_kernel_1deg", |b| {
         b.iter(|| phase_tables(&scene.skin, std::hint::black_box(1f64.to_radians())))
+    });
+    // The relief's gather volume (a quadrature over the disc) for 20 000 of the scene's sample
+    // points at the first pass's radius, which every point pays once per radius level.
+    let sample: Vec<(DVec3, usize)> = prog
+        .points
+        .iter()
+        .step_by((prog.points.len() / 20_000).max(1))
+        .take(20_000)
+        .map(|p| (glam::Vec3::from_array(p.pos).as_dvec3(), p.layer as usize))
+        .collect();
+    g.throughput(Throughput::Elements(sample.len() as u64));
+    g.bench_function("relief_volume_20k_points_r0.27mm", |b| {
+        b.iter(|| {
+            sample
+                .iter()
+                .map(|&(p, layer)| in_layer_ratio(&scene.skin, p, black_box(0.27), layer))
+                .sum::<f64>()
+        })
     });
     g.finish();
 }

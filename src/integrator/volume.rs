@@ -188,11 +188,15 @@ fn spiral(
     let (top0, bottom0) = (p.z + up / nz, p.z - down / nz);
     let chord = |lo: f64, hi: f64, h: f64| (hi.min(p.z + h) - lo.max(p.z - h)).max(0.0);
     let mut sum = 0.0;
+    // Point k's direction (cos, sin) of k·golden angle + turn, by rotating point k − 1's (no
+    // libm call per point; the rounding drift over 512 turns is ~1e-13).
+    let (sg, cg) = GOLDEN_ANGLE.sin_cos();
+    let (mut s, mut c) = turn.sin_cos();
     for k in 0..m {
         let u = (k as f64 + 0.5) / m as f64;
         let rho = r * u.sqrt();
-        let (s, c) = (k as f64 * GOLDEN_ANGLE + turn).sin_cos();
         let (ox, oy) = (rho * c, rho * s);
+        (c, s) = (c * cg - s * sg, s * cg + c * sg);
         let h = r * (1.0 - u).sqrt();
         let tilt = gx * ox + gy * oy;
         let (plane_top, plane_bottom) = (top0 + tilt, bottom0 + tilt);
