@@ -20,19 +20,28 @@ pub struct HeightField {
     pub y0: f64,
     /// Heights [mm], row-major in y.
     pub z: Vec<f32>,
+    /// 1 / `dx` [1/mm], set with it by [`HeightField::new`] (`height` is on the hot paths).
+    inv_dx: f64,
 }
 
 impl HeightField {
-    /// A flat field at height `z` covering `[x0, x0 + (nx−1)dx] × [y0, …]`.
-    pub fn flat(nx: usize, ny: usize, dx: f64, x0: f64, y0: f64, z: f32) -> Self {
+    /// A field of `nx × ny` heights `z` [mm] (row-major in y) at spacing `dx` [mm] from the
+    /// corner (`x0`, `y0`) [mm].
+    pub fn new(nx: usize, ny: usize, dx: f64, x0: f64, y0: f64, z: Vec<f32>) -> Self {
         HeightField {
             nx,
             ny,
             dx,
             x0,
             y0,
-            z: vec![z; nx * ny],
+            z,
+            inv_dx: 1.0 / dx,
         }
+    }
+
+    /// A flat field at height `z` covering `[x0, x0 + (nx−1)dx] × [y0, …]`.
+    pub fn flat(nx: usize, ny: usize, dx: f64, x0: f64, y0: f64, z: f32) -> Self {
+        HeightField::new(nx, ny, dx, x0, y0, vec![z; nx * ny])
     }
 
     /// A field centred on the origin with `n × n` samples spanning `size_mm`.
@@ -45,14 +54,7 @@ impl HeightField {
                 z.push(f(x0 + i as f64 * dx, x0 + j as f64 * dx) as f32);
             }
         }
-        HeightField {
-            nx: n,
-            ny: n,
-            dx,
-            x0,
-            y0: x0,
-            z,
-        }
+        HeightField::new(n, n, dx, x0, x0, z)
     }
 
     /// Checks sizes and values; `name` labels errors.
@@ -172,14 +174,7 @@ impl HeightField {
                 z.push(self.at(i % tx, j % ty));
             }
         }
-        HeightField {
-            nx,
-            ny,
-            dx: self.dx,
-            x0: self.x0 * k as f64,
-            y0: self.y0 * k as f64,
-            z,
-        }
+        HeightField::new(nx, ny, self.dx, self.x0 * k as f64, self.y0 * k as f64, z)
     }
 
     /// (x, y) moved by whole periods into the field's span (a field that tiles).
@@ -200,8 +195,8 @@ impl HeightField {
     /// Height at (x, y), interpolated on the same triangles as [`HeightField::to_mesh`]
     /// (so it is exactly the mesh's height). Outside the grid the edge is extended.
     pub fn height(&self, x: f64, y: f64) -> f32 {
-        let fx = ((x - self.x0) / self.dx).clamp(0.0, (self.nx - 1) as f64);
-        let fy = ((y - self.y0) / self.dx).clamp(0.0, (self.ny - 1) as f64);
+        let fx = ((x - self.x0) * self.inv_dx).clamp(0.0, (self.nx - 1) as f64);
+        let fy = ((y - self.y0) * self.inv_dx).clamp(0.0, (self.ny - 1) as f64);
         // fx, fy ≥ 0, so truncation is the floor (and no libm call on the band walk's hot path).
         let i = (fx as usize).min(self.nx - 2);
         let j = (fy as usize).min(self.ny - 2);
@@ -281,14 +276,7 @@ impl HeightField {
                 z.push(self.height(self.x0 + i as f64 * dxx, self.y0 + j as f64 * dxx));
             }
         }
-        HeightField {
-            nx,
-            ny,
-            dx: dxx,
-            x0: self.x0,
-            y0: self.y0,
-            z,
-        }
+        HeightField::new(nx, ny, dxx, self.x0, self.y0, z)
     }
 }
 
@@ -556,14 +544,14 @@ fn finish(name: &str, w: usize, h: usize, pitch: f64, z: Vec<f32>) -> Result<Hei
             format!("a height map needs at least 2 × 2 samples, this one has {w} × {h}"),
         ));
     }
-    let hf = HeightField {
-        nx: w,
-        ny: h,
-        dx: pitch,
-        x0: -0.5 * (w - 1) as f64 * pitch,
-        y0: -0.5 * (h - 1) as f64 * pitch,
+    let hf = HeightField::new(
+        w,
+        h,
+        pitch,
+        -0.5 * (w - 1) as f64 * pitch,
+        -0.5 * (h - 1) as f64 * pitch,
         z,
-    };
+    );
     hf.validate(name)?;
     Ok(hf)
 }

@@ -456,14 +456,7 @@ fn sample_mesh_heights(m: &TriMesh, res: f64, path: &Path) -> Result<HeightField
             z.push(top - hit.t);
         }
     }
-    let hf = HeightField {
-        nx,
-        ny,
-        dx,
-        x0: b.min.x as f64,
-        y0: b.min.y as f64,
-        z,
-    };
+    let hf = HeightField::new(nx, ny, dx, b.min.x as f64, b.min.y as f64, z);
     hf.validate(&path.display().to_string())?;
     Ok(hf)
 }
