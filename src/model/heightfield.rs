@@ -192,6 +192,26 @@ impl HeightField {
         self.z[j * self.nx + i]
     }
 
+    /// 1 / `dx` [1/mm].
+    #[inline]
+    pub fn inv_dx(&self) -> f64 {
+        self.inv_dx
+    }
+
+    /// The heights at cell (i, j)'s corners (i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1): the
+    /// triangles [`height`](Self::height) interpolates on are (0, 1, 3) where u ≥ v and (0, 3, 2)
+    /// elsewhere. `i < nx − 1`, `j < ny − 1`.
+    #[inline]
+    pub fn cell(&self, i: usize, j: usize) -> [f32; 4] {
+        let k = j * self.nx + i;
+        [
+            self.z[k],
+            self.z[k + 1],
+            self.z[k + self.nx],
+            self.z[k + self.nx + 1],
+        ]
+    }
+
     /// Height at (x, y), interpolated on the same triangles as [`HeightField::to_mesh`]
     /// (so it is exactly the mesh's height). Outside the grid the edge is extended.
     pub fn height(&self, x: f64, y: f64) -> f32 {
