@@ -240,19 +240,13 @@ fn render(dir: &std::path::Path, scene: &std::path::Path, set: &[&str]) -> Mean 
         serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
             .unwrap();
     assert_eq!(side["rejected_contributions"].as_u64(), Some(0));
-    let stats = if c_is_pm(&side) { &side } else { &side["ppm"] };
     let f = |v: &Value| v.as_f64().unwrap();
     Mean {
-        y: f(&side["mean_y"]) - f(&stats["highlight_mean_y"]),
+        y: f(&side["mean_y"]) - f(&side["highlight_mean_y"]),
         rgb: std::array::from_fn(|k| {
-            f(&side["mean_linear_srgb"][k]) - f(&stats["highlight_mean_linear_srgb"][k])
+            f(&side["mean_linear_srgb"][k]) - f(&side["highlight_mean_linear_srgb"][k])
         }),
     }
-}
-
-/// Whether a sidecar is a PM render's (its highlight figures sit at the top level).
-fn c_is_pm(side: &Value) -> bool {
-    side["settings"]["render"]["method"].as_str() == Some("pm")
 }
 
 /// A directory of its own for each case (site, geometry, method, phase, relief): the tests run

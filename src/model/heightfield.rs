@@ -198,9 +198,8 @@ impl HeightField {
         self.inv_dx
     }
 
-    /// The heights at cell (i, j)'s corners (i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1): the
-    /// triangles [`height`](Self::height) interpolates on are (0, 1, 3) where u ≥ v and (0, 3, 2)
-    /// elsewhere. `i < nx − 1`, `j < ny − 1`.
+    /// The heights at cell (i, j)'s corners (i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1), for
+    /// [`on_cell`]. `i < nx − 1`, `j < ny − 1`.
     #[inline]
     pub fn cell(&self, i: usize, j: usize) -> [f32; 4] {
         let k = j * self.nx + i;
@@ -221,15 +220,7 @@ impl HeightField {
         let i = (fx as usize).min(self.nx - 2);
         let j = (fy as usize).min(self.ny - 2);
         let (u, v) = ((fx - i as f64) as f32, (fy - j as f64) as f32);
-        let a = self.at(i, j);
-        let b = self.at(i + 1, j);
-        let c = self.at(i, j + 1);
-        let d = self.at(i + 1, j + 1);
-        if u >= v {
-            a + u * (b - a) + v * (d - b)
-        } else {
-            a + v * (c - a) + u * (d - c)
-        }
+        on_cell(self.cell(i, j), u, v)
     }
 
     /// The steepest slope L (|∇h|, dimensionless) of the triangles [`height`](Self::height)
@@ -297,6 +288,25 @@ impl HeightField {
             }
         }
         HeightField::new(nx, ny, dxx, self.x0, self.y0, z)
+    }
+}
+
+/// The height at (u, v) ∈ [0, 1]² of a cell with corner heights `c` ([`HeightField::cell`]), on
+/// the triangles (0, 1, 3) where u ≥ v and (0, 3, 2) elsewhere, as the mesh has them: in f32 for
+/// [`HeightField::height`], in f64 where a walk solves for crossings.
+#[inline]
+pub fn on_cell<T>(c: [T; 4], u: T, v: T) -> T
+where
+    T: Copy
+        + PartialOrd
+        + std::ops::Add<Output = T>
+        + std::ops::Sub<Output = T>
+        + std::ops::Mul<Output = T>,
+{
+    if u >= v {
+        c[0] + u * (c[1] - c[0]) + v * (c[3] - c[1])
+    } else {
+        c[0] + v * (c[2] - c[0]) + u * (c[3] - c[2])
     }
 }
 

@@ -11,7 +11,7 @@
 //! within [`MIN_STEP_MM`] there. The result does not depend on the voxel grid (the voxelised
 //! band did, by up to ±10 % in mean luminance under sub-voxel grid shifts: a 10 µm band on
 //! 20 µm voxels).
-use crate::model::heightfield::closing_distance;
+use crate::model::heightfield::{closing_distance, on_cell};
 use crate::model::HeightField;
 use glam::DVec3;
 
@@ -76,6 +76,18 @@ impl BasalBand {
     }
 }
 
+/// The t at which a + b·t reaches `hi` (b > 0) or `lo` (b < 0); ∞ if it stays put.
+#[inline]
+fn reach(a: f64, b: f64, lo: f64, hi: f64) -> f64 {
+    if b > 0.0 {
+        (hi - a) / b
+    } else if b < 0.0 {
+        (lo - a) / b
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// What the exact walk found.
 enum Exact {
     /// The ray leaves its state (enters or leaves the band) here.
@@ -128,67 +140,40 @@ impl BandWalk<'_> {
     fn exact(&self, limit: f64) -> Exact {
         let f = &self.band.field;
         let k = f.inv_dx();
-        let (nx, ny) = ((f.nx - 1) as f64, (f.ny - 1) as f64);
+        let (nx, ny) = (f.nx - 1, f.ny - 1);
         // Grid coordinates along the ray: a + b·t.
         let (ax, bx) = ((self.o.x - f.x0) * k, self.d.x * k);
         let (ay, by) = ((self.o.y - f.y0) * k, self.d.y * k);
         let (x, y) = (ax + bx * self.t, ay + by * self.t);
-        if !((0.0..=nx).contains(&x) && (0.0..=ny).contains(&y)) {
+        if !((0.0..=nx as f64).contains(&x) && (0.0..=ny as f64).contains(&y)) {
             return Exact::OffGrid;
         }
-        // Where the track leaves the grid.
-        let exit = |a: f64, b: f64, n: f64| {
-            if b > 0.0 {
-                (n - a) / b
-            } else if b < 0.0 {
-                -a / b
-            } else {
-                f64::INFINITY
-            }
-        };
-        let edge = exit(ax, bx, nx).min(exit(ay, by, ny));
+        let edge = reach(ax, bx, 0.0, nx as f64).min(reach(ay, by, 0.0, ny as f64));
         if edge <= self.t {
             return Exact::OffGrid;
         }
         let end = limit.min(edge);
-        let mut i = (x as usize).min(f.nx - 2);
-        let mut j = (y as usize).min(f.ny - 2);
-        let zt = self.band.thickness_mm;
+        let (mut i, mut j) = ((x as usize).min(nx - 1), (y as usize).min(ny - 1));
         let leaves = |g: f64| (g < 0.0) != self.inside;
         let mut ta = self.t;
         loop {
-            // Where the track leaves cell (i, j).
-            let next = |a: f64, b: f64, c: usize| {
-                if b > 0.0 {
-                    ((c + 1) as f64 - a) / b
-                } else if b < 0.0 {
-                    (c as f64 - a) / b
-                } else {
-                    f64::INFINITY
-                }
-            };
-            let (tx, ty) = (next(ax, bx, i), next(ay, by, j));
+            let (tx, ty) = (
+                reach(ax, bx, i as f64, (i + 1) as f64),
+                reach(ay, by, j as f64, (j + 1) as f64),
+            );
             let tb = tx.min(ty).min(end).max(ta);
-            // The diagonal u = v splits the cell's two triangles: u − v = w0 + w1·t.
             let (u0, v0) = (ax - i as f64, ay - j as f64);
-            let (w0, w1) = (u0 - v0, bx - by);
             let c = f.cell(i, j).map(|v| v as f64);
-            // The first leaving in [t0, t1], on the triangle holding its middle, where the gap
-            // z − (height + thickness) is linear in t.
+            // The gap z − (height + thickness), linear in t on each of the cell's triangles.
+            let gap = |t: f64| {
+                let h = on_cell(c, u0 + bx * t, v0 + by * t);
+                self.o.z + self.d.z * t - (h + self.band.thickness_mm)
+            };
+            // The first leaving in [t0, t1], a piece on one triangle.
             let sub = |t0: f64, t1: f64| -> Option<f64> {
                 if t1 <= t0 {
                     return None;
                 }
-                let upper = w0 + w1 * (0.5 * (t0 + t1)) >= 0.0;
-                let gap = |t: f64| {
-                    let (u, v) = (u0 + bx * t, v0 + by * t);
-                    let h = if upper {
-                        c[0] + u * (c[1] - c[0]) + v * (c[3] - c[1])
-                    } else {
-                        c[0] + v * (c[2] - c[0]) + u * (c[3] - c[2])
-                    };
-                    self.o.z + self.d.z * t - (h + zt)
-                };
                 let (g0, g1) = (gap(t0), gap(t1));
                 if !leaves(g1) {
                     // Linear and in the state at the end: in it all along after t0.
@@ -199,7 +184,8 @@ impl BandWalk<'_> {
                 }
                 Some((t0 + (t1 - t0) * g0 / (g0 - g1)).clamp(t0, t1))
             };
-            let t_diag = if w1 != 0.0 { -w0 / w1 } else { f64::NAN };
+            // The diagonal u = v between the triangles: u − v = (u0 − v0) + (bx − by)·t.
+            let t_diag = (v0 - u0) / (bx - by);
             let hit = if t_diag > ta && t_diag < tb {
                 sub(ta, t_diag).or_else(|| sub(t_diag, tb))
             } else {
@@ -211,21 +197,20 @@ impl BandWalk<'_> {
             if tb >= end {
                 return Exact::Clear(end);
             }
-            // Into the next cell (both ways at a corner); rounding may put the track off the
-            // grid a little before `edge`.
-            let step = |c: usize, b: f64, n: usize| -> Option<usize> {
-                let c = if b > 0.0 { c + 1 } else { c.checked_sub(1)? };
+            // Into the next cell (both ways at a corner). Rounding may take the track off the
+            // grid a little before `edge`: the steps go on from there.
+            let step = |c: usize, b: f64, n: usize| {
+                let c = if b > 0.0 { c + 1 } else { c.wrapping_sub(1) };
                 (c < n).then_some(c)
             };
-            let moved = (|| {
-                let i = if tx <= tb { step(i, bx, f.nx - 1)? } else { i };
-                let j = if ty <= tb { step(j, by, f.ny - 1)? } else { j };
-                Some((i, j))
-            })();
-            match moved {
-                Some(c) => (i, j) = c,
-                None if tb > self.t => return Exact::Clear(tb),
-                None => return Exact::OffGrid,
+            let next = (
+                if tx <= tb { step(i, bx, nx) } else { Some(i) },
+                if ty <= tb { step(j, by, ny) } else { Some(j) },
+            );
+            match next {
+                (Some(ni), Some(nj)) => (i, j) = (ni, nj),
+                _ if tb > self.t => return Exact::Clear(tb),
+                _ => return Exact::OffGrid,
             }
             ta = tb;
         }
