@@ -348,6 +348,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if let Some(w) = cfg.roughness_overridden() {
         eprintln!("derma: note: {w}");
     }
+    for note in scene.model.maps.iter().flat_map(|m| m.rounding_notes()) {
+        eprintln!("derma: approximate: {note}");
+    }
     let unresolved = cfg.model.unresolved_relief();
     if !unresolved.is_empty() && cfg.render.geometry == GeometryMode::Mesh {
         let list: Vec<String> = unresolved

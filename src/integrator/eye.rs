@@ -338,9 +338,10 @@ fn march(
         (to_next, stratum) = stratum_sample(s.offset.clamp(1e-6, 1.0), sigma, h);
         let mut t = 0.0;
         let mut id = bulk_medium(layer);
-        // A layer with a basal band: the straight piece in pieces of constant medium, so the
-        // transmittance through the 10 µm band is exact whatever Δx.
-        let mut band = skin.band(layer).map(|b| b.walk(pos, dir));
+        // A layer with a basal band or a chromophore map: the straight piece in pieces of
+        // constant medium, so the transmittance through the 10 µm band and across the map's
+        // cells is exact whatever Δx.
+        let mut band = skin.pieces(layer, pos, dir);
         while t < seg {
             let step = to_next.min(seg - t);
             let end = t + step;

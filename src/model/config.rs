@@ -149,6 +149,8 @@ pub struct ModelConfig {
     pub tiles: u32,
     /// Per-layer overrides, keyed by layer name (see `LAYER_NAMES`).
     pub layer: BTreeMap<String, LayerOverride>,
+    /// Laterally varying melanin and blood.
+    pub maps: super::maps::MapsConfig,
 }
 
 impl Default for ModelConfig {
@@ -167,6 +169,7 @@ impl Default for ModelConfig {
             lateral: Lateral::Escape,
             tiles: 1,
             layer: BTreeMap::new(),
+            maps: Default::default(),
         }
     }
 }

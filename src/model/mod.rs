@@ -10,6 +10,7 @@
 pub mod config;
 pub mod export;
 pub mod heightfield;
+pub mod maps;
 pub mod relief;
 pub mod site;
 
@@ -85,6 +86,8 @@ pub struct SkinModel {
     pub junction: JunctionSpec,
     /// Where voxels sample the model, as a shift from their centres in voxels (grid-shift test).
     pub voxel_offset: [f64; 3],
+    /// Laterally varying melanin and blood (`[model.maps]`), with the media they add.
+    pub maps: Option<maps::LateralMap>,
 }
 
 /// Medium id of air.
@@ -265,6 +268,8 @@ impl SkinModel {
         }
         let f0 = &interfaces[0].field;
         let extent = [f0.x0, f0.x0 + f0.width(), f0.y0, f0.y0 + f0.height_span()];
+        let maps =
+            maps::LateralMap::build(&cfg.maps, base, &layers, &basal_medium, &mut media, extent)?;
         Ok(SkinModel {
             site: cfg.site.name().to_string(),
             layers,
@@ -275,6 +280,7 @@ impl SkinModel {
             basal_medium,
             junction,
             voxel_offset: cfg.voxel_offset,
+            maps,
         })
     }
 
@@ -356,6 +362,7 @@ impl SkinModel {
                 jitter: 0.0,
             },
             voxel_offset: [0.0; 3],
+            maps: None,
         })
     }
 
@@ -387,17 +394,22 @@ impl SkinModel {
     }
 
     /// The medium id at (x, y, z) in layer `layer`: the basal band where the point lies within
-    /// the band's thickness above the layer's lower interface, else the layer's bulk.
+    /// the band's thickness above the layer's lower interface, else the layer's bulk; either as
+    /// the chromophore maps make it in that column.
     pub fn medium_in_layer(&self, layer: usize, x: f64, y: f64, z: f64) -> u8 {
+        let mut id = bulk_medium(layer);
         if let Some(b) = self.basal_medium[layer] {
             if let Some(lower) = self.interfaces.get(layer + 1) {
                 let band = self.layers[layer].basal_thickness_mm;
                 if z - (lower.field.height(x, y) as f64) < band {
-                    return b;
+                    id = b;
                 }
             }
         }
-        bulk_medium(layer)
+        match &self.maps {
+            Some(m) => m.medium(id, x, y),
+            None => id,
+        }
     }
 
     /// A flat bottom plane mesh covering the patch (normal up).

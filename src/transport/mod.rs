@@ -18,6 +18,7 @@ mod boundary;
 mod interface;
 mod options;
 mod photon;
+pub mod pieces;
 mod skin;
 mod walk_mesh;
 mod walk_voxel;

@@ -10,11 +10,13 @@ use super::band::BasalBand;
 use super::boundary::{cross_boundary, facing_normals, fresnel_split, Boundary, Outer};
 use super::interface::{interface_bound, Clearance, Interface, InterfaceBound};
 use super::options::{valid_surface_alpha, Capture, SkinOptions, Voxels, WalkOptions};
+use super::pieces::Pieces;
 use super::{walk_mesh, walk_voxel, Exit, Fate, GeometryMode, Photon, Visitor};
 use crate::error::{Error, Result};
 use crate::geometry::layered::LayeredGeometry;
 use crate::geometry::Device;
 use crate::medium::{MediaTable, SkinMedium};
+use crate::model::maps::LateralMap;
 use crate::model::{HeightField, SkinModel};
 use crate::rng::Sampler;
 use glam::DVec3;
@@ -27,6 +29,8 @@ pub enum Boundaries {
     Mesh {
         /// Per layer, its basal band.
         bands: Vec<Option<BasalBand>>,
+        /// The chromophore maps, if any: cell edges the walk meets inside a layer.
+        map: Option<LateralMap>,
     },
     /// Voxel faces.
     Voxel(SkinMedium),
@@ -86,9 +90,10 @@ impl Skin {
         let geometry = LayeredGeometry::new(&Device::new()?, &meshes, &model.bottom_mesh())?;
         let (boundaries, top_z) = match o.mode {
             GeometryMode::Mesh => {
-                let bands = (0..layers).map(|l| basal_band(model, l)).collect();
+                let bands = (0..layers).map(|l| basal_band_of(model, l)).collect();
                 let top = crate::medium::grid_top(model, vz);
-                (Boundaries::Mesh { bands }, top)
+                let map = model.maps.clone();
+                (Boundaries::Mesh { bands, map }, top)
             }
             GeometryMode::Voxel => {
                 let medium = match o.voxels {
@@ -323,6 +328,40 @@ impl Skin {
         }
     }
 
+    /// Whether a straight ray inside `layer` may change medium (a basal band, or a chromophore
+    /// map over the layer; mesh mode).
+    #[inline]
+    pub fn has_pieces(&self, layer: usize) -> bool {
+        match &self.boundaries {
+            Boundaries::Mesh { bands, map } => {
+                bands.get(layer).is_some_and(Option::is_some)
+                    || map.as_ref().is_some_and(|m| m.varies(layer))
+            }
+            Boundaries::Voxel(_) => false,
+        }
+    }
+
+    /// The pieces of constant medium along `o + t·d` inside `layer` (mesh mode), or `None`
+    /// where the layer is homogeneous.
+    #[inline]
+    pub fn pieces(&self, layer: usize, o: DVec3, d: DVec3) -> Option<Pieces<'_>> {
+        let Boundaries::Mesh { bands, map } = &self.boundaries else {
+            return None;
+        };
+        let band = bands.get(layer).and_then(Option::as_ref);
+        let map = map.as_ref().filter(|m| m.varies(layer));
+        if band.is_none() && map.is_none() {
+            return None;
+        }
+        Some(Pieces::new(
+            crate::model::bulk_medium(layer),
+            band,
+            map,
+            o,
+            d,
+        ))
+    }
+
     /// Number of modelled layers.
     pub fn layers(&self) -> usize {
         self.layer_n.len()
@@ -542,7 +581,7 @@ impl Skin {
 
 /// Layer `l`'s basal band as mesh mode sees it, if it has one: bounded by its lower interface's
 /// height field (the flat bottom for the deepest layer), no voxels.
-fn basal_band(model: &SkinModel, l: usize) -> Option<BasalBand> {
+pub(crate) fn basal_band_of(model: &SkinModel, l: usize) -> Option<BasalBand> {
     let id = model.basal_medium[l]?;
     let field = match model.interfaces.get(l + 1) {
         Some(i) => i.field.clone(),

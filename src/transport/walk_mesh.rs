@@ -14,8 +14,9 @@ fn ray(p: &Photon) -> Ray {
     }
 }
 
-/// Distance to a collision inside `layer` before `t_lim`, with the layer's basal band (if any)
-/// bounded exactly by its height field, and the medium id there. The distance flown (to the
+/// Distance to a collision inside `layer` before `t_lim`, through the layer's pieces of constant
+/// medium (its basal band, bounded exactly by its height field, and the chromophore map's
+/// cells), and the medium id there. The distance flown (to the
 /// collision or to `t_lim`) is added to the photon's per-bin optical depths.
 #[inline]
 fn free_flight(
@@ -27,7 +28,7 @@ fn free_flight(
     v: &mut impl Visitor,
 ) -> Option<(f64, u8)> {
     let table = skin.table();
-    let Some(band) = skin.band(layer) else {
+    let Some(mut w) = skin.pieces(layer, p.pos, p.dir) else {
         let bulk = bulk_medium(layer);
         let row = &table.sigma_t[bulk as usize];
         let s = tau / row[p.bin] as f64;
@@ -37,7 +38,6 @@ fn free_flight(
         v.flight(bulk, dt);
         return hit.then_some((s, bulk));
     };
-    let mut w = band.walk(p.pos, p.dir);
     let mut acc = 0.0;
     loop {
         let t0 = w.t;
@@ -83,7 +83,7 @@ pub(super) fn trace(
         // collides without asking Embree (the same arithmetic and random numbers as the
         // general path).
         if let Some(l) = layer {
-            if skin.walk().skip_embree && skin.band(l).is_none() {
+            if skin.walk().skip_embree && !skin.has_pieces(l) {
                 let row = &skin.table().sigma_t[bulk_medium(l) as usize];
                 let s = tau / row[p.bin] as f64;
                 let clear = s < room || {
