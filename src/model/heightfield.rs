@@ -342,30 +342,45 @@ pub fn decode_png(
     height_scale_mm: f64,
 ) -> Result<HeightField> {
     check_scales(name, pixel_pitch_mm, height_scale_mm)?;
+    let (w, h, counts, _) = decode_grey_png(name, bytes, "height map")?;
+    let z = counts
+        .iter()
+        .map(|&c| (c * height_scale_mm) as f32)
+        .collect();
+    finish(name, w, h, pixel_pitch_mm, z)
+}
+
+/// Decodes a grey PNG (8- or 16-bit; `name` and `what` for the errors): width, height, the grey
+/// counts with the rows turned so that row 0 is the image's bottom (−y; the image's top row is
+/// +y), and the count of white (255 or 65535).
+pub fn decode_grey_png(
+    name: &str,
+    bytes: &[u8],
+    what: &str,
+) -> Result<(usize, usize, Vec<f64>, f64)> {
     let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
         .map_err(|e| Error::data(name, format!("cannot read PNG: {e}")))?;
-    let gray: Vec<f32> = match &img {
-        image::DynamicImage::ImageLuma16(b) => b.pixels().map(|p| p.0[0] as f32).collect(),
-        image::DynamicImage::ImageLuma8(b) => b.pixels().map(|p| p.0[0] as f32).collect(),
+    let (grey, white): (Vec<f64>, f64) = match &img {
+        image::DynamicImage::ImageLuma16(b) => {
+            (b.pixels().map(|p| p.0[0] as f64).collect(), 65535.0)
+        }
+        image::DynamicImage::ImageLuma8(b) => (b.pixels().map(|p| p.0[0] as f64).collect(), 255.0),
         other => {
             return Err(Error::data(
                 name,
                 format!(
-                    "expected a grayscale height map (16-bit), got {:?}",
+                    "expected a grey {what} (8- or 16-bit PNG), got {:?}",
                     other.color()
                 ),
             ))
         }
     };
     let (w, h) = (img.width() as usize, img.height() as usize);
-    let mut z = vec![0f32; w * h];
+    let mut counts = vec![0.0; w * h];
     for r in 0..h {
-        for c in 0..w {
-            // Image row r = 0 is the top (+y); the field's row j = 0 is −y.
-            z[(h - 1 - r) * w + c] = (gray[r * w + c] as f64 * height_scale_mm) as f32;
-        }
+        counts[(h - 1 - r) * w..(h - r) * w].copy_from_slice(&grey[r * w..(r + 1) * w]);
     }
-    finish(name, w, h, pixel_pitch_mm, z)
+    Ok((w, h, counts, white))
 }
 
 /// Writes a height field as a 16-bit grayscale PNG with `height_scale_mm` per count, the minimum

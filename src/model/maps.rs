@@ -122,30 +122,8 @@ pub fn load(what: &str, src: &MapSource, base: &Path) -> Result<ScaleGrid> {
 }
 
 fn decode_png(name: &str, bytes: &[u8], white: f64) -> Result<ScaleGrid> {
-    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
-        .map_err(|e| Error::data(name, format!("cannot read PNG: {e}")))?;
-    let (grey, full): (Vec<f64>, f64) = match &img {
-        image::DynamicImage::ImageLuma16(b) => {
-            (b.pixels().map(|p| p.0[0] as f64).collect(), 65535.0)
-        }
-        image::DynamicImage::ImageLuma8(b) => (b.pixels().map(|p| p.0[0] as f64).collect(), 255.0),
-        other => {
-            return Err(Error::data(
-                name,
-                format!(
-                    "expected a grey PNG (8- or 16-bit), got {:?}",
-                    other.color()
-                ),
-            ))
-        }
-    };
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let mut v = vec![0.0; w * h];
-    for r in 0..h {
-        for c in 0..w {
-            v[(h - 1 - r) * w + c] = grey[r * w + c] / full * white;
-        }
-    }
+    let (w, h, counts, full) = super::heightfield::decode_grey_png(name, bytes, "map")?;
+    let v = counts.iter().map(|c| c / full * white).collect();
     Ok(ScaleGrid { w, h, v })
 }
 
