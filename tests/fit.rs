@@ -1,6 +1,7 @@
 //! The inverse fit against independent direct simulations: the white Monte Carlo forward model
 //! agrees with `derma slab`'s walk run at the absorption itself, a spectrum simulated at known
 //! chromophores is recovered within its stated errors, and the NIST subjects are fitted.
+mod common;
 use derma::fit::{self, Absorption, Measured, Params, PathCache};
 use derma::lab::slab::spectrum::{run_spectrum, site_setup};
 use derma::model::{ModelConfig, Site};
@@ -586,4 +587,132 @@ fn the_command_line_maps_spectral_and_colour_images() {
         err.contains("nor X, Y, Z or R, G, B") && err.lines().count() == 1,
         "{err}"
     );
+}
+
+/// The forward model in a camera's geometry (light 30° off the normal, view 50° off it on the
+/// far side, 10° cone) against `derma oracle`'s cone tally of the same flat stack (another
+/// estimator: hero-wavelength photons from above the surface, expected-value exits, no
+/// reweighting): the diffuse radiance factor in X, Y and Z agrees within 4 standard errors.
+/// (Without the cone’s 1/cos θ_v the cache reads 35 % low; the integrating sphere's figure is
+/// within 3 % of the oracle's at this view: the flat stack leaves nearly Lambertian.)
+#[test]
+fn the_camera_geometry_matches_the_oracles_cone() {
+    let cfg = ModelConfig {
+        site: Site::Forearm,
+        ..Default::default()
+    };
+    let a = Absorption::new(&cfg).unwrap();
+    let light = [0.0, 0.5, -0.75f64.sqrt()];
+    let (theta, phi) = (50f64.to_radians(), 270f64.to_radians());
+    let view = [
+        theta.sin() * phi.cos(),
+        theta.sin() * phi.sin(),
+        theta.cos(),
+    ];
+    let g = fit::paths::Geometry::camera(light, view, 10.0).unwrap();
+    let cache = PathCache::build_with(&a, g, 20_000, 5, &|_| {}).unwrap();
+    let p = a.configured().unwrap();
+    let d65 = derma::spectrum::cie::d65();
+    let xyz_of = |c: &PathCache| {
+        let rows = c.spectrum(&a, &p);
+        let k = 1.0 / derma::spectrum::cie::spectrum_to_xyz(d65)[1];
+        let mut v = [0.0; 3];
+        let mut var = [0.0; 3];
+        for (b, r) in rows.iter().enumerate() {
+            let w = derma::spectrum::cie::cmf_weight(b);
+            for ch in 0..3 {
+                let f = k * d65[b] * w[ch];
+                v[ch] += f * (r.r - c.bins[b].specular);
+                var[ch] += (f * r.se).powi(2);
+            }
+        }
+        (v, var.map(f64::sqrt))
+    };
+    let (cam, cam_se) = xyz_of(&cache);
+    let depth: f64 = cfg.layers().unwrap().iter().map(|l| l.thickness_mm).sum();
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("flat.toml");
+    std::fs::write(
+        &scene,
+        common::flat_periodic_forearm(0.0, "[render]\nphase = \"hg\"\n")
+            .replace("depth_mm = 8.0", &format!("depth_mm = {depth}"))
+            .replace(
+                "direction = [0.0, 0.0, -1.0]",
+                &format!("direction = {light:?}"),
+            ),
+    )
+    .unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .arg("oracle")
+        .arg(&scene)
+        .args([
+            "--view-deg",
+            "50,270",
+            "--cone-deg",
+            "10",
+            "--photons",
+            "600000",
+        ])
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for (ch, name) in ["X", "Y", "Z"].iter().enumerate() {
+        let x = &j["views"][0]["xyz"][ch];
+        let (ov, ose) = (x["value"].as_f64().unwrap(), x["se"].as_f64().unwrap());
+        let tol = 4.0 * ose.hypot(cam_se[ch]);
+        eprintln!(
+            "{name}: camera-geometry cache {:.4} ± {:.4}, oracle {ov:.4} ± {ose:.4}",
+            cam[ch], cam_se[ch]
+        );
+        assert!(
+            (cam[ch] - ov).abs() <= tol,
+            "{name}: {} vs {ov} ± {tol}",
+            cam[ch]
+        );
+    }
+}
+
+/// `--camera-geometry` needs one incidence and one view for every pixel: without a scene, under
+/// a point light or through a pinhole it is refused with one line, before any cache is built.
+#[test]
+fn the_camera_geometry_is_refused_where_it_does_not_apply() {
+    let d = tempfile::tempdir().unwrap();
+    let img = d.path().join("x.exr");
+    std::fs::write(&img, b"").unwrap();
+    let point = common::small_scene(8, 8, "");
+    let pinhole = common::flat_periodic_forearm(0.0, "")
+        .replace("projection = \"orthographic\"", "projection = \"pinhole\"")
+        .replace("height_mm = 0.5", "vfov_deg = 20.0");
+    let ortho = common::flat_periodic_forearm(0.0, "");
+    let grazing = ortho.replace(
+        "position_mm = [0.0, 0, 10.0]",
+        "position_mm = [10.0, 0.0, 1.0]",
+    );
+    for (what, scene, expect) in [
+        ("no scene", None, "give one"),
+        ("point light", Some(point), "directional light"),
+        ("pinhole", Some(pinhole), "orthographic camera"),
+        ("grazing view", Some(grazing), "above the horizon"),
+    ] {
+        let mut args = vec![
+            "fit-image".to_string(),
+            img.display().to_string(),
+            "--out".into(),
+            d.path().join("m.exr").display().to_string(),
+            "--camera-geometry".into(),
+            "--no-cache".into(),
+        ];
+        if let Some(s) = scene {
+            let p = d.path().join("s.toml");
+            std::fs::write(&p, s).unwrap();
+            args.extend(["--scene".into(), p.display().to_string()]);
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (ok, err) = common::derma(&args);
+        assert!(!ok, "{what}: accepted");
+        assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
+        assert!(err.contains(expect), "{what}: {err}");
+    }
 }

@@ -84,11 +84,12 @@ pub struct Loaded {
 /// Reads the stack's path cache, or builds (and writes) it with a progress bar.
 pub fn load_cache(
     absorption: &Absorption,
+    geometry: fit::paths::Geometry,
     cfg: &crate::model::ModelConfig,
     a: &CacheArgs,
 ) -> anyhow::Result<Loaded> {
     let t = Instant::now();
-    let key = fit::paths::cache_key(absorption, a.photons, a.seed);
+    let key = fit::paths::cache_key(absorption, geometry, a.photons, a.seed);
     let site = cfg.site.name();
     let file = if a.no_cache {
         None
@@ -104,11 +105,12 @@ pub fn load_cache(
     let progress = |k: usize| bar.set_position(k as u64);
     let (cache, status) = match &file {
         Some(f) => {
-            let (c, s) = PathCache::load_or_build(absorption, a.photons, a.seed, f, &progress)?;
+            let (c, s) =
+                PathCache::load_or_build(absorption, geometry, a.photons, a.seed, f, &progress)?;
             (c, Some(s))
         }
         None => (
-            PathCache::build_with(absorption, a.photons, a.seed, &progress)?,
+            PathCache::build_with(absorption, geometry, a.photons, a.seed, &progress)?,
             None,
         ),
     };
@@ -178,7 +180,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     fit::solve::check_fittable(&measured)?;
     let absorption = Absorption::new(&cfg)?;
-    let c = load_cache(&absorption, &cfg, &a.cache_args())?;
+    let c = load_cache(
+        &absorption,
+        fit::paths::Geometry::Sphere,
+        &cfg,
+        &a.cache_args(),
+    )?;
     let (cache, file, cache_line, cache_secs) = (c.cache, c.file, c.line, c.seconds);
     let site = cfg.site.name();
     let t = Instant::now();

@@ -34,6 +34,14 @@ pub struct Args {
     /// melanin and blood are fitted [default: the stack's configured saturation].
     #[arg(long)]
     pub saturation: Option<f64>,
+    /// Fit in the camera geometry of `--scene` (a directional light and an orthographic
+    /// camera): the forward model is the radiance factor into the camera's direction under the
+    /// scene's light (exits into a cone about it), not the integrating sphere's reflectance.
+    #[arg(long)]
+    pub camera_geometry: bool,
+    /// Half-angle of the view cone of `--camera-geometry` [degrees].
+    #[arg(long, default_value_t = 10.0)]
+    pub cone_deg: f64,
     /// Print JSON (the default is a short table).
     #[arg(long)]
     pub json: bool,
@@ -73,8 +81,20 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     ];
     outputs.extend(pngs.iter().map(|(_, p)| ("--png", Some(p.as_path()))));
     super::check_distinct(&outputs, &inputs)?;
-    let cfg = match &a.scene {
-        Some(p) => crate::scene::SceneConfig::load(p)?.model,
+    let scene = a
+        .scene
+        .as_deref()
+        .map(crate::scene::SceneConfig::load)
+        .transpose()?;
+    let geometry = match (&scene, a.camera_geometry) {
+        (Some(s), true) => crate::fit::paths::Geometry::of_scene(s, a.cone_deg)?,
+        (None, true) => {
+            anyhow::bail!("--camera-geometry takes the light and camera of --scene: give one")
+        }
+        (_, false) => crate::fit::paths::Geometry::Sphere,
+    };
+    let cfg = match scene {
+        Some(s) => s.model,
         None => crate::model::ModelConfig {
             site: a.site,
             ..Default::default()
@@ -104,7 +124,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.saturation.is_some() && free == 3 {
         eprintln!("note: --saturation applies to colour images; this one is spectral and the saturation is fitted");
     }
-    let loaded = load_cache(&absorption, &cfg, &a.cache)?;
+    let loaded = load_cache(&absorption, geometry, &cfg, &a.cache)?;
     let t = Instant::now();
     let table = Table::new(&loaded.cache, &absorption, false);
     let table_secs = t.elapsed().as_secs_f64();

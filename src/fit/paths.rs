@@ -45,6 +45,114 @@ pub const VERSION: u32 = 2;
 /// Most photons per bin a cache is built with.
 pub const MAX_PHOTONS_PER_BIN: u64 = 100_000_000;
 
+/// What the cache's reflectance is.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Geometry {
+    /// The integrating sphere's: a beam at normal incidence, every exit through the top
+    /// (hemispherical total reflectance, NIST's quantity).
+    #[default]
+    Sphere,
+    /// A camera's: a collimated beam travelling along `light` (unit, downwards), the exits
+    /// into a cone of half-angle `cone_deg` about `view` (unit, from the skin towards the
+    /// viewer) scaled to the radiance factor π·L/E, as `derma oracle` tallies it — what a
+    /// pixel of an orthographic camera under a directional light reads on laterally uniform
+    /// skin.
+    Camera {
+        /// Direction the light travels.
+        light: [f64; 3],
+        /// Direction towards the viewer.
+        view: [f64; 3],
+        /// Half-angle of the cone [degrees].
+        cone_deg: f64,
+    },
+}
+
+impl Geometry {
+    /// A camera geometry, checked: the light going down, the view (and its cone) above the
+    /// horizon.
+    pub fn camera(light: [f64; 3], view: [f64; 3], cone_deg: f64) -> Result<Geometry> {
+        let unit = |v: [f64; 3], what: &str| {
+            let d = DVec3::from_array(v);
+            if !(d.is_finite() && d.length() > 0.0) {
+                return Err(Error::Invalid(format!("{what} {v:?} is not a direction")));
+            }
+            Ok(d.normalize())
+        };
+        let (l, v) = (
+            unit(light, "light direction")?,
+            unit(view, "view direction")?,
+        );
+        if l.z >= 0.0 {
+            return Err(Error::Invalid(format!(
+                "light direction {light:?} does not go down into the skin"
+            )));
+        }
+        if !(cone_deg > 0.0 && cone_deg <= 30.0) {
+            return Err(Error::Invalid(format!(
+                "cone half-angle {cone_deg} must be in (0, 30] degrees"
+            )));
+        }
+        let theta = v.z.clamp(-1.0, 1.0).acos().to_degrees();
+        if theta + cone_deg >= 90.0 {
+            return Err(Error::Invalid(format!(
+                "the view {theta:.1}° from the normal with its {cone_deg}° cone does not stay above the horizon"
+            )));
+        }
+        Ok(Geometry::Camera {
+            light: l.to_array(),
+            view: v.to_array(),
+            cone_deg,
+        })
+    }
+
+    /// The camera geometry of a scene: its directional light and the direction its
+    /// orthographic camera looks from (every pixel sees the skin from there).
+    pub fn of_scene(scene: &crate::scene::SceneConfig, cone_deg: f64) -> Result<Geometry> {
+        let crate::light::LightConfig::Directional { direction, .. } = scene.light else {
+            return Err(Error::Invalid(
+                "the camera geometry needs a directional light (one incidence for every pixel); the scene's is not".into(),
+            ));
+        };
+        let c = &scene.camera;
+        if !matches!(
+            c.projection,
+            crate::scene::CameraProjection::Orthographic { .. }
+        ) {
+            return Err(Error::Invalid(
+                "the camera geometry needs an orthographic camera (one view direction for every pixel); the scene's is a pinhole".into(),
+            ));
+        }
+        let view = DVec3::from_array(c.position_mm) - DVec3::from_array(c.look_at_mm);
+        Geometry::camera(direction, view.to_array(), cone_deg)
+    }
+
+    /// The direction photons are launched along.
+    fn launch(&self) -> DVec3 {
+        match self {
+            Geometry::Sphere => DVec3::NEG_Z,
+            Geometry::Camera { light, .. } => DVec3::from_array(*light),
+        }
+    }
+
+    /// The factor an exit along `dir` counts with (0 outside the view's cone).
+    fn exit_factor(&self, dir: DVec3) -> f64 {
+        match self {
+            Geometry::Sphere => 1.0,
+            Geometry::Camera { view, cone_deg, .. } => {
+                let v = DVec3::from_array(*view);
+                let a = cone_deg.to_radians();
+                if dir.dot(v) >= a.cos() {
+                    // The cone's projected solid angle is π·sin²α·cos θ_v, so the radiance
+                    // factor π·L/E of a share F is F / (sin²α·cos θ_v).
+                    1.0 / (a.sin().powi(2) * v.z)
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
 /// One wavelength bin's photons as histogram cells.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BinCells {
@@ -94,6 +202,7 @@ struct Lengths {
     exit: Option<f64>,
     /// Weight split off at entry.
     specular: f64,
+    geometry: Geometry,
 }
 
 impl Visitor for Lengths {
@@ -109,10 +218,11 @@ impl Visitor for Lengths {
         if !e.top {
             return;
         }
+        let w = e.w * self.geometry.exit_factor(e.dir);
         if !p.scattered && self.l.iter().all(|&l| l == 0.0) {
-            self.specular += e.w;
+            self.specular += w;
         } else {
-            *self.exit.get_or_insert(0.0) += e.w;
+            *self.exit.get_or_insert(0.0) += w;
         }
     }
 }
@@ -153,13 +263,23 @@ pub fn scattering_setup(a: &Absorption) -> SlabSetup {
 
 /// A stable key of everything the cache's photons depend on: the version, the stack's
 /// thicknesses, indices, scattering and the fixed absorption with the chromophore weights, the
-/// photon count and the seed.
-pub fn cache_key(a: &Absorption, photons: u64, seed: u64) -> u64 {
+/// geometry (a sphere's keys are those of caches made before there was a choice), the photon
+/// count and the seed.
+pub fn cache_key(a: &Absorption, geometry: Geometry, photons: u64, seed: u64) -> u64 {
     let mut b = Vec::new();
     let mut put = |x: f64| b.extend_from_slice(&x.to_le_bytes());
     put(VERSION as f64);
     put(photons as f64);
     put(seed as f64);
+    if let Geometry::Camera {
+        light,
+        view,
+        cone_deg,
+    } = geometry
+    {
+        light.into_iter().chain(view).for_each(&mut put);
+        put(cone_deg);
+    }
     for l in &a.layers {
         put(l.thickness_mm);
         put(l.optics.n);
@@ -177,13 +297,14 @@ pub fn cache_key(a: &Absorption, photons: u64, seed: u64) -> u64 {
 impl PathCache {
     /// Traces `photons` photons per bin (seed `seed + 7919·bin`, as `derma slab --spectrum`).
     pub fn build(a: &Absorption, photons: u64, seed: u64) -> Result<PathCache> {
-        Self::build_with(a, photons, seed, &|_| {})
+        Self::build_with(a, Geometry::Sphere, photons, seed, &|_| {})
     }
 
     /// [`Self::build`], calling `done(bins finished)` after each bin (bins are traced in
     /// parallel, each with its own seed, so the cache does not depend on their order).
     pub fn build_with(
         a: &Absorption,
+        geometry: Geometry,
         photons: u64,
         seed: u64,
         done: &(dyn Fn(usize) + Sync),
@@ -199,14 +320,20 @@ impl PathCache {
         let bins = (0..N_BINS)
             .into_par_iter()
             .map(|b| {
-                let (recs, capped, specular) =
-                    trace_records(a, &skin, photons, seed.wrapping_add(b as u64 * 7919), b);
+                let (recs, capped, specular) = trace_records(
+                    a,
+                    &skin,
+                    geometry,
+                    photons,
+                    seed.wrapping_add(b as u64 * 7919),
+                    b,
+                );
                 done(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 bin_records(&recs, capped, specular, photons)
             })
             .collect();
         Ok(PathCache {
-            key: cache_key(a, photons, seed),
+            key: cache_key(a, geometry, photons, seed),
             photons,
             bins,
         })
@@ -377,12 +504,13 @@ impl PathCache {
     /// exactly that (checked: magic, version, key, checksum); otherwise built and written there.
     pub fn load_or_build(
         a: &Absorption,
+        geometry: Geometry,
         photons: u64,
         seed: u64,
         path: &std::path::Path,
         done: &(dyn Fn(usize) + Sync),
     ) -> Result<(PathCache, CacheStatus)> {
-        let key = cache_key(a, photons, seed);
+        let key = cache_key(a, geometry, photons, seed);
         let status = match std::fs::metadata(path) {
             Err(_) => CacheStatus::Built,
             Ok(m) if m.len() > MAX_CACHE_BYTES => {
@@ -396,7 +524,7 @@ impl PathCache {
                 },
             },
         };
-        let c = PathCache::build_with(a, photons, seed, done)?;
+        let c = PathCache::build_with(a, geometry, photons, seed, done)?;
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() {
                 std::fs::create_dir_all(dir).map_err(|e| {
@@ -417,6 +545,7 @@ pub(crate) type Record = (f64, f64, f64);
 pub(crate) fn trace_records(
     a: &Absorption,
     skin: &Skin,
+    geometry: Geometry,
     photons: u64,
     seed: u64,
     bin: usize,
@@ -437,10 +566,11 @@ pub(crate) fn trace_records(
                 l: vec![0.0; nl],
                 exit: None,
                 specular: 0.0,
+                geometry,
             };
             for i in c * NET_BLOCK..((c + 1) * NET_BLOCK).min(photons) {
                 let mut rng = net.stream(i);
-                let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), DVec3::NEG_Z, bin);
+                let mut p = Photon::new(DVec3::new(0.0, 0.0, 0.5), geometry.launch(), bin);
                 v.l.iter_mut().for_each(|x| *x = 0.0);
                 v.exit = None;
                 if skin.trace(&mut p, &mut rng, &mut v) == Fate::Capped {
@@ -533,7 +663,7 @@ pub(crate) mod tests {
         let n = 20_000;
         let mut worst = 0.0f64;
         for b in [4, 36, 64] {
-            let (recs, capped, specular) = trace_records(&a, &skin, n, 11, b);
+            let (recs, capped, specular) = trace_records(&a, &skin, Geometry::Sphere, n, 11, b);
             let cache = PathCache {
                 key: 0,
                 photons: n,
@@ -596,7 +726,7 @@ pub(crate) mod tests {
         let c = PathCache::build(&a, 300, 3).unwrap();
         let bytes = c.to_bytes();
         assert_eq!(PathCache::from_bytes(&bytes, c.key).unwrap(), c);
-        let other = cache_key(&a, 301, 3);
+        let other = cache_key(&a, Geometry::Sphere, 301, 3);
         assert!(PathCache::from_bytes(&bytes, other)
             .unwrap_err()
             .contains("another stack"));
@@ -614,17 +744,17 @@ pub(crate) mod tests {
             .or_default()
             .melanin_basal_share = Some(0.3);
         let b = Absorption::new(&cfg).unwrap();
-        assert_ne!(cache_key(&b, 300, 3), c.key);
+        assert_ne!(cache_key(&b, Geometry::Sphere, 300, 3), c.key);
         // Through a file: written, read back, a damaged one rebuilt.
         let d = tempfile::tempdir().unwrap();
         let f = d.path().join("sub/c.bin");
-        let (c1, s1) = PathCache::load_or_build(&a, 300, 3, &f, &|_| {}).unwrap();
+        let (c1, s1) = PathCache::load_or_build(&a, Geometry::Sphere, 300, 3, &f, &|_| {}).unwrap();
         assert_eq!(s1, CacheStatus::Built);
-        let (c2, s2) = PathCache::load_or_build(&a, 300, 3, &f, &|_| {}).unwrap();
+        let (c2, s2) = PathCache::load_or_build(&a, Geometry::Sphere, 300, 3, &f, &|_| {}).unwrap();
         assert_eq!(s2, CacheStatus::Read);
         assert_eq!(c1, c2);
         std::fs::write(&f, &flipped).unwrap();
-        let (c3, s3) = PathCache::load_or_build(&a, 300, 3, &f, &|_| {}).unwrap();
+        let (c3, s3) = PathCache::load_or_build(&a, Geometry::Sphere, 300, 3, &f, &|_| {}).unwrap();
         assert!(matches!(s3, CacheStatus::Rebuilt(ref w) if w.contains("checksum")));
         assert_eq!(c3, c1);
     }

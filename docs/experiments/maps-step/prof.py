@@ -1,5 +1,8 @@
-# Column medians of the melanin fitted to docs/experiments/maps-step renders (pip install OpenEXR numpy):
-#   for c in step hi lo; do derma render $c.toml --exr $c.exr; derma fit-image $c.exr --out $c-maps.exr --scene base.toml --photons 10000; done; python3 prof.py
+# Column medians of the melanin fitted to these renders (pip install OpenEXR numpy). Without the
+# highlight (the figures of docs/fit.md):
+#   for c in step hi lo; do derma render $c.toml --set ppm.roughness=0.001 --exr $c.exr
+#     derma fit-image $c.exr --out $c-maps.exr --scene base.toml --photons 10000; done
+#   python3 prof.py
 import OpenEXR, numpy as np
 def ch(path, name):
     with OpenEXR.File(path) as f:
