@@ -251,3 +251,31 @@ fn clearance_is_a_lower_bound_and_useful() {
         "{useful} of {inside} rays have a bound > 1 µm"
     );
 }
+
+/// `pm.highlight = false` (a camera behind crossed polarisers) leaves exactly the highlight out:
+/// the film is the full render's minus its highlight, pixel by pixel, and its own highlight is 0.
+#[test]
+fn without_the_highlight_the_film_is_the_light_that_entered() {
+    let render = |extra: &str| {
+        let text = scene_text().replace("[pm]\n", &format!("[pm]\n{extra}"));
+        let cfg = SceneConfig::parse("test", &text).unwrap();
+        let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
+        pm::render(
+            &scene.skin,
+            &scene.light,
+            &scene.camera,
+            &cfg.pm,
+            cfg.render.seed,
+        )
+    };
+    let (full, fs) = render("");
+    let (cross, cs) = render("highlight = false\n");
+    assert!(fs.highlight_mean_y > 1e-3, "{}", fs.highlight_mean_y);
+    assert_eq!(cs.highlight_mean_y, 0.0);
+    let (yf, yc) = (full.mean_y(), cross.mean_y());
+    assert!(
+        (yf - fs.highlight_mean_y - yc).abs() < 1e-9 * yf,
+        "full {yf} − highlight {} ≠ {yc}",
+        fs.highlight_mean_y
+    );
+}

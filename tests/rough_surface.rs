@@ -142,6 +142,7 @@ fn eye_rays_refract_through_the_rough_surface_with_the_bsdf_weight() {
             step_mm: 100.0,
             cutoff: 0.0,
             roughness: 0.3,
+            highlight: true,
             offset: 0.5,
             branch_seed: 0,
             facet: (rng.uniform(), rng.uniform()),

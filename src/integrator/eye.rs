@@ -21,6 +21,8 @@ pub struct MarchSettings {
     pub cutoff: f64,
     /// GGX roughness α of the surface's specular lobe.
     pub roughness: f64,
+    /// Whether the surface's first reflection (the highlight) reaches the film.
+    pub highlight: bool,
     /// Offset of the first sample point, as a fraction of Δx (jittered per eye ray).
     pub offset: f64,
     /// Seed of the ray's choices between reflection and refraction at voxel faces (voxel mode).
@@ -32,17 +34,14 @@ pub struct MarchSettings {
 /// Eye ray `sidx` of `spp` through pixel (x, y) and its march settings: the pixel centre for one
 /// ray per pixel, jittered otherwise, and a jittered first-point offset — all drawn from the
 /// ray's own stream (seed, EYE, pixel·spp + sidx), so PM and PPM place identical eye paths.
-#[allow(clippy::too_many_arguments)]
 pub fn pixel_ray(
     camera: &crate::camera::Camera,
     seed: u64,
     (x, y): (u32, u32),
     sidx: u32,
-    spp: u32,
-    step_mm: f64,
-    cutoff: f64,
-    roughness: f64,
+    eye: &super::settings::EyeSettings,
 ) -> (Ray, MarchSettings) {
+    let spp = eye.spp.max(1);
     let pixel = y as u64 * camera.width as u64 + x as u64;
     let mut rng = crate::rng::stream(
         seed,
@@ -56,9 +55,10 @@ pub fn pixel_ray(
     };
     let ray = camera.generate_ray(x as f32 + jx as f32, y as f32 + jy as f32);
     let ms = MarchSettings {
-        step_mm,
-        cutoff,
-        roughness,
+        step_mm: eye.step_mm,
+        cutoff: eye.cutoff,
+        roughness: eye.roughness,
+        highlight: eye.highlight,
         offset: rng.uniform(),
         branch_seed: (rng.uniform() * 9_007_199_254_740_992.0) as u64,
         facet: (rng.uniform(), rng.uniform()),
@@ -206,7 +206,7 @@ pub fn trace_eye(
     let rough = skin.surface_microfacets(true, skin.n_above(), n0);
     let alpha = rough.unwrap_or(s.roughness);
     // Specular highlight: next-event estimation towards the light through the GGX lobe.
-    if let Some((wi, factor, dist)) = light.incident(x) {
+    if let Some((wi, factor, dist)) = light.incident(x).filter(|_| s.highlight) {
         let shadow = Ray {
             o: (x + ng * 1e-4).as_vec3(),
             d: wi.as_vec3(),

@@ -41,6 +41,7 @@ struct PmFile {
     step_mm: f64,
     cutoff: f64,
     roughness: f64,
+    highlight: bool,
     spp: u32,
     wavelength_sampling: WavelengthSampling,
     hero_wavelengths: usize,
@@ -63,6 +64,7 @@ impl From<PmFile> for PmSettings {
                 step_mm: f.step_mm,
                 cutoff: f.cutoff,
                 roughness: f.roughness,
+                highlight: f.highlight,
                 spp: f.spp,
                 wavelength_sampling: f.wavelength_sampling,
                 hero_wavelengths: f.hero_wavelengths,
@@ -82,6 +84,7 @@ impl From<PmSettings> for PmFile {
             step_mm: e.step_mm,
             cutoff: e.cutoff,
             roughness: e.roughness,
+            highlight: e.highlight,
             spp: e.spp,
             wavelength_sampling: e.wavelength_sampling,
             hero_wavelengths: e.hero_wavelengths,
@@ -265,16 +268,7 @@ pub fn render_with(
                 let mut px = [0.0f64; N_BINS];
                 let mut spec = [0.0f64; N_BINS];
                 for sidx in 0..s.eye.spp {
-                    let (ray, ms) = pixel_ray(
-                        camera,
-                        seed,
-                        (x as u32, y as u32),
-                        sidx,
-                        s.eye.spp,
-                        s.eye.step_mm,
-                        s.eye.cutoff,
-                        s.eye.roughness,
-                    );
+                    let (ray, ms) = pixel_ray(camera, seed, (x as u32, y as u32), sidx, &s.eye);
                     let mut acc = [0.0f64; N_BINS];
                     let hit = trace_eye(skin, light, &ray, &ms, |sp| {
                         // Only photons of the sample point's own layer, over the part of the sphere

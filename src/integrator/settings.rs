@@ -13,6 +13,10 @@ pub struct EyeSettings {
     /// GGX roughness of the surface's specular lobe (a rough surface, `render.surface_roughness`
     /// > 0, uses its own α for the lobe too).
     pub roughness: f64,
+    /// Whether the surface's first reflection (the highlight) reaches the film; `false` is a
+    /// camera behind crossed polarisers, which sees only the light that entered the skin (what
+    /// `derma fit-image` models).
+    pub highlight: bool,
     /// Eye rays per pixel (jittered when > 1), each placing its own sample points.
     pub spp: u32,
     /// How photon wavelengths are drawn.
@@ -33,6 +37,7 @@ impl Default for EyeSettings {
             step_mm: 0.01,
             cutoff: 1e-3,
             roughness: 0.3,
+            highlight: true,
             spp: 1,
             wavelength_sampling: WavelengthSampling::Importance,
             hero_wavelengths: crate::transport::MAX_HEROES,

@@ -1,5 +1,6 @@
 # Column medians of the melanin fitted to these renders (pip install OpenEXR numpy). Without the
-# highlight (the figures of docs/fit.md):
+# highlight (the figures of docs/fit.md were made with --set ppm.roughness=0.001; ppm.highlight=false
+# leaves it out exactly):
 #   for c in step hi lo; do derma render $c.toml --set ppm.roughness=0.001 --exr $c.exr
 #     derma fit-image $c.exr --out $c-maps.exr --scene base.toml --photons 10000; done
 #   python3 prof.py

@@ -121,16 +121,7 @@ pub fn eye_pass(
                 let pixel = (y * w + x) as u32;
                 let mut sp_px = [0.0f64; N_BINS];
                 for sidx in 0..spp {
-                    let (ray, ms) = pixel_ray(
-                        camera,
-                        seed,
-                        (x as u32, y as u32),
-                        sidx,
-                        spp,
-                        s.eye.step_mm,
-                        s.eye.cutoff,
-                        s.eye.roughness,
-                    );
+                    let (ray, ms) = pixel_ray(camera, seed, (x as u32, y as u32), sidx, &s.eye);
                     let hit = trace_eye(skin, light, &ray, &ms, |sp| {
                         let wo = (-sp.dir).as_vec3().to_array();
                         let layer = skin.table().layer[sp.medium as usize];
