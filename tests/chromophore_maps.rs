@@ -219,7 +219,7 @@ fn bad_maps_are_refused_with_one_line() {
         (
             "nan",
             "melanin = { path = \"nan.txt\" }",
-            "scale NaN is outside",
+            "value NaN is not finite",
         ),
         (
             "negative",

@@ -20,12 +20,9 @@ store_probability = 0.5
     )
 }
 
-fn render_with(threads: usize, geometry: &str) -> derma::film::Film {
-    let text = scene_text().replace(
-        "[pm]",
-        &format!("[render]\ngeometry = \"{geometry}\"\n[pm]"),
-    );
-    let cfg = SceneConfig::parse("test", &text).unwrap();
+/// The PM render of scene `text` on `threads` threads.
+fn render_scene(text: &str, threads: usize) -> (derma::film::Film, pm::PmStats) {
+    let cfg = SceneConfig::parse("test", text).unwrap();
     let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -39,8 +36,15 @@ fn render_with(threads: usize, geometry: &str) -> derma::film::Film {
             &cfg.pm,
             cfg.render.seed,
         )
-        .0
     })
+}
+
+fn render_with(threads: usize, geometry: &str) -> derma::film::Film {
+    let text = scene_text().replace(
+        "[pm]",
+        &format!("[render]\ngeometry = \"{geometry}\"\n[pm]"),
+    );
+    render_scene(&text, threads).0
 }
 
 #[test]
@@ -257,15 +261,9 @@ fn clearance_is_a_lower_bound_and_useful() {
 #[test]
 fn without_the_highlight_the_film_is_the_light_that_entered() {
     let render = |extra: &str| {
-        let text = scene_text().replace("[pm]\n", &format!("[pm]\n{extra}"));
-        let cfg = SceneConfig::parse("test", &text).unwrap();
-        let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
-        pm::render(
-            &scene.skin,
-            &scene.light,
-            &scene.camera,
-            &cfg.pm,
-            cfg.render.seed,
+        render_scene(
+            &scene_text().replace("[pm]\n", &format!("[pm]\n{extra}")),
+            2,
         )
     };
     let (full, fs) = render("");

@@ -425,6 +425,36 @@ pub fn load_text(
     )
 }
 
+/// The rows of numbers of a plain-text table (whitespace-, comma- or semicolon-separated, `#`
+/// comments, blank lines skipped), each with its line number from 1; a bad or non-finite number
+/// is an error naming its line (`name` names the file).
+pub fn number_rows(name: &str, text: &str) -> Result<Vec<(usize, Vec<f64>)>> {
+    let mut rows = Vec::new();
+    for (ln, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let vals = line
+            .split(|c: char| c.is_whitespace() || c == ',' || c == ';')
+            .filter(|s| !s.is_empty())
+            .map(|s| match s.parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                Ok(v) => Err(Error::data(
+                    name,
+                    format!("line {}: value {v} is not finite", ln + 1),
+                )),
+                Err(_) => Err(Error::data(
+                    name,
+                    format!("line {}: bad number {s:?}", ln + 1),
+                )),
+            })
+            .collect::<Result<Vec<f64>>>()?;
+        rows.push((ln + 1, vals));
+    }
+    Ok(rows)
+}
+
 /// Parses a plain-text height map (`name` for the errors) as [`load_text`] does.
 pub fn parse_text(
     name: &str,
@@ -435,28 +465,10 @@ pub fn parse_text(
     height_scale_mm: f64,
 ) -> Result<HeightField> {
     let name = name.to_string();
-    let mut rows: Vec<Vec<f64>> = Vec::new();
-    for (ln, line) in text.lines().enumerate() {
-        let line = line.split('#').next().unwrap_or("").trim();
-        if line.is_empty() {
-            continue;
-        }
-        let vals = line
-            .split(|c: char| c.is_whitespace() || c == ',' || c == ';')
-            .filter(|s| !s.is_empty())
-            .map(|s| {
-                s.parse::<f64>()
-                    .map_err(|_| Error::data(&name, format!("line {}: bad number {s:?}", ln + 1)))
-            })
-            .collect::<Result<Vec<f64>>>()?;
-        if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
-            return Err(Error::data(
-                &name,
-                format!("line {}: value {v} is not finite", ln + 1),
-            ));
-        }
-        rows.push(vals);
-    }
+    let rows: Vec<Vec<f64>> = number_rows(&name, text)?
+        .into_iter()
+        .map(|(_, r)| r)
+        .collect();
     if rows.is_empty() {
         return Err(Error::data(&name, "no data"));
     }

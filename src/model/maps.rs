@@ -130,28 +130,12 @@ fn decode_png(name: &str, bytes: &[u8], white: f64) -> Result<ScaleGrid> {
 /// Parses a text matrix of scales (`name` for the errors).
 pub fn parse_text(name: &str, text: &str) -> Result<ScaleGrid> {
     let mut rows: Vec<Vec<f64>> = Vec::new();
-    for (ln, line) in text.lines().enumerate() {
-        let line = line.split('#').next().unwrap_or("").trim();
-        if line.is_empty() {
-            continue;
-        }
-        let row = line
-            .split(|c: char| c.is_whitespace() || c == ',' || c == ';')
-            .filter(|s| !s.is_empty())
-            .map(|s| {
-                s.parse::<f64>()
-                    .map_err(|_| Error::data(name, format!("line {}: bad number {s:?}", ln + 1)))
-            })
-            .collect::<Result<Vec<f64>>>()?;
+    for (ln, row) in super::heightfield::number_rows(name, text)? {
         if let Some(w) = rows.first().map(Vec::len) {
             if row.len() != w {
                 return Err(Error::data(
                     name,
-                    format!(
-                        "line {}: {} values, the first row has {w}",
-                        ln + 1,
-                        row.len()
-                    ),
+                    format!("line {ln}: {} values, the first row has {w}", row.len()),
                 ));
             }
         }
@@ -456,7 +440,10 @@ mod tests {
             .contains("line 2"));
         assert!(parse_text("t", "# nothing\n").is_err());
         assert!(check("t", &parse_text("t", "1 -1").unwrap()).is_err());
-        assert!(check("t", &parse_text("t", "1 NaN").unwrap()).is_err());
+        assert!(parse_text("t", "1 NaN")
+            .unwrap_err()
+            .to_string()
+            .contains("not finite"));
     }
 
     #[test]
