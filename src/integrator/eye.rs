@@ -341,7 +341,7 @@ fn march(
         // A layer with a basal band or a chromophore map: the straight piece in pieces of
         // constant medium, so the transmittance through the 10 µm band and across the map's
         // cells is exact whatever Δx.
-        let mut band = skin.pieces(layer, pos, dir);
+        let mut pieces = skin.pieces(layer, pos, dir);
         while t < seg {
             let step = to_next.min(seg - t);
             let end = t + step;
@@ -349,7 +349,7 @@ fn march(
             if mid.z < bottom || mid.z > top {
                 return;
             }
-            match &mut band {
+            match &mut pieces {
                 None => path.attenuate(table, id, step),
                 Some(w) => {
                     while w.t < end {

@@ -212,7 +212,6 @@ pub struct LateralMap {
     class: Vec<u16>,
     /// Per class, its (melanin, blood) scales.
     pub classes: Vec<[f64; 2]>,
-    classes_n: usize,
     remap: Vec<u8>,
     varies: Vec<bool>,
     /// The largest difference between a pixel's scale and its level's (melanin, blood).
@@ -365,7 +364,6 @@ impl LateralMap {
             inv_cell: [1.0 / cell_mm[0], 1.0 / cell_mm[1]],
             class,
             classes,
-            classes_n,
             remap,
             varies,
             rounding,
@@ -388,7 +386,7 @@ impl LateralMap {
     #[inline]
     pub fn medium_in_cell(&self, base: u8, [i, j]: [usize; 2]) -> u8 {
         let k = self.class[j * self.nx + i] as usize;
-        self.remap[base as usize * self.classes_n + k]
+        self.remap[base as usize * self.classes.len() + k]
     }
 
     /// What medium `base` becomes at (x, y).

@@ -223,10 +223,13 @@ mod tests {
                         continue;
                     }
                     let p = o + d * t;
-                    let mut want = model.medium_in_layer(layer, p.x, p.y, p.z);
-                    if layer != 1 {
-                        want = map.medium(bulk_medium(layer), p.x, p.y);
-                    }
+                    // The model's own lookup (band, then map) in the epidermis; the map's in
+                    // the dermis, whose point may lie outside the layer.
+                    let want = if layer == 1 {
+                        model.medium_in_layer(layer, p.x, p.y, p.z)
+                    } else {
+                        map.medium(bulk_medium(layer), p.x, p.y)
+                    };
                     assert_eq!(id, want, "ray {k} at t {t}: piece {t0}..{t1}");
                 }
             }

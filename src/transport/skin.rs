@@ -319,15 +319,6 @@ impl Skin {
         }
     }
 
-    /// The basal band of `layer`, if it has one (mesh mode).
-    #[inline]
-    pub fn band(&self, layer: usize) -> Option<&BasalBand> {
-        match &self.boundaries {
-            Boundaries::Mesh { bands, .. } => bands.get(layer).and_then(|b| b.as_ref()),
-            Boundaries::Voxel(_) => None,
-        }
-    }
-
     /// Whether a straight ray inside `layer` may change medium (a basal band, or a chromophore
     /// map over the layer; mesh mode).
     #[inline]
