@@ -87,6 +87,7 @@ fn reweighted_spectra_match_direct_simulation_and_recover_the_chromophores() {
             melanin: uniform(0.005, a.melanin_max),
             blood: uniform(0.002, 0.05),
             saturation: uniform(0.4, 1.0),
+            scattering: 1.0,
         })
         .collect();
     for (i, p) in points.iter().enumerate() {
@@ -201,11 +202,7 @@ fn the_nist_subjects_are_fitted() {
 #[ignore]
 fn the_stated_errors_match_the_spread_over_seeds() {
     let (a, cache) = forearm();
-    let p = Params {
-        melanin: 0.03,
-        blood: 0.01,
-        saturation: 0.7,
-    };
+    let p = Params::chromophores(0.03, 0.01, 0.7);
     let seeds = 8;
     let mut got = Vec::new();
     let mut stated = [0.0; 3];
@@ -242,11 +239,7 @@ fn the_stated_errors_match_the_spread_over_seeds() {
 #[test]
 fn the_command_line_fits_and_writes_a_scene_that_loads() {
     let (a, cache) = forearm();
-    let p = Params {
-        melanin: 0.05,
-        blood: 0.008,
-        saturation: 0.8,
-    };
+    let p = Params::chromophores(0.05, 0.008, 0.8);
     let spec = cache.spectrum(a, &p);
     let mut csv = String::from("# a model spectrum\nwavelength_nm,R_percent,sd_percent\n");
     for (b, r) in spec.iter().enumerate() {
@@ -291,6 +284,158 @@ fn the_command_line_fits_and_writes_a_scene_that_loads() {
     assert!((epi.melanin - m).abs() < 1e-12);
 }
 
+/// Photons per bin of each of the scattering spline's caches.
+const NODE_PHOTONS: u64 = 5_000;
+
+fn forearm_nodes() -> &'static fit::ScatteringNodes {
+    static C: OnceLock<fit::ScatteringNodes> = OnceLock::new();
+    C.get_or_init(|| {
+        let (a, _) = forearm();
+        fit::ScatteringNodes::build(a, fit::paths::Geometry::Sphere, NODE_PHOTONS, 3).unwrap()
+    })
+}
+
+/// The scattering spline between caches against direct simulations at scales between its
+/// nodes (the dermis's μs in the scene, not in the caches), and the four parameters recovered
+/// from those spectra.
+#[test]
+fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
+    let (a, _) = forearm();
+    let nodes = forearm_nodes();
+    for (i, p) in [
+        Params {
+            scattering: 1.3,
+            ..Params::chromophores(0.03, 0.012, 0.75)
+        },
+        Params {
+            scattering: 2.4,
+            ..Params::chromophores(0.012, 0.006, 0.9)
+        },
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let d = direct(a, &p, 2000 + i as u64);
+        let mut chi2 = 0.0;
+        let mut worst = 0.0f64;
+        for (b, db) in d.iter().enumerate() {
+            let w = fit::Forward::reflectance(nodes, a, b, &p);
+            let z = (w.r - db.0) / (w.se.powi(2) + db.1.powi(2)).sqrt();
+            chi2 += z * z;
+            worst = worst.max(z.abs());
+        }
+        eprintln!(
+            "{p:?}: spline vs direct χ²/81 = {:.2}, worst {worst:.2} σ",
+            chi2 / 81.0
+        );
+        assert!(
+            worst < 4.0,
+            "{p:?}: a bin {worst:.2} σ from the direct simulation"
+        );
+        assert!(chi2 / 81.0 < 1.65, "{p:?}: χ²/81 = {:.2}", chi2 / 81.0);
+        let m = as_measured(format!("direct simulation {i}"), &d);
+        let f = fit::fit_with_scattering(nodes, a, &m).unwrap();
+        assert!(f.converged);
+        let (got, want) = (f.params.to_array(), p.to_array());
+        for k in 0..fit::N_PARAMS {
+            let se = f.se[k].expect("every parameter is determined");
+            let z = (got[k] - want[k]) / se;
+            eprintln!(
+                "  {}: {:.5} ± {:.5} (true {:.5}, {z:+.2} σ)",
+                fit::PARAM_NAMES[k],
+                got[k],
+                se,
+                want[k]
+            );
+            assert!(
+                z.abs() < 4.0,
+                "{} recovered {z:.2} σ off",
+                fit::PARAM_NAMES[k]
+            );
+        }
+        assert!(f.chi2_dof() < 1.65, "χ²/dof {:.2}", f.chi2_dof());
+    }
+}
+
+/// `derma fit --scattering` end to end: a cache per scale beside `--cache`, the scale in the
+/// JSON, and the fitted scene's dermis scattering by that scale.
+#[test]
+fn the_command_line_fits_the_scattering_into_the_scene() {
+    let (a, _) = forearm();
+    let nodes = forearm_nodes();
+    let p = Params {
+        scattering: 1.6,
+        ..Params::chromophores(0.02, 0.008, 0.8)
+    };
+    let mut csv = String::from("wavelength_nm,R,sd\n");
+    for b in 0..N_BINS {
+        let r = fit::Forward::reflectance(nodes, a, b, &p);
+        csv.push_str(&format!(
+            "{},{},0.002\n",
+            derma::spectrum::lambda_nm(b),
+            r.r
+        ));
+    }
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("r.csv"), csv).unwrap();
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/forearm.toml");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args(["fit", "r.csv", "--scattering", "--photons", "2000"])
+        .args([
+            "--cache",
+            "c.bin",
+            "--json",
+            "--scene-out",
+            "fitted.toml",
+            "--scene",
+        ])
+        .arg(&scene)
+        .current_dir(d.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let k = j["parameters"]["scattering"]["value"].as_f64().unwrap();
+    let se = j["parameters"]["scattering"]["se"].as_f64().unwrap();
+    assert!((k - 1.6).abs() < 4.0 * se + 0.05, "scattering {k} ± {se}");
+    assert_eq!(j["path_cache"]["caches"].as_array().unwrap().len(), 7);
+    assert!(d.path().join("c.bin").exists());
+    assert!(d.path().join("c-scattering2.000.bin").exists());
+    let fitted = derma::scene::SceneConfig::load(&d.path().join("fitted.toml")).unwrap();
+    let base = derma::scene::SceneConfig::load(&scene).unwrap();
+    let (lf, lb) = (fitted.model.layers().unwrap(), base.model.layers().unwrap());
+    for (f, b) in lf.iter().zip(&lb) {
+        let ratio = match (&f.scattering, &b.scattering) {
+            (
+                derma::optics::Scattering::PowerLaw {
+                    mus_prime_500_per_mm: x,
+                    ..
+                },
+                derma::optics::Scattering::PowerLaw {
+                    mus_prime_500_per_mm: y,
+                    ..
+                },
+            ) => x / y,
+            (
+                derma::optics::Scattering::Constant { mu_s_per_mm: x, .. },
+                derma::optics::Scattering::Constant { mu_s_per_mm: y, .. },
+            ) => x / y,
+            _ => panic!("{}: the scattering model changed", f.name),
+        };
+        let want = if fit::absorption::dermal(&f.name) {
+            k
+        } else {
+            1.0
+        };
+        assert!(
+            (ratio - want).abs() < 1e-12,
+            "{}: μs × {ratio}, want × {want}",
+            f.name
+        );
+    }
+}
+
 /// The tabulated forward model against the path cache it tabulates, at parameters spread over
 /// the whole composition range: its interpolation error is a small fraction of the cache's own
 /// Monte Carlo error, and its gradient follows the cache's.
@@ -311,6 +456,7 @@ fn the_table_follows_the_path_cache() {
             melanin: uniform(0.0, a.melanin_max).powi(2) / a.melanin_max,
             blood: uniform(0.0, a.blood_max.min(0.2)).powi(2) / a.blood_max.min(0.2),
             saturation: uniform(0.0, 1.0),
+            scattering: 1.0,
         };
         for b in 0..N_BINS {
             let c = cache.reflectance(a, b, &p);
@@ -344,26 +490,10 @@ fn an_image_of_direct_spectra_is_mapped_back_to_its_chromophores() {
     let (a, cache) = forearm();
     let table = fit::Table::new(cache, a, false);
     let truth = [
-        Params {
-            melanin: 0.01,
-            blood: 0.004,
-            saturation: 0.9,
-        },
-        Params {
-            melanin: 0.04,
-            blood: 0.012,
-            saturation: 0.6,
-        },
-        Params {
-            melanin: 0.12,
-            blood: 0.008,
-            saturation: 0.75,
-        },
-        Params {
-            melanin: 0.025,
-            blood: 0.03,
-            saturation: 0.5,
-        },
+        Params::chromophores(0.01, 0.004, 0.9),
+        Params::chromophores(0.04, 0.012, 0.6),
+        Params::chromophores(0.12, 0.008, 0.75),
+        Params::chromophores(0.025, 0.03, 0.5),
     ];
     let white = derma::spectrum::cie::lambertian_white();
     let mut pixels: Vec<[f64; N_BINS]> = truth
@@ -445,11 +575,11 @@ fn the_command_line_maps_spectral_and_colour_images() {
     let white = derma::spectrum::cie::lambertian_white();
     let truth: Vec<Option<Params>> = (0..6)
         .map(|i| {
-            (i != 4).then_some(Params {
-                melanin: 0.01 + 0.02 * i as f64,
-                blood: 0.004 + 0.002 * i as f64,
-                saturation: 0.5 + 0.08 * i as f64,
-            })
+            (i != 4).then_some(Params::chromophores(
+                0.01 + 0.02 * i as f64,
+                0.004 + 0.002 * i as f64,
+                0.5 + 0.08 * i as f64,
+            ))
         })
         .collect();
     let channels = (0..N_BINS)

@@ -1,4 +1,5 @@
-//! `derma fit`: melanin, blood and saturation from a measured total reflectance spectrum.
+//! `derma fit`: melanin, blood, saturation (and optionally the dermis's scattering) from a
+//! measured total reflectance spectrum.
 use crate::fit::{self, paths::CacheStatus, Absorption, Columns, Measured, PathCache};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -24,6 +25,11 @@ pub struct Args {
     /// three-column file without `--column`).
     #[arg(long)]
     pub sd_column: Option<String>,
+    /// Also fit a scale of the dermis's scattering (μs of the four dermal layers, g kept),
+    /// between 0.5 and 4: the forward model interpolates path caches traced at seven scales
+    /// (the one at 1 is the plain fit's; the others cost about 0.5–2 times as much each).
+    #[arg(long)]
+    pub scattering: bool,
     #[command(flatten)]
     pub cache: CacheArgs,
     /// Print JSON (the default is a short table).
@@ -87,6 +93,7 @@ pub fn load_cache(
     geometry: fit::paths::Geometry,
     cfg: &crate::model::ModelConfig,
     a: &CacheArgs,
+    label: &str,
 ) -> anyhow::Result<Loaded> {
     let t = Instant::now();
     let key = fit::paths::cache_key(absorption, geometry, a.photons, a.seed);
@@ -97,9 +104,9 @@ pub fn load_cache(
         a.cache.clone().or_else(|| default_cache(key, site))
     };
     let bar = indicatif::ProgressBar::new(crate::spectrum::N_BINS as u64).with_style(
-        indicatif::ProgressStyle::with_template(
-            "path cache {bar:30} {pos}/{len} wavelength bins, {eta} left",
-        )
+        indicatif::ProgressStyle::with_template(&format!(
+            "path cache{label} {{bar:30}} {{pos}}/{{len}} wavelength bins, {{eta}} left"
+        ))
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let progress = |k: usize| bar.set_position(k as u64);
@@ -178,18 +185,57 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     for n in &measured.notes {
         eprintln!("note: {n}");
     }
-    fit::solve::check_fittable(&measured)?;
+    let free = if a.scattering {
+        fit::N_PARAMS
+    } else {
+        fit::absorption::CHROMOPHORES
+    };
+    fit::solve::check_fittable(&measured, free)?;
     let absorption = Absorption::new(&cfg)?;
-    let c = load_cache(
-        &absorption,
-        fit::paths::Geometry::Sphere,
-        &cfg,
-        &a.cache_args(),
-    )?;
-    let (cache, file, cache_line, cache_secs) = (c.cache, c.file, c.line, c.seconds);
+    // One cache at the model's scattering, or one per scale of the scattering's spline.
+    let scales: &[f64] = if a.scattering {
+        &fit::scattering::SCALES
+    } else {
+        &[1.0]
+    };
+    let mut loaded = Vec::new();
+    for &k in scales {
+        let mut args = a.cache_args();
+        let label = if a.scattering {
+            // Beside a `--cache` file, the other scales' files carry their scale.
+            if k != 1.0 {
+                args.cache = args.cache.map(|p| {
+                    let stem = p.file_stem().unwrap_or_default().to_string_lossy();
+                    let ext = p
+                        .extension()
+                        .map_or(String::new(), |e| format!(".{}", e.to_string_lossy()));
+                    p.with_file_name(format!("{stem}-scattering{k:.3}{ext}"))
+                });
+            }
+            format!(" (dermal scattering × {k:.3})")
+        } else {
+            String::new()
+        };
+        loaded.push(load_cache(
+            &absorption.with_scattering(k),
+            fit::paths::Geometry::Sphere,
+            &cfg,
+            &args,
+            &label,
+        )?);
+    }
+    let cache_secs: f64 = loaded.iter().map(|c| c.seconds).sum();
+    let cache_lines: Vec<String> = loaded.iter().map(|c| c.line.clone()).collect();
+    let cells: Vec<usize> = loaded.iter().map(|c| c.cache.cells()).collect();
+    let files: Vec<Option<PathBuf>> = loaded.iter().map(|c| c.file.clone()).collect();
     let site = cfg.site.name();
     let t = Instant::now();
-    let result = fit::fit(&cache, &absorption, &measured)?;
+    let result = if a.scattering {
+        let nodes = fit::ScatteringNodes::new(loaded.into_iter().map(|c| c.cache).collect())?;
+        fit::fit_with_scattering(&nodes, &absorption, &measured)?
+    } else {
+        fit::fit(&loaded[0].cache, &absorption, &measured)?
+    };
     let fit_secs = t.elapsed().as_secs_f64();
     if let Some(p) = &a.plot {
         result.plot(&measured, &absorption, p)?;
@@ -201,15 +247,23 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.json {
         let mut j = result.json(&measured, &absorption);
         if let Some(m) = j.as_object_mut() {
+            let caches: Vec<serde_json::Value> = (0..scales.len())
+                .map(|j| {
+                    serde_json::json!({
+                        "dermal_scattering_scale": scales[j],
+                        "file": files[j],
+                        "status": cache_lines[j],
+                        "cells": cells[j],
+                    })
+                })
+                .collect();
             m.insert(
                 "path_cache".into(),
                 serde_json::json!({
-                    "file": file,
-                    "status": cache_line,
                     "photons_per_bin": a.cache.photons,
                     "seed": a.cache.seed,
-                    "cells": cache.cells(),
                     "seconds": cache_secs,
+                    "caches": caches,
                 }),
             );
             m.insert("fit_seconds".into(), serde_json::json!(fit_secs));
@@ -227,9 +281,15 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 "unit weights; errors scaled by the residual"
             }
         );
-        println!("path cache: {cache_line}");
+        for (k, line) in scales.iter().zip(&cache_lines) {
+            if a.scattering {
+                println!("path cache at dermal scattering × {k:.3}: {line}");
+            } else {
+                println!("path cache: {line}");
+            }
+        }
         let x = result.params.to_array();
-        for i in 0..3 {
+        for i in 0..free {
             let se = result.se[i].map_or("not determined".into(), |s| format!("± {s:.5}"));
             let bound = if result.at_bound[i] {
                 "  (at its bound)"
@@ -243,6 +303,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             "correlations: melanin–blood {:.2}, melanin–saturation {:.2}, blood–saturation {:.2}",
             c[0][1], c[0][2], c[1][2]
         );
+        if a.scattering {
+            println!(
+                "  with the scattering: melanin {:.2}, blood {:.2}, saturation {:.2}",
+                c[3][0], c[3][1], c[3][2]
+            );
+        }
         println!(
             "residual RMS {:.5}, χ²/dof {:.3} ({} dof); {} after {} iterations, {} evaluations, {:.3} s",
             result.rms,
@@ -256,11 +322,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     if !result.converged {
         anyhow::bail!(
-            "the fit did not converge in {} iterations; the best point is melanin {:.5}, blood {:.5}, saturation {:.4} (χ²/dof {:.3})",
+            "the fit did not converge in {} iterations; the best point is melanin {:.5}, blood {:.5}, saturation {:.4}, dermal scattering × {:.3} (χ²/dof {:.3})",
             fit::solve::MAX_ITERATIONS,
             result.params.melanin,
             result.params.blood,
             result.params.saturation,
+            result.params.scattering,
             result.chi2_dof()
         );
     }

@@ -124,7 +124,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.saturation.is_some() && free == 3 {
         eprintln!("note: --saturation applies to colour images; this one is spectral and the saturation is fitted");
     }
-    let loaded = load_cache(&absorption, geometry, &cfg, &a.cache)?;
+    let loaded = load_cache(&absorption, geometry, &cfg, &a.cache, "")?;
     let t = Instant::now();
     let table = Table::new(&loaded.cache, &absorption, false);
     let table_secs = t.elapsed().as_secs_f64();

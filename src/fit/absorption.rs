@@ -3,7 +3,9 @@
 //! μa = A_l,b + M·e_l·(μa,mel − μa,base)_b + f·b_l·(S·μa,HbO₂ + (1 − S)·μa,Hb − μa,base)_b,
 //! exactly [`LayerSpec::optics_with_melanin`]'s sum with the epidermal melanin M (the layer's
 //! mean, its basal share kept), the dermal blood fraction f (every layer's blood scaled by one
-//! factor) and one saturation S in every layer with blood.
+//! factor) and one saturation S in every layer with blood. The fourth parameter, a scale of the
+//! dermis's scattering, is not linear in anything: a path cache holds one scattering, and
+//! [`super::scattering`] interpolates between caches made at several scales.
 use crate::error::{Error, Result};
 use crate::lab::slab::spectrum::site_stack;
 use crate::model::config::LayerOverride;
@@ -26,26 +28,50 @@ pub struct Params {
     pub blood: f64,
     /// Oxygen saturation of the blood (0..1).
     pub saturation: f64,
+    /// Scale of the dermal layers' scattering coefficient μs (g kept, so μs′ scales alike);
+    /// 1 is the model's own.
+    pub scattering: f64,
 }
 
 impl Params {
-    /// As an array (melanin, blood, saturation).
-    pub fn to_array(self) -> [f64; 3] {
-        [self.melanin, self.blood, self.saturation]
+    /// The three chromophores at the model's own scattering.
+    pub fn chromophores(melanin: f64, blood: f64, saturation: f64) -> Params {
+        Params {
+            melanin,
+            blood,
+            saturation,
+            scattering: 1.0,
+        }
     }
 
-    /// From an array (melanin, blood, saturation).
-    pub fn from_array(a: [f64; 3]) -> Params {
+    /// As an array (melanin, blood, saturation, scattering).
+    pub fn to_array(self) -> [f64; N_PARAMS] {
+        [self.melanin, self.blood, self.saturation, self.scattering]
+    }
+
+    /// From an array (melanin, blood, saturation, scattering).
+    pub fn from_array(a: [f64; N_PARAMS]) -> Params {
         Params {
             melanin: a[0],
             blood: a[1],
             saturation: a[2],
+            scattering: a[3],
         }
     }
 }
 
+/// Number of parameters.
+pub const N_PARAMS: usize = 4;
+
 /// Names of the parameters, in [`Params::to_array`] order.
-pub const PARAM_NAMES: [&str; 3] = ["melanin", "blood", "saturation"];
+pub const PARAM_NAMES: [&str; N_PARAMS] = ["melanin", "blood", "saturation", "scattering"];
+
+/// The chromophores (the first three parameters), which every forward model fits.
+pub const CHROMOPHORES: usize = 3;
+
+/// Range of the dermal scattering scale a fit may reach (the span of
+/// [`super::scattering::SCALES`]).
+pub const SCATTERING_RANGE: [f64; 2] = [0.5, 4.0];
 
 /// One layer of the fitted stack.
 #[derive(Clone, Debug)]
@@ -77,8 +103,8 @@ pub struct Absorption {
     pub oxy: Spectrum,
     /// μa of whole blood, deoxygenated, minus μa,base [1/mm].
     pub deoxy: Spectrum,
-    /// The configured blood of every layer, by name.
-    blood0: Vec<(String, f64)>,
+    /// The configured blood and scattering of every layer, by name.
+    blood0: Vec<(String, f64, crate::optics::Scattering)>,
     /// The configured dermal blood fraction that `blood_per_unit` scales from.
     blood_dermal0: f64,
     /// Largest melanin the composition allows (the basal band's fraction plus its water, blood
@@ -88,9 +114,11 @@ pub struct Absorption {
     pub blood_max: f64,
 }
 
-/// Whether a layer is dermal (its blood defines the fitted dermal blood fraction).
-fn dermal(name: &str) -> bool {
-    name.contains("dermis")
+/// Whether a layer is dermal: its blood defines the fitted dermal blood fraction and its
+/// scattering is what the scattering scale multiplies (`living_epidermis` also ends in
+/// "dermis" and is not).
+pub fn dermal(name: &str) -> bool {
+    name.ends_with("dermis") && !name.ends_with("epidermis")
 }
 
 impl Absorption {
@@ -180,7 +208,10 @@ impl Absorption {
             melanin: chrom::melanosome().zip(&base, |m, b| m - b),
             oxy: oxy.zip(&base, |o, b| o - b),
             deoxy: deoxy.zip(&base, |d, b| d - b),
-            blood0: specs.iter().map(|l| (l.name.clone(), l.blood)).collect(),
+            blood0: specs
+                .iter()
+                .map(|l| (l.name.clone(), l.blood, l.scattering.clone()))
+                .collect(),
             blood_dermal0,
             melanin_max: melanin_max.max(0.0),
             blood_max: blood_max.clamp(0.0, 1.0),
@@ -212,32 +243,53 @@ impl Absorption {
             melanin: epi.map_or(0.0, |l| l.melanin),
             blood: self.blood_dermal0,
             saturation: if b > 0.0 { sb / b } else { 0.6 },
+            scattering: 1.0,
         })
     }
 
-    /// Checks `p` against the composition limits.
+    /// Lower and upper bounds of every parameter: the composition's limits, and
+    /// [`SCATTERING_RANGE`].
+    pub fn bounds(&self) -> ([f64; N_PARAMS], [f64; N_PARAMS]) {
+        (
+            [0.0, 0.0, 0.0, SCATTERING_RANGE[0]],
+            [self.melanin_max, self.blood_max, 1.0, SCATTERING_RANGE[1]],
+        )
+    }
+
+    /// Checks `p` against the bounds.
     pub fn check(&self, p: &Params) -> Result<()> {
-        for (name, v, hi) in [
-            ("melanin", p.melanin, self.melanin_max),
-            ("blood", p.blood, self.blood_max),
-            ("saturation", p.saturation, 1.0),
-        ] {
-            if !v.is_finite() || v < 0.0 || v > hi {
+        let (lo, hi) = self.bounds();
+        for (k, v) in p.to_array().into_iter().enumerate() {
+            if !v.is_finite() || v < lo[k] || v > hi[k] {
                 return Err(Error::Invalid(format!(
-                    "{name} = {v} is outside [0, {hi:.4}] (the model's composition limit)"
+                    "{} = {v} is outside [{}, {:.4}] (the model's limit)",
+                    PARAM_NAMES[k], lo[k], hi[k]
                 )));
             }
         }
         Ok(())
     }
 
+    /// The same stack with the dermal layers' μs scaled by `k` (what a path cache at that
+    /// scattering traces).
+    pub fn with_scattering(&self, k: f64) -> Absorption {
+        let mut a = self.clone();
+        for l in &mut a.layers {
+            if dermal(&l.name) {
+                l.optics.mu_s = l.optics.mu_s * k;
+            }
+        }
+        a
+    }
+
     /// The layer overrides that give the model parameters `p`: the epidermis's melanin, every
-    /// layer's blood scaled, every blood layer's saturation.
+    /// layer's blood scaled, every blood layer's saturation, the dermal layers' scattering
+    /// scaled (where the scale is not 1).
     pub fn overrides(&self, p: &Params) -> Vec<(String, LayerOverride)> {
         let scale = p.blood / self.blood_dermal0;
         self.blood0
             .iter()
-            .map(|(name, b0)| {
+            .map(|(name, b0, scattering)| {
                 let mut o = self.config.layer.get(name).cloned().unwrap_or_default();
                 if name == MELANIN_LAYER {
                     o.melanin = Some(p.melanin);
@@ -245,6 +297,9 @@ impl Absorption {
                 if *b0 > 0.0 {
                     o.blood = Some(b0 * scale);
                     o.saturation = Some(p.saturation);
+                }
+                if dermal(name) && p.scattering != 1.0 {
+                    o.scattering = Some(scattering.scaled(p.scattering));
                 }
                 (name.clone(), o)
             })
@@ -268,7 +323,8 @@ mod tests {
     use crate::model::Site;
     use crate::spectrum::N_BINS;
 
-    /// The linear form reproduces the layer optics the renderer builds, for any parameters.
+    /// The linear form reproduces the layer optics the renderer builds, for any parameters,
+    /// and the scattering scale is the scene's: the overrides' μs is the scaled stack's.
     #[test]
     fn the_linear_absorption_is_the_model_s() {
         for site in [Site::Forearm, Site::Cheek] {
@@ -278,18 +334,14 @@ mod tests {
             };
             let a = Absorption::new(&cfg).unwrap();
             for p in [
+                Params::chromophores(0.01, 0.002, 0.4),
                 Params {
-                    melanin: 0.01,
-                    blood: 0.002,
-                    saturation: 0.4,
-                },
-                Params {
-                    melanin: 0.12,
-                    blood: 0.05,
-                    saturation: 0.95,
+                    scattering: 1.3,
+                    ..Params::chromophores(0.12, 0.05, 0.95)
                 },
                 a.configured().unwrap(),
             ] {
+                let scaled = a.with_scattering(p.scattering);
                 a.check(&p).unwrap();
                 let stack = site_stack(&a.config_with(&p), STACK_DEPTH_MM).unwrap();
                 assert_eq!(stack.len(), a.layers.len());
@@ -302,6 +354,11 @@ mod tests {
                         assert!(
                             (got - want).abs() <= 1e-9 * want.max(1.0),
                             "{site:?} {name} bin {b}: {got} vs {want}"
+                        );
+                        let (want, got) = (o.mu_s[b], scaled.layers[l].optics.mu_s[b]);
+                        assert!(
+                            (got - want).abs() <= 1e-9 * want.max(1.0),
+                            "{site:?} {name} bin {b}: μs {got} vs {want}"
                         );
                     }
                 }

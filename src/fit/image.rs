@@ -194,8 +194,8 @@ impl<F: Forward> Forward for ColourModel<'_, F> {
                 for (f, &w) in spectrum.iter().zip(&self.w[c]) {
                     out.r += w * f.r;
                     var += (w * f.se).powi(2);
-                    for k in 0..3 {
-                        out.grad[k] += w * f.grad[k];
+                    for (o, g) in out.grad.iter_mut().zip(f.grad) {
+                        *o += w * g;
                     }
                 }
                 out.se = var.sqrt();
@@ -257,6 +257,7 @@ impl Starts {
                         melanin: q(a.melanin_max, i, 8),
                         blood: q(a.blood_max.min(0.25), j, 8),
                         saturation: s,
+                        scattering: 1.0,
                     });
                 }
             }
@@ -310,12 +311,15 @@ pub fn fit_values<F: Forward>(
         sd: None,
         notes: vec![],
     };
+    // The scattering is the model's own: one path cache.
+    let free = [free[0], free[1], free[2], false];
     let f = super::solve::fit_masked(model, a, &m, &[starts.nearest(r)], free)
         .map_err(|_| Skipped::NoFit)?;
+    let x = f.params.to_array();
     Ok(PixelFit {
-        params: f.params.to_array(),
-        se: f.se.map(|s| s.unwrap_or(0.0)),
-        at_bound: f.at_bound,
+        params: std::array::from_fn(|k| x[k]),
+        se: std::array::from_fn(|k| f.se[k].unwrap_or(0.0)),
+        at_bound: std::array::from_fn(|k| f.at_bound[k]),
         rms: f.rms,
         converged: f.converged,
     })

@@ -1,16 +1,18 @@
-//! The inverse problem: melanin, blood and oxygen saturation from a measured total reflectance
-//! spectrum, by least squares against a white Monte Carlo forward model of the site's stack.
+//! The inverse problem: melanin, blood, oxygen saturation (and optionally a scale of the
+//! dermis's scattering) from a measured total reflectance spectrum, by least squares against a
+//! white Monte Carlo forward model of the site's stack.
 pub mod absorption;
-pub mod paths;
-
-pub use absorption::{Absorption, Params, PARAM_NAMES};
-pub use paths::{PathCache, Reflectance};
 pub mod image;
 pub mod measured;
+pub mod paths;
 pub mod report;
+pub mod scattering;
 pub mod solve;
 pub mod table;
 
+pub use absorption::{Absorption, Params, N_PARAMS, PARAM_NAMES};
 pub use measured::{Columns, Measured};
-pub use solve::{fit, fit_from, Fit, Forward};
+pub use paths::{PathCache, Reflectance};
+pub use scattering::ScatteringNodes;
+pub use solve::{fit, fit_from, fit_with_scattering, Fit, Forward};
 pub use table::Table;

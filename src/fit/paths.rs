@@ -179,8 +179,8 @@ pub struct Reflectance {
     pub r: f64,
     /// Its standard error (from the photons' spread).
     pub se: f64,
-    /// ∂R/∂(melanin, blood, saturation).
-    pub grad: [f64; 3],
+    /// ∂R/∂(melanin, blood, saturation, scattering).
+    pub grad: [f64; super::absorption::N_PARAMS],
 }
 
 /// The white Monte Carlo photons of a stack at all 81 bins.
@@ -339,7 +339,8 @@ impl PathCache {
         })
     }
 
-    /// Reflectance of bin `b` at parameters `p`, with its standard error and gradient.
+    /// Reflectance of bin `b` at parameters `p`, with its standard error and gradient, at the
+    /// cache's own scattering (`p.scattering` is not read, its derivative is 0).
     pub fn reflectance(&self, a: &Absorption, b: usize, p: &Params) -> Reflectance {
         let c = &self.bins[b];
         let x = p.melanin * a.melanin[b];
@@ -368,6 +369,7 @@ impl PathCache {
                 a.melanin[b] * gx / n,
                 ex * gy / n,
                 p.blood * (a.oxy[b] - a.deoxy[b]) * gy / n,
+                0.0,
             ],
         }
     }
@@ -682,21 +684,9 @@ pub(crate) mod tests {
                 "cells do not compress"
             );
             for p in [
-                Params {
-                    melanin: 0.005,
-                    blood: 0.002,
-                    saturation: 0.4,
-                },
-                Params {
-                    melanin: a.melanin_max,
-                    blood: 0.08,
-                    saturation: 1.0,
-                },
-                Params {
-                    melanin: 0.05,
-                    blood: 0.03,
-                    saturation: 0.0,
-                },
+                Params::chromophores(0.005, 0.002, 0.4),
+                Params::chromophores(a.melanin_max, 0.08, 1.0),
+                Params::chromophores(0.05, 0.03, 0.0),
             ] {
                 let h = cache.reflectance(&a, b, &p);
                 let x = p.melanin * a.melanin[b];

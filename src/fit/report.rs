@@ -1,49 +1,58 @@
 //! A fit's outputs: JSON, the plot of measured against fitted spectra with the residual, and
 //! the scene with the fitted chromophores.
-use super::absorption::{Absorption, PARAM_NAMES};
+use super::absorption::{Absorption, N_PARAMS, PARAM_NAMES};
 use super::measured::Measured;
 use super::solve::Fit;
 use crate::error::{Error, Result};
 use crate::spectrum::lambda_nm;
 
 /// What each parameter is, for people.
-pub const PARAM_MEANINGS: [&str; 3] = [
+pub const PARAM_MEANINGS: [&str; N_PARAMS] = [
     "living epidermis, mean melanosome volume fraction (its basal share kept)",
     "dermis, thickness-weighted mean whole-blood volume fraction (every layer's blood scaled by one factor)",
     "oxygen saturation of the blood, one value in every layer",
+    "scale of the four dermal layers' scattering coefficient (g kept), 1 = the model's",
 ];
 
 impl Fit {
-    /// The fit as JSON: parameters with standard errors and bounds, correlations, the spectra
-    /// (measured, its SD, model, model SE, residual) on the fitted bins, RMS, χ², convergence.
+    /// The fit as JSON: the fitted parameters with standard errors and bounds, correlations,
+    /// the spectra (measured, its SD, model, model SE, residual) on the fitted bins, RMS, χ²,
+    /// convergence.
     pub fn json(&self, m: &Measured, a: &Absorption) -> serde_json::Value {
         let x = self.params.to_array();
-        let hi = [a.melanin_max, a.blood_max, 1.0];
-        let params: serde_json::Map<String, serde_json::Value> = (0..3)
-            .map(|i| {
+        let (lo, hi) = a.bounds();
+        let fitted: Vec<usize> = (0..N_PARAMS).filter(|&i| self.free[i]).collect();
+        let params: serde_json::Map<String, serde_json::Value> = fitted
+            .iter()
+            .map(|&i| {
                 (
                     PARAM_NAMES[i].to_string(),
                     serde_json::json!({
                         "value": x[i],
                         "se": self.se[i],
                         "at_bound": self.at_bound[i],
-                        "range": [0.0, hi[i]],
+                        "range": [lo[i], hi[i]],
                         "meaning": PARAM_MEANINGS[i],
                     }),
                 )
             })
             .collect();
-        let corr: Vec<Vec<Option<f64>>> = self
-            .corr
+        let corr: Vec<Vec<Option<f64>>> = fitted
             .iter()
-            .map(|r| r.iter().map(|v| v.is_finite().then_some(*v)).collect())
+            .map(|&i| {
+                fitted
+                    .iter()
+                    .map(|&k| self.corr[i][k].is_finite().then_some(self.corr[i][k]))
+                    .collect()
+            })
             .collect();
+        let order: Vec<&str> = fitted.iter().map(|&i| PARAM_NAMES[i]).collect();
         serde_json::json!({
             "source": m.source,
             "site": a.config.site.name(),
             "notes": m.notes,
             "parameters": params,
-            "correlation_order": PARAM_NAMES,
+            "correlation_order": order,
             "correlation": corr,
             "lambda_nm": m.bins.iter().map(|&b| lambda_nm(b)).collect::<Vec<f64>>(),
             "measured": m.r,
@@ -75,13 +84,16 @@ impl Fit {
         let x = self.params.to_array();
         // The file's name, not its directories.
         let source = m.source.rsplit('/').next().unwrap_or(&m.source);
-        let title = format!(
+        let mut title = format!(
             "{source} — {}: melanin {:.4}, blood {:.4}, saturation {:.3}",
             a.config.site.name(),
             x[0],
             x[1],
             x[2]
         );
+        if self.free[3] {
+            title.push_str(&format!(", dermal scattering × {:.3}", x[3]));
+        }
         let mut series = vec![
             Series {
                 name: "measured".into(),

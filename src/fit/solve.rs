@@ -1,7 +1,7 @@
 //! Weighted least squares of a measured spectrum against the forward model: Levenberg–Marquardt
 //! with the analytic Jacobian inside the composition's bounds, from a few starts; standard
 //! errors and correlations from the Jacobian at the optimum.
-use super::absorption::{Absorption, Params, PARAM_NAMES};
+use super::absorption::{Absorption, Params, N_PARAMS};
 use super::measured::Measured;
 use super::paths::{PathCache, Reflectance};
 use crate::error::{Error, Result};
@@ -32,12 +32,15 @@ pub const MAX_ITERATIONS: usize = 200;
 pub struct Fit {
     /// The best parameters.
     pub params: Params,
-    /// Their standard errors (None where the data do not determine the parameter).
-    pub se: [Option<f64>; 3],
+    /// Their standard errors (None where the data do not determine the parameter or it was
+    /// held).
+    pub se: [Option<f64>; N_PARAMS],
     /// Their correlations.
-    pub corr: [[f64; 3]; 3],
-    /// Which parameters ended on a bound of the composition.
-    pub at_bound: [bool; 3],
+    pub corr: [[f64; N_PARAMS]; N_PARAMS],
+    /// Which parameters ended on a bound.
+    pub at_bound: [bool; N_PARAMS],
+    /// Which parameters were fitted (the others held at their start).
+    pub free: [bool; N_PARAMS],
     /// The model at the measured bins.
     pub model: Vec<f64>,
     /// The model's own Monte Carlo standard error there.
@@ -68,7 +71,7 @@ impl Fit {
 /// Residuals (weighted), their Jacobian, and the model at `p`.
 struct Eval {
     r: Vec<f64>,
-    j: Vec<[f64; 3]>,
+    j: Vec<[f64; N_PARAMS]>,
     model: Vec<f64>,
     model_se: Vec<f64>,
     cost: f64,
@@ -91,45 +94,47 @@ fn evaluate<F: Forward>(cache: &F, a: &Absorption, m: &Measured, p: &Params) -> 
         let r = (m.r[k] - f.r) / sigma;
         e.cost += r * r;
         e.r.push(r);
-        e.j.push([-f.grad[0] / sigma, -f.grad[1] / sigma, -f.grad[2] / sigma]);
+        e.j.push(f.grad.map(|g| -g / sigma));
         e.model.push(f.r);
         e.model_se.push(f.se);
     }
     e
 }
 
-/// Solves the 3×3 system `a·x = b` by Gaussian elimination with partial pivoting.
-fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
-    for c in 0..3 {
-        let piv = (c..3).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
+/// Solves the N×N system `a·x = b` by Gaussian elimination with partial pivoting.
+fn solve_n<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    for c in 0..N {
+        let piv = (c..N).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
         if a[piv][c].abs() < 1e-300 {
             return None;
         }
         a.swap(c, piv);
         b.swap(c, piv);
-        for r in c + 1..3 {
+        for r in c + 1..N {
             let f = a[r][c] / a[c][c];
-            for k in c..3 {
+            for k in c..N {
                 a[r][k] -= f * a[c][k];
             }
             b[r] -= f * b[c];
         }
     }
-    let mut x = [0.0; 3];
-    for c in (0..3).rev() {
-        let s: f64 = (c + 1..3).map(|k| a[c][k] * x[k]).sum();
+    let mut x = [0.0; N];
+    for c in (0..N).rev() {
+        let s: f64 = (c + 1..N).map(|k| a[c][k] * x[k]).sum();
         x[c] = (b[c] - s) / a[c][c];
     }
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
-fn normal_equations(e: &Eval) -> ([[f64; 3]; 3], [f64; 3]) {
-    let mut a = [[0.0; 3]; 3];
-    let mut g = [0.0; 3];
+type Matrix = [[f64; N_PARAMS]; N_PARAMS];
+
+fn normal_equations(e: &Eval) -> (Matrix, [f64; N_PARAMS]) {
+    let mut a = [[0.0; N_PARAMS]; N_PARAMS];
+    let mut g = [0.0; N_PARAMS];
     for (r, j) in e.r.iter().zip(&e.j) {
-        for i in 0..3 {
+        for i in 0..N_PARAMS {
             g[i] += j[i] * r;
-            for k in 0..3 {
+            for k in 0..N_PARAMS {
                 a[i][k] += j[i] * j[k];
             }
         }
@@ -144,8 +149,8 @@ fn descend<F: Forward>(
     a: &Absorption,
     m: &Measured,
     start: Params,
-    hi: [f64; 3],
-    free: [bool; 3],
+    (lo, hi): ([f64; N_PARAMS], [f64; N_PARAMS]),
+    free: [bool; N_PARAMS],
 ) -> (Params, Eval, bool, usize, usize) {
     let mut x = start.to_array();
     let mut e = evaluate(cache, a, m, &start);
@@ -155,11 +160,12 @@ fn descend<F: Forward>(
         let (jtj, g) = normal_equations(&e);
         // A gradient that vanishes (or points out of the box) at every free coordinate is a
         // stationary point of the bounded problem.
-        let scale: [f64; 3] = std::array::from_fn(|i| jtj[i][i].sqrt().max(1e-300));
-        let projected = (0..3)
+        let scale: [f64; N_PARAMS] = std::array::from_fn(|i| jtj[i][i].sqrt().max(1e-300));
+        let projected = (0..N_PARAMS)
             .map(|i| {
                 let gi = g[i];
-                let blocked = !free[i] || (x[i] <= 0.0 && gi > 0.0) || (x[i] >= hi[i] && gi < 0.0);
+                let blocked =
+                    !free[i] || (x[i] <= lo[i] && gi > 0.0) || (x[i] >= hi[i] && gi < 0.0);
                 if blocked {
                     0.0
                 } else {
@@ -172,17 +178,17 @@ fn descend<F: Forward>(
         }
         // Coordinates on a bound whose descent direction points out of the box are held
         // there for this step (an active set), so the step is a descent for the free ones.
-        let active: [bool; 3] = std::array::from_fn(|i| {
-            !free[i] || (x[i] <= 0.0 && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)
+        let active: [bool; N_PARAMS] = std::array::from_fn(|i| {
+            !free[i] || (x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)
         });
         let mut improved = false;
         for _ in 0..30 {
             let mut aa = jtj;
             let mut rhs = g;
-            for i in 0..3 {
+            for i in 0..N_PARAMS {
                 aa[i][i] += lambda * jtj[i][i].max(1e-30) + 1e-300;
                 if active[i] {
-                    for k in 0..3 {
+                    for k in 0..N_PARAMS {
                         aa[i][k] = 0.0;
                         aa[k][i] = 0.0;
                     }
@@ -190,17 +196,18 @@ fn descend<F: Forward>(
                     rhs[i] = 0.0;
                 }
             }
-            let Some(d) = solve3(aa, rhs) else {
+            let Some(d) = solve_n(aa, rhs) else {
                 lambda *= 10.0;
                 continue;
             };
             // The step decreases Σr² for r = y − f: δ = (JᵀJ + λD)⁻¹ Jᵀ r with J = −∂f/∂θ
             // stored as ∂r/∂θ, so θ moves by −δ.
-            let y: [f64; 3] = std::array::from_fn(|i| (x[i] - d[i]).clamp(0.0, hi[i]));
+            let y: [f64; N_PARAMS] = std::array::from_fn(|i| (x[i] - d[i]).clamp(lo[i], hi[i]));
             let ey = evaluate(cache, a, m, &Params::from_array(y));
             evals += 1;
             if ey.cost < e.cost {
-                let small = (0..3).all(|i| (y[i] - x[i]).abs() <= 1e-10 * (hi[i] + x[i].abs()));
+                let small =
+                    (0..N_PARAMS).all(|i| (y[i] - x[i]).abs() <= 1e-10 * (hi[i] + x[i].abs()));
                 let rel = (e.cost - ey.cost) / e.cost.max(1e-300);
                 x = y;
                 e = ey;
@@ -224,23 +231,25 @@ fn descend<F: Forward>(
     (Params::from_array(x), e, false, MAX_ITERATIONS, evals)
 }
 
-/// Fewest measured bins a fit takes (three parameters and two degrees of freedom).
-pub const MIN_BINS: usize = PARAM_NAMES.len() + 2;
+/// Fewest measured bins a fit takes (the three chromophores and two degrees of freedom; one
+/// more with the scattering).
+pub const MIN_BINS: usize = super::absorption::CHROMOPHORES + 2;
 
-/// Refuses a spectrum with too few bins for the parameters.
-pub fn check_fittable(m: &Measured) -> Result<()> {
+/// Refuses a spectrum with too few bins for `free` parameters.
+pub fn check_fittable(m: &Measured, free: usize) -> Result<()> {
     let n = m.bins.len();
-    if n < MIN_BINS {
+    let min = free + 2;
+    if n < min {
         return Err(Error::Invalid(format!(
-            "{}: {n} model bins measured; fitting {} parameters needs at least {MIN_BINS}",
+            "{}: {n} model bins measured; fitting {free} parameters needs at least {min}",
             m.source,
-            PARAM_NAMES.len()
         )));
     }
     Ok(())
 }
 
-/// The starts of a single-spectrum fit (each capped at half the composition's limit).
+/// The starts of a single-spectrum fit (melanin, blood, saturation; each capped at half the
+/// composition's limit).
 pub const STARTS: [[f64; 3]; 4] = [
     [0.02, 0.006, 0.7],
     [0.10, 0.006, 0.7],
@@ -248,23 +257,49 @@ pub const STARTS: [[f64; 3]; 4] = [
     [0.005, 0.002, 0.9],
 ];
 
-/// Fits `m` with the model `a` (its photons in `cache`) from [`STARTS`].
-pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
-    let hi = [a.melanin_max, a.blood_max, 1.0];
-    let starts = STARTS.map(|s| Params::from_array(std::array::from_fn(|i| s[i].min(0.5 * hi[i]))));
-    fit_from(cache, a, m, &starts)
+/// [`STARTS`] at each scattering scale of `scattering`.
+fn starts(a: &Absorption, scattering: &[f64]) -> Vec<Params> {
+    let (_, hi) = a.bounds();
+    scattering
+        .iter()
+        .flat_map(|&k| {
+            STARTS.map(|s| Params {
+                scattering: k,
+                ..Params::from_array(std::array::from_fn(|i| {
+                    s.get(i).map_or(1.0, |v| v.min(0.5 * hi[i]))
+                }))
+            })
+        })
+        .collect()
 }
 
-/// Fits `m` with the forward model `model` of `a`, descending from each of `starts` and keeping
-/// the best.
+/// Fits the chromophores of `m` with the model `a` (its photons in `cache`, at the model's own
+/// scattering) from [`STARTS`].
+pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
+    fit_from(cache, a, m, &starts(a, &[1.0]))
+}
+
+/// Fits the chromophores and the dermal scattering scale of `m` with caches at several
+/// scattering scales, from [`STARTS`] at scales 0.7, 1 and 1.4.
+pub fn fit_with_scattering(
+    nodes: &super::scattering::ScatteringNodes,
+    a: &Absorption,
+    m: &Measured,
+) -> Result<Fit> {
+    check_fittable(m, N_PARAMS)?;
+    fit_masked(nodes, a, m, &starts(a, &[0.7, 1.0, 1.4]), [true; N_PARAMS])
+}
+
+/// Fits the chromophores of `m` with the forward model `model` of `a` (the scattering held at
+/// each start's), descending from each of `starts` and keeping the best.
 pub fn fit_from<F: Forward>(
     model: &F,
     a: &Absorption,
     m: &Measured,
     starts: &[Params],
 ) -> Result<Fit> {
-    check_fittable(m)?;
-    fit_masked(model, a, m, starts, [true; 3])
+    check_fittable(m, super::absorption::CHROMOPHORES)?;
+    fit_masked(model, a, m, starts, [true, true, true, false])
 }
 
 /// [`fit_from`] with only the parameters marked in `free` fitted (the others stay at their
@@ -274,7 +309,7 @@ pub fn fit_masked<F: Forward>(
     a: &Absorption,
     m: &Measured,
     starts: &[Params],
-    free: [bool; 3],
+    free: [bool; N_PARAMS],
 ) -> Result<Fit> {
     let n = m.bins.len();
     let n_free = free.iter().filter(|&&f| f).count();
@@ -284,12 +319,12 @@ pub fn fit_masked<F: Forward>(
             m.source
         )));
     }
-    let hi = [a.melanin_max, a.blood_max, 1.0];
+    let (lo, hi) = a.bounds();
     let mut best: Option<(Params, Eval, bool, usize)> = None;
     let mut evaluations = 0;
     for &s in starts {
-        let s = Params::from_array(std::array::from_fn(|i| s.to_array()[i].clamp(0.0, hi[i])));
-        let (p, e, conv, it, ev) = descend(model, a, m, s, hi, free);
+        let s = Params::from_array(std::array::from_fn(|i| s.to_array()[i].clamp(lo[i], hi[i])));
+        let (p, e, conv, it, ev) = descend(model, a, m, s, (lo, hi), free);
         evaluations += ev;
         if best.as_ref().map_or(true, |b| e.cost < b.1.cost) {
             best = Some((p, e, conv, it));
@@ -302,8 +337,8 @@ pub fn fit_masked<F: Forward>(
     // Covariance (JᵀJ)⁻¹ over the free parameters, scaled by χ²/dof when the data give no
     // uncertainty (unit weights).
     let (mut jtj, _) = normal_equations(&e);
-    for i in (0..3).filter(|&i| !free[i]) {
-        for k in 0..3 {
+    for i in (0..N_PARAMS).filter(|&i| !free[i]) {
+        for k in 0..N_PARAMS {
             jtj[i][k] = 0.0;
             jtj[k][i] = 0.0;
         }
@@ -311,22 +346,23 @@ pub fn fit_masked<F: Forward>(
     }
     let s2 = if weighted { 1.0 } else { e.cost / dof as f64 };
     let x = params.to_array();
-    let at_bound: [bool; 3] = std::array::from_fn(|i| free[i] && (x[i] <= 0.0 || x[i] >= hi[i]));
-    let mut cov = [[f64::NAN; 3]; 3];
-    for c in 0..3 {
-        let mut unit = [0.0; 3];
+    let at_bound: [bool; N_PARAMS] =
+        std::array::from_fn(|i| free[i] && (x[i] <= lo[i] || x[i] >= hi[i]));
+    let mut cov = [[f64::NAN; N_PARAMS]; N_PARAMS];
+    for c in 0..N_PARAMS {
+        let mut unit = [0.0; N_PARAMS];
         unit[c] = 1.0;
-        if let Some(col) = solve3(jtj, unit) {
-            for r in 0..3 {
+        if let Some(col) = solve_n(jtj, unit) {
+            for r in 0..N_PARAMS {
                 cov[r][c] = col[r] * s2;
             }
         }
     }
-    let se: [Option<f64>; 3] = std::array::from_fn(|i| {
+    let se: [Option<f64>; N_PARAMS] = std::array::from_fn(|i| {
         let v = cov[i][i];
         (free[i] && v.is_finite() && v > 0.0).then(|| v.sqrt())
     });
-    let corr: [[f64; 3]; 3] = std::array::from_fn(|i| {
+    let corr: Matrix = std::array::from_fn(|i| {
         std::array::from_fn(|k| match (se[i], se[k]) {
             (Some(a), Some(b)) => cov[i][k] / (a * b),
             _ => f64::NAN,
@@ -339,6 +375,7 @@ pub fn fit_masked<F: Forward>(
         se,
         corr,
         at_bound,
+        free,
         model: e.model,
         model_se: e.model_se,
         residual,
@@ -358,12 +395,12 @@ mod tests {
     #[test]
     fn solves_a_small_system() {
         let a = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]];
-        let x = solve3(a, [1.0, 2.0, 3.0]).unwrap();
+        let x = solve_n(a, [1.0, 2.0, 3.0]).unwrap();
         for (i, row) in a.iter().enumerate() {
             let b: f64 = row.iter().zip(&x).map(|(a, x)| a * x).sum();
             assert!((b - [1.0, 2.0, 3.0][i]).abs() < 1e-12);
         }
-        assert!(solve3(
+        assert!(solve_n(
             [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]],
             [1.0; 3]
         )

@@ -194,6 +194,7 @@ impl Forward for Table {
                 a.melanin[b] * fx,
                 ex * fy,
                 p.blood * (a.oxy[b] - a.deoxy[b]) * fy,
+                0.0,
             ],
         }
     }

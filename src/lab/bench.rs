@@ -351,11 +351,7 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     let t = Instant::now();
     let cache = PathCache::build(&absorption, photons, 1)?;
     let build = t.elapsed().as_secs_f64();
-    let p = Params {
-        melanin: 0.03,
-        blood: 0.01,
-        saturation: 0.7,
-    };
+    let p = Params::chromophores(0.03, 0.01, 0.7);
     let mut forward = Vec::new();
     let mut fits = Vec::new();
     let mut evaluations = 0;
@@ -402,11 +398,11 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         height: side,
         r: (0..side * side)
             .map(|_| {
-                let q = Params {
-                    melanin: 0.005 + 0.15 * rng.uniform(),
-                    blood: 0.002 + 0.03 * rng.uniform(),
-                    saturation: 0.4 + 0.6 * rng.uniform(),
-                };
+                let q = Params::chromophores(
+                    0.005 + 0.15 * rng.uniform(),
+                    0.002 + 0.03 * rng.uniform(),
+                    0.4 + 0.6 * rng.uniform(),
+                );
                 std::array::from_fn(|b| {
                     let g = (0..12).map(|_| rng.uniform()).sum::<f64>() - 6.0;
                     (table.reflectance(&absorption, b, &q).r + 0.003 * g).max(0.0)

@@ -36,6 +36,27 @@ impl Scattering {
             Scattering::PowerLaw { g, .. } | Scattering::Constant { g, .. } => g,
         }
     }
+
+    /// The same scattering with μs (and so μs′) multiplied by `k` at every wavelength.
+    pub fn scaled(&self, k: f64) -> Scattering {
+        match self.clone() {
+            Scattering::PowerLaw {
+                mus_prime_500_per_mm,
+                f_ray,
+                b_mie,
+                g,
+            } => Scattering::PowerLaw {
+                mus_prime_500_per_mm: k * mus_prime_500_per_mm,
+                f_ray,
+                b_mie,
+                g,
+            },
+            Scattering::Constant { mu_s_per_mm, g } => Scattering::Constant {
+                mu_s_per_mm: k * mu_s_per_mm,
+                g,
+            },
+        }
+    }
 }
 
 /// Composition and structure of one layer. Fractions are volume fractions of the layer.
