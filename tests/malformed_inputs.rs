@@ -317,6 +317,7 @@ fn cases() -> Vec<Case> {
         Case { name: "fit NaN reflectance", scene: None, files: vec![("r.csv", obj("400,nan\n405,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "NaN"] },
         Case { name: "fit reflectance out of range", scene: None, files: vec![("r.csv", obj("400,0.3\n405,-2\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "outside"] },
         Case { name: "fit too few points", scene: None, files: vec![("r.csv", obj("400,0.3\n405,0.3\n410,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "at least 5"] },
+        Case { name: "fit too few points for the scattering", scene: None, files: vec![("r.csv", obj("400,0.3\n405,0.3\n410,0.3\n415,0.3\n420,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--scattering", "--no-cache"], want: vec!["r.csv", "4 parameters", "at least 6"] },
         Case { name: "fit gap", scene: None, files: vec![("r.csv", obj("400,0.3\n405,0.3\n500,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--no-cache"], want: vec!["r.csv", "gap"] },
         Case { name: "fit unknown column", scene: None, files: vec![("r.csv", obj("nm,a\n400,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--column", "b", "--no-cache"], want: vec!["r.csv", "no column"] },
         Case { name: "fit plot not png", scene: None, files: vec![("r.csv", obj("400,0.3\n"))], args: vec!["fit", "{dir}/r.csv", "--plot", "{dir}/p.jpg", "--no-cache"], want: vec!["--plot", ".png"] },
