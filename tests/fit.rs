@@ -623,9 +623,12 @@ fn the_command_line_maps_spectral_and_colour_images() {
             .starts_with("read"),
         "{j}"
     );
-    for k in fit::PARAM_NAMES {
+    // The chromophores' maps (an image fit holds the scattering at the model's).
+    let chromophores = &fit::PARAM_NAMES[..fit::absorption::CHROMOPHORES];
+    for k in chromophores {
         assert!(d.path().join(format!("maps-{k}.png")).exists());
     }
+    assert!(!d.path().join("maps-scattering.png").exists());
     let maps = derma::output::read_exr(&d.path().join("maps.exr")).unwrap();
     for (i, p) in truth.iter().enumerate() {
         let fitted = maps.channel("fitted").unwrap()[i];
@@ -633,7 +636,7 @@ fn the_command_line_maps_spectral_and_colour_images() {
             None => assert_eq!(fitted, 0.0),
             Some(p) => {
                 assert_eq!(fitted, 1.0);
-                for (k, name) in fit::PARAM_NAMES.iter().enumerate() {
+                for (k, name) in chromophores.iter().enumerate() {
                     let v = maps.channel(name).unwrap()[i] as f64;
                     // The model's own spectrum: recovered to the solver's and f32's precision.
                     assert!(
@@ -685,7 +688,7 @@ fn the_command_line_maps_spectral_and_colour_images() {
     assert!(!d.path().join("m2-saturation.png").exists());
     let maps = derma::output::read_exr(&d.path().join("m2.exr")).unwrap();
     for (i, p) in rgb_truth.iter().enumerate() {
-        for (k, name) in fit::PARAM_NAMES.iter().enumerate() {
+        for (k, name) in chromophores.iter().enumerate() {
             let v = maps.channel(name).unwrap()[i] as f64;
             // f32 colours of the model itself: melanin and blood to 1e-3 relative.
             assert!(
