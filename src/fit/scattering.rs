@@ -8,7 +8,10 @@
 //! are positively correlated and the spline's dependence on k is far less noisy than
 //! independent nodes would make it: with independent nodes the recovered scale scattered ~2×
 //! more than its stated error over node seeds (5·10³ photons per bin). The interpolant's
-//! standard error is bounded by Σ|c_j|·σ_j (the nodes fully correlated).
+//! standard error is taken as the fully correlated one, |Σ c_j·σ_j|: smooth in k, where the
+//! bound Σ|c_j|·σ_j grows between nodes and so lowered χ² there (the weights include the
+//! model's error), which split one spectrum's recovered scale between 1.2 and 1.6 around the
+//! node at √2.
 use super::absorption::{Absorption, Params, SCATTERING_RANGE};
 use super::paths::{Geometry, PathCache, Reflectance};
 use super::solve::Forward;
@@ -123,13 +126,13 @@ impl Forward for ScatteringNodes {
             // every node.
             let f = cache.reflectance(a, b, p);
             out.r += c[j] * f.r;
-            se += c[j].abs() * f.se;
+            se += c[j] * f.se;
             for q in 0..super::absorption::CHROMOPHORES {
                 out.grad[q] += c[j] * f.grad[q];
             }
             dlnk += dc[j] * f.r;
         }
-        out.se = se;
+        out.se = se.abs();
         let k = p.scattering.clamp(SCATTERING_RANGE[0], SCATTERING_RANGE[1]);
         out.grad[3] = dlnk / k;
         out
