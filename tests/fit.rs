@@ -92,52 +92,60 @@ fn reweighted_spectra_match_direct_simulation_and_recover_the_chromophores() {
         .collect();
     for (i, p) in points.iter().enumerate() {
         let d = direct(a, p, 1000 + i as u64);
-        let w = cache.spectrum(a, p);
-        let mut chi2 = 0.0;
-        let mut worst = 0.0f64;
-        for b in 0..N_BINS {
-            let z = (w[b].r - d[b].0) / (w[b].se.powi(2) + d[b].1.powi(2)).sqrt();
-            chi2 += z * z;
-            worst = worst.max(z.abs());
-        }
-        eprintln!(
-            "{p:?}: reweighted vs direct χ²/81 = {:.2}, worst {worst:.2} σ",
-            chi2 / 81.0
-        );
-        assert!(
-            worst < 4.0,
-            "{p:?}: a bin {worst:.2} σ from the direct simulation"
-        );
-        // 81 bins: χ²/81 has SD 0.16; 1.65 is 4 SD above 1.
-        assert!(chi2 / 81.0 < 1.65, "{p:?}: χ²/81 = {:.2}", chi2 / 81.0);
+        agrees_with_direct("reweighted", &cache.spectrum(a, p), &d, p);
         // Recover the parameters from the direct spectrum, its errors as the SD column.
         let m = as_measured(format!("direct simulation {i}"), &d);
-        let f = fit::fit(cache, a, &m).unwrap();
-        assert!(f.converged);
-        let got = f.params.to_array();
-        let want = p.to_array();
-        for k in 0..3 {
-            let se = f.se[k].expect("every parameter is determined");
-            let z = (got[k] - want[k]) / se;
-            eprintln!(
-                "  {}: {:.5} ± {:.5} (true {:.5}, {z:+.2} σ)",
-                fit::PARAM_NAMES[k],
-                got[k],
-                se,
-                want[k]
-            );
-            assert!(
-                z.abs() < 4.0,
-                "{} recovered {z:.2} σ off",
-                fit::PARAM_NAMES[k]
-            );
-        }
+        recovered(&fit::fit(cache, a, &m).unwrap(), p);
+    }
+}
+
+/// Every bin of `model` within 4σ of the direct simulation `d`, and χ²/81 below 1.65 (81 bins:
+/// χ²/81 has SD 0.16; 1.65 is 4 SD above 1).
+fn agrees_with_direct(what: &str, model: &[fit::Reflectance], d: &[(f64, f64)], p: &Params) {
+    let mut chi2 = 0.0;
+    let mut worst = 0.0f64;
+    for (w, d) in model.iter().zip(d) {
+        let z = (w.r - d.0) / (w.se.powi(2) + d.1.powi(2)).sqrt();
+        chi2 += z * z;
+        worst = worst.max(z.abs());
+    }
+    eprintln!(
+        "{p:?}: {what} vs direct χ²/81 = {:.2}, worst {worst:.2} σ",
+        chi2 / 81.0
+    );
+    assert!(
+        worst < 4.0,
+        "{p:?}: a bin {worst:.2} σ from the direct simulation"
+    );
+    assert!(chi2 / 81.0 < 1.65, "{p:?}: χ²/81 = {:.2}", chi2 / 81.0);
+}
+
+/// Every parameter `f` fitted within 4 of its stated standard errors of `p`, and a χ²/dof
+/// that a spectrum of the model itself gives.
+fn recovered(f: &fit::Fit, p: &Params) {
+    assert!(f.converged);
+    let (got, want) = (f.params.to_array(), p.to_array());
+    for k in (0..fit::N_PARAMS).filter(|&k| f.free[k]) {
+        let se = f.se[k].expect("every parameter is determined");
+        let z = (got[k] - want[k]) / se;
+        eprintln!(
+            "  {}: {:.5} ± {:.5} (true {:.5}, {z:+.2} σ)",
+            fit::PARAM_NAMES[k],
+            got[k],
+            se,
+            want[k]
+        );
         assert!(
-            f.chi2_dof() < 1.65,
-            "a spectrum of the model itself fits with χ²/dof {:.2}",
-            f.chi2_dof()
+            z.abs() < 4.0,
+            "{} recovered {z:.2} σ off",
+            fit::PARAM_NAMES[k]
         );
     }
+    assert!(
+        f.chi2_dof() < 1.65,
+        "a spectrum of the model itself fits with χ²/dof {:.2}",
+        f.chi2_dof()
+    );
 }
 
 #[test]
@@ -234,6 +242,34 @@ fn the_stated_errors_match_the_spread_over_seeds() {
     }
 }
 
+/// Runs `derma fit r.csv --json --scene-out fitted.toml --scene scenes/forearm.toml` with
+/// `args` in `dir`, `csv` written as `r.csv`: its stderr and JSON (asserting success).
+fn fit_csv(dir: &std::path::Path, csv: &str, args: &[&str]) -> (String, serde_json::Value) {
+    std::fs::write(dir.join("r.csv"), csv).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
+        .args([
+            "fit",
+            "r.csv",
+            "--json",
+            "--scene-out",
+            "fitted.toml",
+            "--scene",
+        ])
+        .arg(scene_path())
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    (err, serde_json::from_slice(&o.stdout).unwrap())
+}
+
+/// The shipped forearm scene.
+fn scene_path() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/forearm.toml")
+}
+
 /// `derma fit` end to end: a spectrum of the model itself, percent, three columns; the JSON, the
 /// plot and a scene with the fitted chromophores that loads.
 #[test]
@@ -250,27 +286,12 @@ fn the_command_line_fits_and_writes_a_scene_that_loads() {
         ));
     }
     let d = tempfile::tempdir().unwrap();
-    std::fs::write(d.path().join("r.csv"), csv).unwrap();
-    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/forearm.toml");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
-        .args([
-            "fit",
-            "r.csv",
-            "--photons",
-            "2000",
-            "--cache",
-            "c.bin",
-            "--json",
-        ])
-        .args(["--plot", "f.png", "--scene-out", "fitted.toml", "--scene"])
-        .arg(&scene)
-        .current_dir(d.path())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    let (err, j) = fit_csv(
+        d.path(),
+        &csv,
+        &["--photons", "2000", "--cache", "c.bin", "--plot", "f.png"],
+    );
     assert!(err.contains("percent"), "{err}");
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["converged"], true);
     assert!(j["parameters"]["melanin"]["value"].as_f64().unwrap() > 0.0);
     assert!(d.path().join("f.png").exists() && d.path().join("c.bin").exists());
@@ -316,44 +337,14 @@ fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
     .enumerate()
     {
         let d = direct(a, &p, 2000 + i as u64);
-        let mut chi2 = 0.0;
-        let mut worst = 0.0f64;
-        for (b, db) in d.iter().enumerate() {
-            let w = fit::Forward::reflectance(nodes, a, b, &p);
-            let z = (w.r - db.0) / (w.se.powi(2) + db.1.powi(2)).sqrt();
-            chi2 += z * z;
-            worst = worst.max(z.abs());
-        }
-        eprintln!(
-            "{p:?}: spline vs direct χ²/81 = {:.2}, worst {worst:.2} σ",
-            chi2 / 81.0
-        );
-        assert!(
-            worst < 4.0,
-            "{p:?}: a bin {worst:.2} σ from the direct simulation"
-        );
-        assert!(chi2 / 81.0 < 1.65, "{p:?}: χ²/81 = {:.2}", chi2 / 81.0);
+        let spline: Vec<_> = (0..N_BINS)
+            .map(|b| fit::Forward::reflectance(nodes, a, b, &p))
+            .collect();
+        agrees_with_direct("spline", &spline, &d, &p);
         let m = as_measured(format!("direct simulation {i}"), &d);
         let f = fit::fit_with_scattering(nodes, a, &m).unwrap();
-        assert!(f.converged);
-        let (got, want) = (f.params.to_array(), p.to_array());
-        for k in 0..fit::N_PARAMS {
-            let se = f.se[k].expect("every parameter is determined");
-            let z = (got[k] - want[k]) / se;
-            eprintln!(
-                "  {}: {:.5} ± {:.5} (true {:.5}, {z:+.2} σ)",
-                fit::PARAM_NAMES[k],
-                got[k],
-                se,
-                want[k]
-            );
-            assert!(
-                z.abs() < 4.0,
-                "{} recovered {z:.2} σ off",
-                fit::PARAM_NAMES[k]
-            );
-        }
-        assert!(f.chi2_dof() < 1.65, "χ²/dof {:.2}", f.chi2_dof());
+        assert!(f.free.iter().all(|&x| x));
+        recovered(&f, &p);
     }
 }
 
@@ -377,25 +368,11 @@ fn the_command_line_fits_the_scattering_into_the_scene() {
         ));
     }
     let d = tempfile::tempdir().unwrap();
-    std::fs::write(d.path().join("r.csv"), csv).unwrap();
-    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/forearm.toml");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
-        .args(["fit", "r.csv", "--scattering", "--photons", "2000"])
-        .args([
-            "--cache",
-            "c.bin",
-            "--json",
-            "--scene-out",
-            "fitted.toml",
-            "--scene",
-        ])
-        .arg(&scene)
-        .current_dir(d.path())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (_, j) = fit_csv(
+        d.path(),
+        &csv,
+        &["--scattering", "--photons", "2000", "--cache", "c.bin"],
+    );
     let k = j["parameters"]["scattering"]["value"].as_f64().unwrap();
     let se = j["parameters"]["scattering"]["se"].as_f64().unwrap();
     assert!((k - 1.6).abs() < 4.0 * se + 0.05, "scattering {k} ± {se}");
@@ -403,7 +380,7 @@ fn the_command_line_fits_the_scattering_into_the_scene() {
     assert!(d.path().join("c.bin").exists());
     assert!(d.path().join("c-scattering2.000.bin").exists());
     let fitted = derma::scene::SceneConfig::load(&d.path().join("fitted.toml")).unwrap();
-    let base = derma::scene::SceneConfig::load(&scene).unwrap();
+    let base = derma::scene::SceneConfig::load(&scene_path()).unwrap();
     let (lf, lb) = (fitted.model.layers().unwrap(), base.model.layers().unwrap());
     for (f, b) in lf.iter().zip(&lb) {
         let ratio = match (&f.scattering, &b.scattering) {
