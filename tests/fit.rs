@@ -318,7 +318,8 @@ fn forearm_nodes() -> &'static fit::ScatteringNodes {
 
 /// The scattering spline between caches against direct simulations at scales between its
 /// nodes (the dermis's μs in the scene, not in the caches), and the four parameters recovered
-/// from those spectra.
+/// from those spectra. At these photon counts the scale's stated error can understate its
+/// spread over node seeds (two minima along a valley, docs/fit.md); the seeds are fixed.
 #[test]
 fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
     let (a, _) = forearm();
@@ -348,39 +349,57 @@ fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
     }
 }
 
-/// `derma fit --scattering` end to end: a cache per scale beside `--cache`, the scale in the
-/// JSON, and the fitted scene's dermis scattering by that scale.
+/// `derma fit --scattering` end to end: the caches beside `--cache` (written here, so the
+/// command must find every one under its scale's name), a spectrum of those caches' own spline
+/// recovered to the solver's precision, and the fitted scene's dermis scattering by that scale.
 #[test]
 fn the_command_line_fits_the_scattering_into_the_scene() {
-    let (a, _) = forearm();
-    let nodes = forearm_nodes();
+    let base = derma::scene::SceneConfig::load(&scene_path()).unwrap();
+    let a = Absorption::new(&base.model).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let caches: Vec<PathCache> = fit::scattering::SCALES
+        .iter()
+        .map(|&k| {
+            let c = PathCache::build(&a.with_scattering(k), 2000, 1).unwrap();
+            let name = if k == 1.0 {
+                "c.bin".to_string()
+            } else {
+                format!("c-scattering{k:.3}.bin")
+            };
+            std::fs::write(d.path().join(name), c.to_bytes()).unwrap();
+            c
+        })
+        .collect();
+    let nodes = fit::ScatteringNodes::new(caches).unwrap();
     let p = Params {
         scattering: 1.6,
         ..Params::chromophores(0.02, 0.008, 0.8)
     };
     let mut csv = String::from("wavelength_nm,R,sd\n");
     for b in 0..N_BINS {
-        let r = fit::Forward::reflectance(nodes, a, b, &p);
+        let r = fit::Forward::reflectance(&nodes, &a, b, &p);
         csv.push_str(&format!(
             "{},{},0.002\n",
             derma::spectrum::lambda_nm(b),
             r.r
         ));
     }
-    let d = tempfile::tempdir().unwrap();
     let (_, j) = fit_csv(
         d.path(),
         &csv,
         &["--scattering", "--photons", "2000", "--cache", "c.bin"],
     );
+    let caches = j["path_cache"]["caches"].as_array().unwrap();
+    assert_eq!(caches.len(), fit::scattering::SCALES.len());
+    for c in caches {
+        assert!(c["status"].as_str().unwrap().starts_with("read"), "{c}");
+    }
+    for (k, want) in fit::PARAM_NAMES.iter().zip(p.to_array()) {
+        let v = j["parameters"][k]["value"].as_f64().unwrap();
+        assert!((v - want).abs() < 1e-4 * want, "{k}: {v}, want {want}");
+    }
     let k = j["parameters"]["scattering"]["value"].as_f64().unwrap();
-    let se = j["parameters"]["scattering"]["se"].as_f64().unwrap();
-    assert!((k - 1.6).abs() < 4.0 * se + 0.05, "scattering {k} ± {se}");
-    assert_eq!(j["path_cache"]["caches"].as_array().unwrap().len(), 7);
-    assert!(d.path().join("c.bin").exists());
-    assert!(d.path().join("c-scattering2.000.bin").exists());
     let fitted = derma::scene::SceneConfig::load(&d.path().join("fitted.toml")).unwrap();
-    let base = derma::scene::SceneConfig::load(&scene_path()).unwrap();
     let (lf, lb) = (fitted.model.layers().unwrap(), base.model.layers().unwrap());
     for (f, b) in lf.iter().zip(&lb) {
         let ratio = match (&f.scattering, &b.scattering) {

@@ -142,6 +142,19 @@ pub fn load_cache(
     })
 }
 
+/// The cache file of the dermal scattering scale `k` beside `--cache FILE`: FILE itself at the
+/// model's own scattering, `STEM-scatteringK.EXT` at the other scales.
+fn node_cache_path(p: &std::path::Path, k: f64) -> PathBuf {
+    if k == 1.0 {
+        return p.to_path_buf();
+    }
+    let stem = p.file_stem().unwrap_or_default().to_string_lossy();
+    let ext = p
+        .extension()
+        .map_or(String::new(), |e| format!(".{}", e.to_string_lossy()));
+    p.with_file_name(format!("{stem}-scattering{k:.3}{ext}"))
+}
+
 pub fn run(a: &Args) -> anyhow::Result<()> {
     for (flag, p, ext, what) in [
         ("--plot", &a.plot, "png", "a PNG plot"),
@@ -201,17 +214,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let mut loaded = Vec::new();
     for &k in scales {
         let mut args = a.cache_args();
+        args.cache = args.cache.map(|p| node_cache_path(&p, k));
         let label = if a.scattering {
-            // Beside a `--cache` file, the other scales' files carry their scale.
-            if k != 1.0 {
-                args.cache = args.cache.map(|p| {
-                    let stem = p.file_stem().unwrap_or_default().to_string_lossy();
-                    let ext = p
-                        .extension()
-                        .map_or(String::new(), |e| format!(".{}", e.to_string_lossy()));
-                    p.with_file_name(format!("{stem}-scattering{k:.3}{ext}"))
-                });
-            }
             format!(" (dermal scattering × {k:.3})")
         } else {
             String::new()

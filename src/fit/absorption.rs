@@ -104,7 +104,7 @@ pub struct Absorption {
     /// μa of whole blood, deoxygenated, minus μa,base [1/mm].
     pub deoxy: Spectrum,
     /// The configured blood and scattering of every layer, by name.
-    blood0: Vec<(String, f64, crate::optics::Scattering)>,
+    configured_layers: Vec<(String, f64, crate::optics::Scattering)>,
     /// The configured dermal blood fraction that `blood_per_unit` scales from.
     blood_dermal0: f64,
     /// Largest melanin the composition allows (the basal band's fraction plus its water, blood
@@ -208,7 +208,7 @@ impl Absorption {
             melanin: chrom::melanosome().zip(&base, |m, b| m - b),
             oxy: oxy.zip(&base, |o, b| o - b),
             deoxy: deoxy.zip(&base, |d, b| d - b),
-            blood0: specs
+            configured_layers: specs
                 .iter()
                 .map(|l| (l.name.clone(), l.blood, l.scattering.clone()))
                 .collect(),
@@ -287,7 +287,7 @@ impl Absorption {
     /// scaled (where the scale is not 1).
     pub fn overrides(&self, p: &Params) -> Vec<(String, LayerOverride)> {
         let scale = p.blood / self.blood_dermal0;
-        self.blood0
+        self.configured_layers
             .iter()
             .map(|(name, b0, scattering)| {
                 let mut o = self.config.layer.get(name).cloned().unwrap_or_default();

@@ -58,11 +58,6 @@ impl ScatteringNodes {
             .collect::<Result<Vec<_>>>()?;
         Self::new(caches)
     }
-
-    /// The cache at scale `SCALES[j]`.
-    pub fn cache(&self, j: usize) -> &PathCache {
-        &self.caches[j]
-    }
 }
 
 /// The spline's weights on the nodes' values, and their derivatives in ln k, at scale `k`

@@ -231,11 +231,7 @@ fn descend<F: Forward>(
     (Params::from_array(x), e, false, MAX_ITERATIONS, evals)
 }
 
-/// Fewest measured bins a fit takes (the three chromophores and two degrees of freedom; one
-/// more with the scattering).
-pub const MIN_BINS: usize = super::absorption::CHROMOPHORES + 2;
-
-/// Refuses a spectrum with too few bins for `free` parameters.
+/// Refuses a spectrum with too few bins for `free` parameters (two degrees of freedom left).
 pub fn check_fittable(m: &Measured, free: usize) -> Result<()> {
     let n = m.bins.len();
     let min = free + 2;
@@ -263,11 +259,9 @@ fn starts(a: &Absorption, scattering: &[f64]) -> Vec<Params> {
     scattering
         .iter()
         .flat_map(|&k| {
-            STARTS.map(|s| Params {
+            STARTS.map(|[m, b, s]| Params {
                 scattering: k,
-                ..Params::from_array(std::array::from_fn(|i| {
-                    s.get(i).map_or(1.0, |v| v.min(0.5 * hi[i]))
-                }))
+                ..Params::chromophores(m.min(0.5 * hi[0]), b.min(0.5 * hi[1]), s.min(0.5 * hi[2]))
             })
         })
         .collect()
