@@ -377,6 +377,44 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     }
     let rate = photons as f64 * crate::spectrum::N_BINS as f64 / build;
     let (fwd, fit) = (median(forward), median(fits));
+    // The fit with the dermal scattering free: caches at every scale, a forward spectrum
+    // between nodes, and the fit of a spectrum the nodes make at that scale.
+    use crate::fit::scattering::{ScatteringNodes, SCALES};
+    let t = Instant::now();
+    let nodes = ScatteringNodes::build(&absorption, Default::default(), photons, 1)?;
+    let nodes_build = t.elapsed().as_secs_f64();
+    let q = Params {
+        scattering: 1.3,
+        ..p
+    };
+    let (mut nodes_forward, mut nodes_fits) = (Vec::new(), Vec::new());
+    let mut nodes_evaluations = 0;
+    for _ in 0..a.repeat {
+        let t = Instant::now();
+        let reps = 20;
+        for _ in 0..reps {
+            std::hint::black_box(nodes.reflectances(
+                &absorption,
+                &(0..crate::spectrum::N_BINS).collect::<Vec<_>>(),
+                std::hint::black_box(&q),
+            ));
+        }
+        nodes_forward.push(t.elapsed().as_secs_f64() / reps as f64);
+        let m = Measured {
+            source: "the model".into(),
+            bins: (0..crate::spectrum::N_BINS).collect(),
+            r: (0..crate::spectrum::N_BINS)
+                .map(|b| nodes.reflectance(&absorption, b, &q).r)
+                .collect(),
+            sd: Some(vec![0.002; crate::spectrum::N_BINS]),
+            notes: vec![],
+        };
+        let t = Instant::now();
+        let f = crate::fit::fit_with_scattering(&nodes, &absorption, &m)?;
+        nodes_fits.push(t.elapsed().as_secs_f64());
+        nodes_evaluations = f.evaluations;
+    }
+    let (nodes_fwd, nodes_fit) = (median(nodes_forward), median(nodes_fits));
     // The image fit: the table, its forward spectrum, and a 64×64 image of its own diffuse
     // spectra at parameters spread over the range, with noise of 0.003 in every bin.
     use crate::fit::{image, Forward, Table};
@@ -451,6 +489,13 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         fit * 1e3
     ));
     out(&format!(
+        "with the dermal scattering ({} caches, {:.1} s to build): forward spectrum + Jacobian {:.3} ms, fit of a model spectrum {:.1} ms ({nodes_evaluations} evaluations)",
+        SCALES.len(),
+        nodes_build,
+        nodes_fwd * 1e3,
+        nodes_fit * 1e3
+    ));
+    out(&format!(
         "image fit: table {:.2} s to build, forward spectrum + Jacobian {:.1} µs; {side}×{side} pixels in {image_secs:.3} s = {px_rate:.0} pixels/s on {} threads",
         table_build,
         table_fwd * 1e6,
@@ -468,6 +513,10 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
             "forward_seconds": fwd,
             "fit_seconds": fit,
             "fit_evaluations": evaluations,
+            "scattering_caches_build_seconds": nodes_build,
+            "scattering_forward_seconds": nodes_fwd,
+            "scattering_fit_seconds": nodes_fit,
+            "scattering_fit_evaluations": nodes_evaluations,
             "table_build_seconds": table_build,
             "table_forward_seconds": table_fwd,
             "image_pixels": side * side,
