@@ -83,11 +83,12 @@ fn reweighted_spectra_match_direct_simulation_and_recover_the_chromophores() {
         lo + (hi - lo) * ((s >> 11) as f64 / (1u64 << 53) as f64)
     };
     let points: Vec<Params> = (0..2)
-        .map(|_| Params {
-            melanin: uniform(0.005, a.melanin_max),
-            blood: uniform(0.002, 0.05),
-            saturation: uniform(0.4, 1.0),
-            scattering: 1.0,
+        .map(|_| {
+            a.params(
+                uniform(0.005, a.melanin_max),
+                uniform(0.002, 0.05),
+                uniform(0.4, 1.0),
+            )
         })
         .collect();
     for (i, p) in points.iter().enumerate() {
@@ -210,7 +211,7 @@ fn the_nist_subjects_are_fitted() {
 #[ignore]
 fn the_stated_errors_match_the_spread_over_seeds() {
     let (a, cache) = forearm();
-    let p = Params::chromophores(0.03, 0.01, 0.7);
+    let p = Params::forearm(0.03, 0.01, 0.7);
     let seeds = 8;
     let mut got = Vec::new();
     let mut stated = [0.0; 3];
@@ -275,7 +276,7 @@ fn scene_path() -> std::path::PathBuf {
 #[test]
 fn the_command_line_fits_and_writes_a_scene_that_loads() {
     let (a, cache) = forearm();
-    let p = Params::chromophores(0.05, 0.008, 0.8);
+    let p = Params::forearm(0.05, 0.008, 0.8);
     let spec = cache.spectrum(a, &p);
     let mut csv = String::from("# a model spectrum\nwavelength_nm,R_percent,sd_percent\n");
     for (b, r) in spec.iter().enumerate() {
@@ -308,11 +309,19 @@ fn the_command_line_fits_and_writes_a_scene_that_loads() {
 /// Photons per bin of each of the scattering spline's caches.
 const NODE_PHOTONS: u64 = 5_000;
 
-fn forearm_nodes() -> &'static fit::ScatteringNodes {
-    static C: OnceLock<fit::ScatteringNodes> = OnceLock::new();
+fn forearm_nodes() -> &'static fit::Nodes {
+    static C: OnceLock<fit::Nodes> = OnceLock::new();
     C.get_or_init(|| {
         let (a, _) = forearm();
-        fit::ScatteringNodes::build(a, fit::paths::Geometry::Sphere, NODE_PHOTONS, 3).unwrap()
+        fit::Nodes::build(
+            a,
+            fit::paths::Geometry::Sphere,
+            NODE_PHOTONS,
+            3,
+            true,
+            false,
+        )
+        .unwrap()
     })
 }
 
@@ -327,11 +336,11 @@ fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
     for (i, p) in [
         Params {
             scattering: 1.3,
-            ..Params::chromophores(0.03, 0.012, 0.75)
+            ..Params::forearm(0.03, 0.012, 0.75)
         },
         Params {
             scattering: 2.4,
-            ..Params::chromophores(0.012, 0.006, 0.9)
+            ..Params::forearm(0.012, 0.006, 0.9)
         },
     ]
     .into_iter()
@@ -343,8 +352,48 @@ fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
             .collect();
         agrees_with_direct("spline", &spline, &d, &p);
         let m = as_measured(format!("direct simulation {i}"), &d);
-        let f = fit::fit_with_scattering(nodes, a, &m).unwrap();
-        assert!(f.free.iter().all(|&x| x));
+        let f = fit::fit_nodes(nodes, a, &m).unwrap();
+        assert_eq!(f.free, [true, true, true, true, false]);
+        recovered(&f, &p);
+    }
+}
+
+/// The basal share's spline between the same photons binned at six shares against direct
+/// simulations at shares between its nodes (the melanin's split in the scene), and the
+/// chromophores with the share recovered from those spectra.
+#[test]
+fn the_basal_share_spline_matches_direct_simulation_and_recovers_the_share() {
+    let (a, _) = forearm();
+    let nodes = fit::Nodes::build(
+        a,
+        fit::paths::Geometry::Sphere,
+        CACHE_PHOTONS,
+        5,
+        false,
+        true,
+    )
+    .unwrap();
+    for (i, p) in [
+        Params {
+            basal_share: 0.1,
+            ..Params::forearm(0.06, 0.01, 0.7)
+        },
+        Params {
+            basal_share: 0.7,
+            ..Params::forearm(0.03, 0.006, 0.85)
+        },
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let d = direct(a, &p, 3000 + i as u64);
+        let spline: Vec<_> = (0..N_BINS)
+            .map(|b| fit::Forward::reflectance(&nodes, a, b, &p))
+            .collect();
+        agrees_with_direct("share spline", &spline, &d, &p);
+        let m = as_measured(format!("direct simulation {i}"), &d);
+        let f = fit::fit_nodes(&nodes, a, &m).unwrap();
+        assert_eq!(f.free, [true, true, true, false, true]);
         recovered(&f, &p);
     }
 }
@@ -357,7 +406,7 @@ fn the_command_line_fits_the_scattering_into_the_scene() {
     let base = derma::scene::SceneConfig::load(&scene_path()).unwrap();
     let a = Absorption::new(&base.model).unwrap();
     let d = tempfile::tempdir().unwrap();
-    let caches: Vec<PathCache> = fit::scattering::SCALES
+    let caches: Vec<PathCache> = fit::nodes::SCALES
         .iter()
         .map(|&k| {
             let c = PathCache::build(&a.with_scattering(k), 2000, 1).unwrap();
@@ -370,10 +419,10 @@ fn the_command_line_fits_the_scattering_into_the_scene() {
             c
         })
         .collect();
-    let nodes = fit::ScatteringNodes::new(caches).unwrap();
+    let nodes = fit::Nodes::new(&fit::nodes::SCALES, &[0.6], caches).unwrap();
     let p = Params {
         scattering: 1.6,
-        ..Params::chromophores(0.02, 0.008, 0.8)
+        ..Params::forearm(0.02, 0.008, 0.8)
     };
     let mut csv = String::from("wavelength_nm,R,sd\n");
     for b in 0..N_BINS {
@@ -390,11 +439,12 @@ fn the_command_line_fits_the_scattering_into_the_scene() {
         &["--scattering", "--photons", "2000", "--cache", "c.bin"],
     );
     let caches = j["path_cache"]["caches"].as_array().unwrap();
-    assert_eq!(caches.len(), fit::scattering::SCALES.len());
+    assert_eq!(caches.len(), fit::nodes::SCALES.len());
     for c in caches {
         assert!(c["status"].as_str().unwrap().starts_with("read"), "{c}");
     }
-    for (k, want) in fit::PARAM_NAMES.iter().zip(p.to_array()) {
+    assert!(j["parameters"].get("basal_share").is_none());
+    for (k, want) in fit::PARAM_NAMES.iter().zip(p.to_array()).take(4) {
         let v = j["parameters"][k]["value"].as_f64().unwrap();
         assert!((v - want).abs() < 1e-4 * want, "{k}: {v}, want {want}");
     }
@@ -448,12 +498,11 @@ fn the_table_follows_the_path_cache() {
     };
     let (mut worst_r, mut worst_g, mut worst_abs) = (0.0f64, 0.0f64, 0.0f64);
     for _ in 0..200 {
-        let p = Params {
-            melanin: uniform(0.0, a.melanin_max).powi(2) / a.melanin_max,
-            blood: uniform(0.0, a.blood_max.min(0.2)).powi(2) / a.blood_max.min(0.2),
-            saturation: uniform(0.0, 1.0),
-            scattering: 1.0,
-        };
+        let p = a.params(
+            uniform(0.0, a.melanin_max).powi(2) / a.melanin_max,
+            uniform(0.0, a.blood_max.min(0.2)).powi(2) / a.blood_max.min(0.2),
+            uniform(0.0, 1.0),
+        );
         for b in 0..N_BINS {
             let c = cache.reflectance(a, b, &p);
             let t = fit::Forward::reflectance(&table, a, b, &p);
@@ -486,10 +535,10 @@ fn an_image_of_direct_spectra_is_mapped_back_to_its_chromophores() {
     let (a, cache) = forearm();
     let table = fit::Table::new(cache, a, false);
     let truth = [
-        Params::chromophores(0.01, 0.004, 0.9),
-        Params::chromophores(0.04, 0.012, 0.6),
-        Params::chromophores(0.12, 0.008, 0.75),
-        Params::chromophores(0.025, 0.03, 0.5),
+        Params::forearm(0.01, 0.004, 0.9),
+        Params::forearm(0.04, 0.012, 0.6),
+        Params::forearm(0.12, 0.008, 0.75),
+        Params::forearm(0.025, 0.03, 0.5),
     ];
     let white = derma::spectrum::cie::lambertian_white();
     let mut pixels: Vec<[f64; N_BINS]> = truth
@@ -571,7 +620,7 @@ fn the_command_line_maps_spectral_and_colour_images() {
     let white = derma::spectrum::cie::lambertian_white();
     let truth: Vec<Option<Params>> = (0..6)
         .map(|i| {
-            (i != 4).then_some(Params::chromophores(
+            (i != 4).then_some(Params::forearm(
                 0.01 + 0.02 * i as f64,
                 0.004 + 0.002 * i as f64,
                 0.5 + 0.08 * i as f64,
@@ -843,5 +892,72 @@ fn the_camera_geometry_is_refused_where_it_does_not_apply() {
         assert!(!ok, "{what}: accepted");
         assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
         assert!(err.contains(expect), "{what}: {err}");
+    }
+}
+
+/// `derma fit --basal-share` end to end: the six shares' caches beside `--cache` (written here,
+/// so the command must find each under its share's name), a spectrum of their spline recovered
+/// to the solver's precision, the fitted share in the scene; then one cache missing, which one
+/// trace makes again while the others are read.
+#[test]
+fn the_command_line_fits_the_basal_share_into_the_scene() {
+    let base = derma::scene::SceneConfig::load(&scene_path()).unwrap();
+    let a = Absorption::new(&base.model).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let shares = fit::nodes::SHARES;
+    let caches =
+        PathCache::build_shares(&a, fit::paths::Geometry::Sphere, 2000, 1, &shares, &|_| {})
+            .unwrap();
+    for (s, c) in shares.iter().zip(&caches) {
+        std::fs::write(d.path().join(format!("c-share{s:.1}.bin")), c.to_bytes()).unwrap();
+    }
+    let nodes = fit::Nodes::new(&[1.0], &shares, caches).unwrap();
+    let p = Params {
+        basal_share: 0.33,
+        ..Params::forearm(0.04, 0.008, 0.8)
+    };
+    let mut csv = String::from("wavelength_nm,R,sd\n");
+    for b in 0..N_BINS {
+        let r = fit::Forward::reflectance(&nodes, &a, b, &p);
+        csv.push_str(&format!(
+            "{},{},0.002\n",
+            derma::spectrum::lambda_nm(b),
+            r.r
+        ));
+    }
+    let args = ["--basal-share", "--photons", "2000", "--cache", "c.bin"];
+    let (_, j) = fit_csv(d.path(), &csv, &args);
+    let statuses = |j: &serde_json::Value| -> Vec<String> {
+        j["path_cache"]["caches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["status"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(statuses(&j).len(), shares.len());
+    assert!(statuses(&j).iter().all(|s| s.starts_with("read")), "{j}");
+    assert!(j["parameters"].get("scattering").is_none());
+    for k in ["melanin", "blood", "saturation", "basal_share"] {
+        let i = fit::PARAM_NAMES.iter().position(|n| *n == k).unwrap();
+        let (v, want) = (
+            j["parameters"][k]["value"].as_f64().unwrap(),
+            p.to_array()[i],
+        );
+        assert!((v - want).abs() < 1e-4 * want, "{k}: {v}, want {want}");
+    }
+    let fitted = derma::scene::SceneConfig::load(&d.path().join("fitted.toml")).unwrap();
+    let epi = fitted.model.layers().unwrap();
+    let epi = epi.iter().find(|l| l.name == "living_epidermis").unwrap();
+    assert!((epi.melanin_basal_share - 0.33).abs() < 1e-4);
+    std::fs::remove_file(d.path().join("c-share0.4.bin")).unwrap();
+    let (_, j) = fit_csv(d.path(), &csv, &args);
+    let s = statuses(&j);
+    for (share, status) in shares.iter().zip(&s) {
+        assert_eq!(
+            status.starts_with("read"),
+            *share != 0.4,
+            "share {share}: {status}"
+        );
     }
 }

@@ -1,5 +1,5 @@
-//! `derma fit`: melanin, blood, saturation (and optionally the dermis's scattering) from a
-//! measured total reflectance spectrum.
+//! `derma fit`: melanin, blood, saturation (and optionally the dermis's scattering and the
+//! melanin's basal share) from a measured total reflectance spectrum.
 use crate::fit::{self, paths::CacheStatus, Absorption, Columns, Measured, PathCache};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -30,6 +30,11 @@ pub struct Args {
     /// (the one at 1 is the plain fit's; the others cost about 0.5–2 times as much each).
     #[arg(long)]
     pub scattering: bool,
+    /// Also fit the share of the epidermis's melanin in its basal band, between 0 (none there)
+    /// and 1 (all there): the same photons binned at six shares (no extra tracing), spline
+    /// between them.
+    #[arg(long)]
+    pub basal_share: bool,
     #[command(flatten)]
     pub cache: CacheArgs,
     /// Print JSON (the default is a short table).
@@ -123,7 +128,17 @@ pub fn load_cache(
     };
     bar.finish_and_clear();
     let seconds = t.elapsed().as_secs_f64();
-    let line = match (&file, &status) {
+    Ok(Loaded {
+        line: status_line(&file, &status, seconds),
+        cache,
+        file,
+        seconds,
+    })
+}
+
+/// What was done to get a cache, for people.
+fn status_line(file: &Option<PathBuf>, status: &Option<CacheStatus>, seconds: f64) -> String {
+    match (file, status) {
         (Some(f), Some(CacheStatus::Read)) => format!("read {}", f.display()),
         (Some(f), Some(CacheStatus::Built)) => {
             format!("built in {seconds:.1} s, written to {}", f.display())
@@ -133,26 +148,97 @@ pub fn load_cache(
             f.display()
         ),
         _ => format!("built in {seconds:.1} s, not written"),
-    };
-    Ok(Loaded {
-        cache,
-        file,
-        line,
-        seconds,
-    })
+    }
 }
 
-/// The cache file of the dermal scattering scale `k` beside `--cache FILE`: FILE itself at the
-/// model's own scattering, `STEM-scatteringK.EXT` at the other scales.
-fn node_cache_path(p: &std::path::Path, k: f64) -> PathBuf {
-    if k == 1.0 {
+/// The caches of `absorption` at each basal share of `shares` from one trace (read where
+/// their files hold them), with a progress bar.
+fn load_share_caches(
+    absorption: &Absorption,
+    cfg: &crate::model::ModelConfig,
+    a: &CacheArgs,
+    shares: &[f64],
+    label: &str,
+) -> anyhow::Result<Vec<Loaded>> {
+    let t = Instant::now();
+    let geometry = fit::paths::Geometry::Sphere;
+    let mut files = Vec::new();
+    for &s in shares {
+        let key = fit::paths::cache_key(
+            &absorption.with_basal_share(s)?,
+            geometry,
+            a.photons,
+            a.seed,
+        );
+        files.push(match (&a.cache, a.no_cache) {
+            (_, true) => None,
+            (Some(p), _) => Some(node_cache_path(p, 1.0, Some(s))),
+            (None, _) => default_cache(key, cfg.site.name()),
+        });
+    }
+    let bar = indicatif::ProgressBar::new(crate::spectrum::N_BINS as u64).with_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "path caches{label} at {} basal shares {{bar:30}} {{pos}}/{{len}} wavelength bins, {{eta}} left",
+            shares.len()
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |k: usize| bar.set_position(k as u64);
+    let got: Vec<(PathCache, Option<CacheStatus>)> =
+        match files.iter().cloned().collect::<Option<Vec<_>>>() {
+            Some(paths) => PathCache::load_or_build_shares(
+                absorption, geometry, a.photons, a.seed, shares, &paths, &progress,
+            )?
+            .into_iter()
+            .map(|(c, s)| (c, Some(s)))
+            .collect(),
+            None => {
+                PathCache::build_shares(absorption, geometry, a.photons, a.seed, shares, &progress)?
+                    .into_iter()
+                    .map(|c| (c, None))
+                    .collect()
+            }
+        };
+    bar.finish_and_clear();
+    let seconds = t.elapsed().as_secs_f64();
+    let built = got
+        .iter()
+        .any(|(_, s)| !matches!(s, Some(CacheStatus::Read)));
+    Ok(got
+        .into_iter()
+        .zip(files)
+        .map(|((cache, status), file)| Loaded {
+            line: status_line(&file, &status, seconds),
+            cache,
+            file,
+            // The one trace's time, counted once.
+            seconds: if built {
+                seconds / shares.len() as f64
+            } else {
+                0.0
+            },
+        })
+        .collect())
+}
+
+/// The cache file of the node at dermal scattering scale `k` and basal share `share` (None:
+/// the stack's own) beside `--cache FILE`: FILE itself at the model's own, else
+/// `STEM[-scatteringK][-shareP].EXT`.
+fn node_cache_path(p: &std::path::Path, k: f64, share: Option<f64>) -> PathBuf {
+    if k == 1.0 && share.is_none() {
         return p.to_path_buf();
     }
     let stem = p.file_stem().unwrap_or_default().to_string_lossy();
     let ext = p
         .extension()
         .map_or(String::new(), |e| format!(".{}", e.to_string_lossy()));
-    p.with_file_name(format!("{stem}-scattering{k:.3}{ext}"))
+    let scale = if k == 1.0 {
+        String::new()
+    } else {
+        format!("-scattering{k:.3}")
+    };
+    let share = share.map_or(String::new(), |s| format!("-share{s:.1}"));
+    p.with_file_name(format!("{stem}{scale}{share}{ext}"))
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -198,45 +284,67 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     for n in &measured.notes {
         eprintln!("note: {n}");
     }
-    let free = if a.scattering {
-        fit::N_PARAMS
-    } else {
-        fit::absorption::CHROMOPHORES
-    };
+    let free = fit::absorption::CHROMOPHORES + a.scattering as usize + a.basal_share as usize;
     fit::solve::check_fittable(&measured, free)?;
     let absorption = Absorption::new(&cfg)?;
-    // One cache at the model's scattering, or one per scale of the scattering's spline.
+    if a.basal_share {
+        // Refuses a stack without a band before any tracing.
+        absorption.with_basal_share(0.0)?;
+    }
+    // One cache at the model's scattering and share, or the grid of the splines' nodes.
     let scales: &[f64] = if a.scattering {
-        &fit::scattering::SCALES
+        &fit::nodes::SCALES
     } else {
         &[1.0]
     };
+    let own = [absorption.basal_share.unwrap_or(0.0)];
+    let shares: &[f64] = if a.basal_share {
+        &fit::nodes::SHARES
+    } else {
+        &own
+    };
     let mut loaded = Vec::new();
     for &k in scales {
-        let mut args = a.cache_args();
-        args.cache = args.cache.map(|p| node_cache_path(&p, k));
         let label = if a.scattering {
             format!(" (dermal scattering × {k:.3})")
         } else {
             String::new()
         };
-        loaded.push(load_cache(
-            &absorption.with_scattering(k),
-            fit::paths::Geometry::Sphere,
-            &cfg,
-            &args,
-            &label,
-        )?);
+        let ak = absorption.with_scattering(k);
+        if a.basal_share {
+            loaded.extend(load_share_caches(
+                &ak,
+                &cfg,
+                &a.cache_args(),
+                shares,
+                &label,
+            )?);
+        } else {
+            let mut args = a.cache_args();
+            args.cache = args.cache.map(|p| node_cache_path(&p, k, None));
+            loaded.push(load_cache(
+                &ak,
+                fit::paths::Geometry::Sphere,
+                &cfg,
+                &args,
+                &label,
+            )?);
+        }
     }
+    let node_of = |j: usize| (scales[j / shares.len()], shares[j % shares.len()]);
     let cache_secs: f64 = loaded.iter().map(|c| c.seconds).sum();
     let cache_lines: Vec<String> = loaded.iter().map(|c| c.line.clone()).collect();
     let cells: Vec<usize> = loaded.iter().map(|c| c.cache.cells()).collect();
     let files: Vec<Option<PathBuf>> = loaded.iter().map(|c| c.file.clone()).collect();
     let site = cfg.site.name();
     let t = Instant::now();
-    let result = if a.scattering {
-        let nodes = fit::ScatteringNodes::new(loaded.into_iter().map(|c| c.cache).collect())?;
-        fit::fit_with_scattering(&nodes, &absorption, &measured)?
+    let result = if a.scattering || a.basal_share {
+        let nodes = fit::Nodes::new(
+            scales,
+            shares,
+            loaded.into_iter().map(|c| c.cache).collect(),
+        )?;
+        fit::fit_nodes(&nodes, &absorption, &measured)?
     } else {
         fit::fit(&loaded[0].cache, &absorption, &measured)?
     };
@@ -251,10 +359,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.json {
         let mut j = result.json(&measured, &absorption);
         if let Some(m) = j.as_object_mut() {
-            let caches: Vec<serde_json::Value> = (0..scales.len())
+            let caches: Vec<serde_json::Value> = (0..files.len())
                 .map(|j| {
                     serde_json::json!({
-                        "dermal_scattering_scale": scales[j],
+                        "dermal_scattering_scale": node_of(j).0,
+                        "basal_share": node_of(j).1,
                         "file": files[j],
                         "status": cache_lines[j],
                         "cells": cells[j],
@@ -285,15 +394,19 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 "unit weights; errors scaled by the residual"
             }
         );
-        for (k, line) in scales.iter().zip(&cache_lines) {
-            if a.scattering {
-                println!("path cache at dermal scattering × {k:.3}: {line}");
-            } else {
-                println!("path cache: {line}");
+        for (j, line) in cache_lines.iter().enumerate() {
+            let (k, s) = node_of(j);
+            match (a.scattering, a.basal_share) {
+                (false, false) => println!("path cache: {line}"),
+                (true, false) => println!("path cache at dermal scattering × {k:.3}: {line}"),
+                (false, true) => println!("path cache at basal share {s:.1}: {line}"),
+                (true, true) => {
+                    println!("path cache at dermal scattering × {k:.3}, basal share {s:.1}: {line}")
+                }
             }
         }
         let x = result.params.to_array();
-        for i in 0..free {
+        for i in (0..fit::N_PARAMS).filter(|&i| result.free[i]) {
             let se = result.se[i].map_or("not determined".into(), |s| format!("± {s:.5}"));
             let bound = if result.at_bound[i] {
                 "  (at its bound)"
@@ -307,10 +420,25 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             "correlations: melanin–blood {:.2}, melanin–saturation {:.2}, blood–saturation {:.2}",
             c[0][1], c[0][2], c[1][2]
         );
-        if a.scattering {
+        for (on, i, what) in [
+            (a.scattering, fit::absorption::SCATTERING, "the scattering"),
+            (
+                a.basal_share,
+                fit::absorption::BASAL_SHARE,
+                "the basal share",
+            ),
+        ] {
+            if on {
+                println!(
+                    "  with {what}: melanin {:.2}, blood {:.2}, saturation {:.2}",
+                    c[i][0], c[i][1], c[i][2]
+                );
+            }
+        }
+        if a.scattering && a.basal_share {
             println!(
-                "  with the scattering: melanin {:.2}, blood {:.2}, saturation {:.2}",
-                c[3][0], c[3][1], c[3][2]
+                "  scattering–basal share {:.2}",
+                c[fit::absorption::SCATTERING][fit::absorption::BASAL_SHARE]
             );
         }
         println!(
@@ -326,12 +454,13 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     if !result.converged {
         anyhow::bail!(
-            "the fit did not converge in {} iterations; the best point is melanin {:.5}, blood {:.5}, saturation {:.4}, dermal scattering × {:.3} (χ²/dof {:.3})",
+            "the fit did not converge in {} iterations; the best point is melanin {:.5}, blood {:.5}, saturation {:.4}, dermal scattering × {:.3}, basal share {:.3} (χ²/dof {:.3})",
             fit::solve::MAX_ITERATIONS,
             result.params.melanin,
             result.params.blood,
             result.params.saturation,
             result.params.scattering,
+            result.params.basal_share,
             result.chi2_dof()
         );
     }

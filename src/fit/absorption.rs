@@ -2,10 +2,12 @@
 //! function of them: per layer l and bin b,
 //! μa = A_l,b + M·e_l·(μa,mel − μa,base)_b + f·b_l·(S·μa,HbO₂ + (1 − S)·μa,Hb − μa,base)_b,
 //! exactly [`LayerSpec::optics_with_melanin`]'s sum with the epidermal melanin M (the layer's
-//! mean, its basal share kept), the dermal blood fraction f (every layer's blood scaled by one
+//! mean), the dermal blood fraction f (every layer's blood scaled by one
 //! factor) and one saturation S in every layer with blood. The fourth parameter, a scale of the
 //! dermis's scattering, is not linear in anything: a path cache holds one scattering, and
-//! [`super::scattering`] interpolates between caches made at several scales.
+//! [`super::nodes`] interpolates between caches made at several scales. The fifth, the share of
+//! the melanin in the basal band, makes the epidermal media's weights e_l affine in it, so one
+//! set of photons binned at several shares serves ([`super::nodes`] again).
 use crate::error::{Error, Result};
 use crate::lab::slab::spectrum::site_stack;
 use crate::model::config::LayerOverride;
@@ -31,46 +33,73 @@ pub struct Params {
     /// Scale of the dermal layers' scattering coefficient μs (g kept, so μs′ scales alike);
     /// 1 is the model's own.
     pub scattering: f64,
+    /// Share of the epidermis's melanin in its basal band (0 none there, the band's share of
+    /// the thickness uniform, 1 all of it).
+    pub basal_share: f64,
 }
 
 impl Params {
-    /// The three chromophores at the model's own scattering.
-    pub fn chromophores(melanin: f64, blood: f64, saturation: f64) -> Params {
+    /// The three chromophores at the forearm preset's scattering and basal share (for another
+    /// stack, [`Absorption::params`]).
+    pub fn forearm(melanin: f64, blood: f64, saturation: f64) -> Params {
         Params {
             melanin,
             blood,
             saturation,
             scattering: 1.0,
+            basal_share: FOREARM_BASAL_SHARE,
         }
     }
 
-    /// As an array (melanin, blood, saturation, scattering).
+    /// As an array (melanin, blood, saturation, scattering, basal share).
     pub fn to_array(self) -> [f64; N_PARAMS] {
-        [self.melanin, self.blood, self.saturation, self.scattering]
+        [
+            self.melanin,
+            self.blood,
+            self.saturation,
+            self.scattering,
+            self.basal_share,
+        ]
     }
 
-    /// From an array (melanin, blood, saturation, scattering).
+    /// From an array (melanin, blood, saturation, scattering, basal share).
     pub fn from_array(a: [f64; N_PARAMS]) -> Params {
         Params {
             melanin: a[0],
             blood: a[1],
             saturation: a[2],
             scattering: a[3],
+            basal_share: a[4],
         }
     }
 }
 
+/// The forearm preset's basal share.
+pub const FOREARM_BASAL_SHARE: f64 = 0.6;
+
 /// Number of parameters.
-pub const N_PARAMS: usize = 4;
+pub const N_PARAMS: usize = 5;
+
+/// Index of the dermal scattering scale in [`Params::to_array`].
+pub const SCATTERING: usize = 3;
+
+/// Index of the basal share in [`Params::to_array`].
+pub const BASAL_SHARE: usize = 4;
 
 /// Names of the parameters, in [`Params::to_array`] order.
-pub const PARAM_NAMES: [&str; N_PARAMS] = ["melanin", "blood", "saturation", "scattering"];
+pub const PARAM_NAMES: [&str; N_PARAMS] = [
+    "melanin",
+    "blood",
+    "saturation",
+    "scattering",
+    "basal_share",
+];
 
 /// The chromophores (the first three parameters), which every forward model fits.
 pub const CHROMOPHORES: usize = 3;
 
 /// Range of the dermal scattering scale a fit may reach (the span of
-/// [`super::scattering::SCALES`]).
+/// [`super::nodes::SCALES`]).
 pub const SCATTERING_RANGE: [f64; 2] = [0.5, 4.0];
 
 /// One layer of the fitted stack.
@@ -84,8 +113,13 @@ pub struct FitLayer {
     pub optics: LayerOptics,
     /// Absorption with no fitted melanin and no blood [1/mm].
     pub mua_fixed: Spectrum,
-    /// Melanin fraction per unit of the fitted melanin.
+    /// Melanin fraction per unit of the fitted melanin, at the stack's basal share.
     pub melanin_per_unit: f64,
+    /// d(melanin_per_unit)/d(basal share): t/t_band in the band, −t/(t − t_band) in the rest
+    /// of the epidermis, 0 elsewhere.
+    pub melanin_per_share: f64,
+    /// Room for melanin in this medium (1 − water − fat − blood), which caps the fitted melanin.
+    melanin_room: f64,
     /// Blood fraction per unit of the fitted dermal blood fraction.
     pub blood_per_unit: f64,
 }
@@ -107,8 +141,10 @@ pub struct Absorption {
     configured_layers: Vec<(String, f64, crate::optics::Scattering)>,
     /// The configured dermal blood fraction that `blood_per_unit` scales from.
     blood_dermal0: f64,
-    /// Largest melanin the composition allows (the basal band's fraction plus its water, blood
-    /// and fat at most 1).
+    /// The basal share the layers' `melanin_per_unit` are at (None: the epidermis has no band).
+    pub basal_share: Option<f64>,
+    /// Largest melanin the composition allows at `basal_share` (the basal band's fraction plus
+    /// its water, blood and fat at most 1).
     pub melanin_max: f64,
     /// Largest dermal blood fraction the composition allows.
     pub blood_max: f64,
@@ -179,6 +215,14 @@ impl Absorption {
             } else {
                 (0.0, fraction(spec))
             };
+            // melanin_fractions is affine in the share: its slope in this medium.
+            let (te, hb) = (epi.thickness_mm, epi.basal_thickness_mm);
+            let melanin_per_share = match (fitted && hb > 0.0, basal) {
+                (false, _) => 0.0,
+                (true, true) => te / hb,
+                (true, false) if te > hb => -te / (te - hb),
+                (true, false) => 0.0,
+            };
             let blood_per_unit = spec.blood / blood_dermal0;
             // The layer's own optics without the fitted chromophores.
             let unfitted = LayerSpec {
@@ -189,6 +233,7 @@ impl Absorption {
             if melanin_per_unit > 0.0 {
                 melanin_max = melanin_max.min((room - spec.blood) / melanin_per_unit);
             }
+            let melanin_room = if fitted { room - spec.blood } else { 0.0 };
             if blood_per_unit > 0.0 {
                 blood_max = blood_max.min((room - fixed_melanin) / blood_per_unit);
             }
@@ -198,6 +243,8 @@ impl Absorption {
                 optics,
                 mua_fixed: unfitted.optics_with_melanin(fixed_melanin).mu_a,
                 melanin_per_unit,
+                melanin_per_share,
+                melanin_room,
                 blood_per_unit,
             });
         }
@@ -213,16 +260,29 @@ impl Absorption {
                 .map(|l| (l.name.clone(), l.blood, l.scattering.clone()))
                 .collect(),
             blood_dermal0,
+            basal_share: (epi.basal_thickness_mm > 0.0).then_some(epi.melanin_basal_share),
             melanin_max: melanin_max.max(0.0),
             blood_max: blood_max.clamp(0.0, 1.0),
         })
+    }
+
+    /// Melanin fraction per unit of the fitted melanin in layer `l` at basal share `share`
+    /// (the stack's own where it has no band).
+    pub fn melanin_per_unit(&self, l: usize, share: f64) -> f64 {
+        let layer = &self.layers[l];
+        match self.basal_share {
+            Some(s0) if share != s0 => {
+                layer.melanin_per_unit + layer.melanin_per_share * (share - s0)
+            }
+            _ => layer.melanin_per_unit,
+        }
     }
 
     /// μa of layer `l` at bin `b` with parameters `p` [1/mm].
     pub fn mua(&self, l: usize, b: usize, p: &Params) -> f64 {
         let layer = &self.layers[l];
         layer.mua_fixed[b]
-            + p.melanin * layer.melanin_per_unit * self.melanin[b]
+            + p.melanin * self.melanin_per_unit(l, p.basal_share) * self.melanin[b]
             + p.blood * layer.blood_per_unit * self.blood_excess(b, p.saturation)
     }
 
@@ -239,26 +299,79 @@ impl Absorption {
         let (sb, b): (f64, f64) = specs.iter().fold((0.0, 0.0), |(sb, b), l| {
             (sb + l.saturation * l.blood, b + l.blood)
         });
-        Ok(Params {
-            melanin: epi.map_or(0.0, |l| l.melanin),
-            blood: self.blood_dermal0,
-            saturation: if b > 0.0 { sb / b } else { 0.6 },
-            scattering: 1.0,
-        })
+        Ok(self.params(
+            epi.map_or(0.0, |l| l.melanin),
+            self.blood_dermal0,
+            if b > 0.0 { sb / b } else { 0.6 },
+        ))
     }
 
-    /// Lower and upper bounds of every parameter: the composition's limits, and
-    /// [`SCATTERING_RANGE`].
-    pub fn bounds(&self) -> ([f64; N_PARAMS], [f64; N_PARAMS]) {
+    /// The three chromophores at this stack's own scattering and basal share.
+    pub fn params(&self, melanin: f64, blood: f64, saturation: f64) -> Params {
+        Params {
+            basal_share: self.basal_share.unwrap_or(0.0),
+            ..Params::forearm(melanin, blood, saturation)
+        }
+    }
+
+    /// Largest melanin the composition allows at basal share `share`.
+    pub fn melanin_max_at(&self, share: f64) -> f64 {
+        (0..self.layers.len())
+            .filter_map(|l| {
+                let u = self.melanin_per_unit(l, share);
+                (u > 0.0).then(|| self.layers[l].melanin_room / u)
+            })
+            .fold(1.0f64, f64::min)
+            .max(0.0)
+    }
+
+    /// Lower and upper bounds of every parameter at the point `p`: the composition's limits
+    /// (the melanin's at `p`'s basal share), [`SCATTERING_RANGE`], and a share in [0, 1].
+    pub fn bounds_at(&self, p: &Params) -> ([f64; N_PARAMS], [f64; N_PARAMS]) {
+        let share = p.basal_share.clamp(0.0, 1.0);
         (
-            [0.0, 0.0, 0.0, SCATTERING_RANGE[0]],
-            [self.melanin_max, self.blood_max, 1.0, SCATTERING_RANGE[1]],
+            [0.0, 0.0, 0.0, SCATTERING_RANGE[0], 0.0],
+            [
+                self.melanin_max_at(share),
+                self.blood_max,
+                1.0,
+                SCATTERING_RANGE[1],
+                1.0,
+            ],
         )
+    }
+
+    /// [`Self::bounds_at`] the stack's own basal share.
+    pub fn bounds(&self) -> ([f64; N_PARAMS], [f64; N_PARAMS]) {
+        self.bounds_at(&self.params(0.0, 0.0, 0.0))
+    }
+
+    /// `x` moved into the bounds: the share first, then the melanin to its limit there.
+    pub fn clamp(&self, x: [f64; N_PARAMS]) -> [f64; N_PARAMS] {
+        let (lo, hi) = self.bounds_at(&Params::from_array(x));
+        std::array::from_fn(|i| x[i].clamp(lo[i], hi[i]))
+    }
+
+    /// The same stack with its melanin weights at basal share `share` (what a path cache at
+    /// that share bins); an error where the epidermis has no band.
+    pub fn with_basal_share(&self, share: f64) -> Result<Absorption> {
+        let Some(s0) = self.basal_share else {
+            return Err(Error::Invalid(format!(
+                "{MELANIN_LAYER} has no basal band (basal_thickness_mm = 0): there is no basal share to fit"
+            )));
+        };
+        let mut a = self.clone();
+        for l in &mut a.layers {
+            l.melanin_per_unit += l.melanin_per_share * (share - s0);
+        }
+        a.basal_share = Some(share);
+        a.melanin_max = a.melanin_max_at(share);
+        Ok(a)
     }
 
     /// Checks `p` against the bounds.
     pub fn check(&self, p: &Params) -> Result<()> {
-        let (lo, hi) = self.bounds();
+        let (lo, hi) = self.bounds_at(p);
         for (k, v) in p.to_array().into_iter().enumerate() {
             if !v.is_finite() || v < lo[k] || v > hi[k] {
                 return Err(Error::Invalid(format!(
@@ -293,6 +406,9 @@ impl Absorption {
                 let mut o = self.config.layer.get(name).cloned().unwrap_or_default();
                 if name == MELANIN_LAYER {
                     o.melanin = Some(p.melanin);
+                    if self.basal_share.is_some_and(|s| s != p.basal_share) {
+                        o.melanin_basal_share = Some(p.basal_share);
+                    }
                 }
                 if *b0 > 0.0 {
                     o.blood = Some(b0 * scale);
@@ -334,10 +450,18 @@ mod tests {
             };
             let a = Absorption::new(&cfg).unwrap();
             for p in [
-                Params::chromophores(0.01, 0.002, 0.4),
+                Params::forearm(0.01, 0.002, 0.4),
                 Params {
                     scattering: 1.3,
-                    ..Params::chromophores(0.12, 0.05, 0.95)
+                    ..Params::forearm(0.12, 0.05, 0.95)
+                },
+                Params {
+                    basal_share: 0.0,
+                    ..Params::forearm(0.08, 0.01, 0.6)
+                },
+                Params {
+                    basal_share: 0.93,
+                    ..Params::forearm(0.09, 0.01, 0.6)
                 },
                 a.configured().unwrap(),
             ] {

@@ -253,12 +253,11 @@ impl Starts {
         for i in 0..8 {
             for j in 0..8 {
                 for &s in saturations {
-                    params.push(Params {
-                        melanin: q(a.melanin_max, i, 8),
-                        blood: q(a.blood_max.min(0.25), j, 8),
-                        saturation: s,
-                        scattering: 1.0,
-                    });
+                    params.push(a.params(
+                        q(a.melanin_max, i, 8),
+                        q(a.blood_max.min(0.25), j, 8),
+                        s,
+                    ));
                 }
             }
         }
@@ -312,7 +311,7 @@ pub fn fit_values<F: Forward>(
         notes: vec![],
     };
     // The scattering is the model's own: one path cache.
-    let free = [free[0], free[1], free[2], false];
+    let free = [free[0], free[1], free[2], false, false];
     let f = super::solve::fit_masked(model, a, &m, &[starts.nearest(r)], free)
         .map_err(|_| Skipped::NoFit)?;
     let x = f.params.to_array();

@@ -179,7 +179,7 @@ pub struct Reflectance {
     pub r: f64,
     /// Its standard error (from the photons' spread).
     pub se: f64,
-    /// ∂R/∂(melanin, blood, saturation, scattering).
+    /// ∂R/∂(melanin, blood, saturation, scattering, basal share).
     pub grad: [f64; super::absorption::N_PARAMS],
 }
 
@@ -300,15 +300,46 @@ impl PathCache {
         Self::build_with(a, Geometry::Sphere, photons, seed, &|_| {})
     }
 
-    /// [`Self::build`], calling `done(bins finished)` after each bin (bins are traced in
-    /// parallel, each with its own seed, so the cache does not depend on their order).
-    pub fn build_with(
+    /// The caches of `a` at each basal share of `shares` from one set of photons: the share
+    /// changes only how the melanin lengths add up, not the walk, so each holds the photons of
+    /// [`Self::build_with`] of [`Absorption::with_basal_share`] (same seed; the lengths equal
+    /// to rounding), at the cost of one trace.
+    pub fn build_shares(
         a: &Absorption,
         geometry: Geometry,
         photons: u64,
         seed: u64,
+        shares: &[f64],
         done: &(dyn Fn(usize) + Sync),
-    ) -> Result<PathCache> {
+    ) -> Result<Vec<PathCache>> {
+        let nodes = shares
+            .iter()
+            .map(|&s| a.with_basal_share(s))
+            .collect::<Result<Vec<_>>>()?;
+        let s0 = a.basal_share.unwrap_or(0.0);
+        let offsets: Vec<f64> = shares.iter().map(|s| s - s0).collect();
+        let bins = Self::trace_bins(a, geometry, photons, seed, &offsets, done)?;
+        Ok(nodes
+            .iter()
+            .enumerate()
+            .map(|(j, n)| PathCache {
+                key: cache_key(n, geometry, photons, seed),
+                photons,
+                bins: bins.iter().map(|b| b[j].clone()).collect(),
+            })
+            .collect())
+    }
+
+    /// Per bin, the photons binned with the melanin lengths at share offsets `offsets` from
+    /// `a`'s own.
+    fn trace_bins(
+        a: &Absorption,
+        geometry: Geometry,
+        photons: u64,
+        seed: u64,
+        offsets: &[f64],
+        done: &(dyn Fn(usize) + Sync),
+    ) -> Result<Vec<Vec<BinCells>>> {
         if photons == 0 || photons > MAX_PHOTONS_PER_BIN {
             return Err(Error::Invalid(format!(
                 "{photons} photons per bin: the path cache takes 1 to {MAX_PHOTONS_PER_BIN:.0e}"
@@ -317,7 +348,7 @@ impl PathCache {
         let setup = scattering_setup(a);
         let (skin, _) = setup.skin_for(crate::scene::PhaseModel::Hg, CAPTURE, 0.0)?;
         let finished = std::sync::atomic::AtomicUsize::new(0);
-        let bins = (0..N_BINS)
+        Ok((0..N_BINS)
             .into_par_iter()
             .map(|b| {
                 let (recs, capped, specular) = trace_records(
@@ -329,8 +360,26 @@ impl PathCache {
                     b,
                 );
                 done(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
-                bin_records(&recs, capped, specular, photons)
+                offsets
+                    .iter()
+                    .map(|&d| bin_records(&recs, d, capped, specular, photons))
+                    .collect()
             })
+            .collect())
+    }
+
+    /// [`Self::build`], calling `done(bins finished)` after each bin (bins are traced in
+    /// parallel, each with its own seed, so the cache does not depend on their order).
+    pub fn build_with(
+        a: &Absorption,
+        geometry: Geometry,
+        photons: u64,
+        seed: u64,
+        done: &(dyn Fn(usize) + Sync),
+    ) -> Result<PathCache> {
+        let bins = Self::trace_bins(a, geometry, photons, seed, &[0.0], done)?
+            .into_iter()
+            .map(|mut b| b.swap_remove(0))
             .collect();
         Ok(PathCache {
             key: cache_key(a, geometry, photons, seed),
@@ -340,7 +389,8 @@ impl PathCache {
     }
 
     /// Reflectance of bin `b` at parameters `p`, with its standard error and gradient, at the
-    /// cache's own scattering (`p.scattering` is not read, its derivative is 0).
+    /// cache's own scattering and basal share (`p.scattering` and `p.basal_share` are not read,
+    /// their derivatives are 0).
     pub fn reflectance(&self, a: &Absorption, b: usize, p: &Params) -> Reflectance {
         let c = &self.bins[b];
         let x = p.melanin * a.melanin[b];
@@ -369,6 +419,7 @@ impl PathCache {
                 a.melanin[b] * gx / n,
                 ex * gy / n,
                 p.blood * (a.oxy[b] - a.deoxy[b]) * gy / n,
+                0.0,
                 0.0,
             ],
         }
@@ -513,20 +564,69 @@ impl PathCache {
         done: &(dyn Fn(usize) + Sync),
     ) -> Result<(PathCache, CacheStatus)> {
         let key = cache_key(a, geometry, photons, seed);
-        let status = match std::fs::metadata(path) {
-            Err(_) => CacheStatus::Built,
-            Ok(m) if m.len() > MAX_CACHE_BYTES => {
-                CacheStatus::Rebuilt(format!("larger than {MAX_CACHE_BYTES} bytes"))
-            }
-            Ok(_) => match std::fs::read(path) {
-                Err(e) => CacheStatus::Rebuilt(format!("unreadable: {e}")),
-                Ok(bytes) => match PathCache::from_bytes(&bytes, key) {
-                    Ok(c) => return Ok((c, CacheStatus::Read)),
-                    Err(why) => CacheStatus::Rebuilt(why),
-                },
-            },
+        let status = match Self::read(path, key) {
+            Ok(c) => return Ok((c, CacheStatus::Read)),
+            Err(s) => s,
         };
         let c = PathCache::build_with(a, geometry, photons, seed, done)?;
+        c.write(path)?;
+        Ok((c, status))
+    }
+
+    /// [`Self::load_or_build`] of the caches at each basal share of `shares`, in the files
+    /// `paths`: those that hold their share's cache are read, and if any does not, one trace
+    /// ([`Self::build_shares`]) makes the others, which are written.
+    pub fn load_or_build_shares(
+        a: &Absorption,
+        geometry: Geometry,
+        photons: u64,
+        seed: u64,
+        shares: &[f64],
+        paths: &[std::path::PathBuf],
+        done: &(dyn Fn(usize) + Sync),
+    ) -> Result<Vec<(PathCache, CacheStatus)>> {
+        let mut read = Vec::new();
+        for (&s, path) in shares.iter().zip(paths) {
+            let key = cache_key(&a.with_basal_share(s)?, geometry, photons, seed);
+            read.push(Self::read(path, key));
+        }
+        if read.iter().all(|r| r.is_ok()) {
+            return Ok(read
+                .into_iter()
+                .flatten()
+                .map(|c| (c, CacheStatus::Read))
+                .collect());
+        }
+        let built = Self::build_shares(a, geometry, photons, seed, shares, done)?;
+        read.into_iter()
+            .zip(built)
+            .zip(paths)
+            .map(|((r, c), path)| match r {
+                Ok(old) => Ok((old, CacheStatus::Read)),
+                Err(status) => {
+                    c.write(path)?;
+                    Ok((c, status))
+                }
+            })
+            .collect()
+    }
+
+    /// The cache in `path` if it is the cache of `key`; else how it is not there or not usable.
+    fn read(path: &std::path::Path, key: u64) -> std::result::Result<PathCache, CacheStatus> {
+        match std::fs::metadata(path) {
+            Err(_) => Err(CacheStatus::Built),
+            Ok(m) if m.len() > MAX_CACHE_BYTES => Err(CacheStatus::Rebuilt(format!(
+                "larger than {MAX_CACHE_BYTES} bytes"
+            ))),
+            Ok(_) => match std::fs::read(path) {
+                Err(e) => Err(CacheStatus::Rebuilt(format!("unreadable: {e}"))),
+                Ok(bytes) => PathCache::from_bytes(&bytes, key).map_err(CacheStatus::Rebuilt),
+            },
+        }
+    }
+
+    /// Writes the cache to `path` (atomically, its directory made).
+    fn write(&self, path: &std::path::Path) -> Result<()> {
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() {
                 std::fs::create_dir_all(dir).map_err(|e| {
@@ -534,13 +634,12 @@ impl PathCache {
                 })?;
             }
         }
-        crate::output::write_atomic(path, &c.to_bytes())?;
-        Ok((c, status))
+        crate::output::write_atomic(path, &self.to_bytes())
     }
 }
 
-/// One exiting photon of a bin: (w₀, L_mel, L_blood).
-pub(crate) type Record = (f64, f64, f64);
+/// One exiting photon of a bin: (w₀, L_mel, L_blood, dL_mel/d(basal share)).
+pub(crate) type Record = (f64, f64, f64, f64);
 
 /// One bin's photons traced (chunks in parallel, in chunk order: the records depend only on the
 /// seed): their exits through the top, the number capped, and Σ of the specular weight.
@@ -579,12 +678,13 @@ pub(crate) fn trace_records(
                     capped += 1;
                 }
                 if let Some(w) = v.exit {
-                    let (mut lm, mut lb) = (0.0, 0.0);
+                    let (mut lm, mut lb, mut ls) = (0.0, 0.0, 0.0);
                     for (l, layer) in a.layers.iter().enumerate() {
                         lm += layer.melanin_per_unit * v.l[l];
                         lb += layer.blood_per_unit * v.l[l];
+                        ls += layer.melanin_per_share * v.l[l];
                     }
-                    recs.push((w, lm, lb));
+                    recs.push((w, lm, lb, ls));
                 }
             }
             (recs, capped, v.specular)
@@ -599,10 +699,18 @@ pub(crate) fn trace_records(
     )
 }
 
-/// Bins records into histogram cells (in record order, so the sums are reproducible).
-pub(crate) fn bin_records(recs: &[Record], capped: u64, specular: f64, photons: u64) -> BinCells {
+/// Bins records into histogram cells (in record order, so the sums are reproducible), their
+/// melanin lengths at `share_offset` from the traced stack's basal share.
+pub(crate) fn bin_records(
+    recs: &[Record],
+    share_offset: f64,
+    capped: u64,
+    specular: f64,
+    photons: u64,
+) -> BinCells {
     let mut cells: HashMap<(u16, u16), [f64; 7]> = HashMap::new();
-    for &(w, lm, lb) in recs {
+    for &(w, lm0, lb, ls) in recs {
+        let lm = lm0 + share_offset * ls;
         let e = cells.entry((cell_of(lm), cell_of(lb))).or_default();
         for (k, v) in [
             w,
@@ -672,7 +780,7 @@ pub(crate) mod tests {
                 bins: (0..N_BINS)
                     .map(|k| {
                         if k == b {
-                            bin_records(&recs, capped, specular, n)
+                            bin_records(&recs, 0.0, capped, specular, n)
                         } else {
                             BinCells::default()
                         }
@@ -684,9 +792,9 @@ pub(crate) mod tests {
                 "cells do not compress"
             );
             for p in [
-                Params::chromophores(0.005, 0.002, 0.4),
-                Params::chromophores(a.melanin_max, 0.08, 1.0),
-                Params::chromophores(0.05, 0.03, 0.0),
+                Params::forearm(0.005, 0.002, 0.4),
+                Params::forearm(a.melanin_max, 0.08, 1.0),
+                Params::forearm(0.05, 0.03, 0.0),
             ] {
                 let h = cache.reflectance(&a, b, &p);
                 let x = p.melanin * a.melanin[b];
@@ -694,7 +802,7 @@ pub(crate) mod tests {
                 let exact: f64 = (specular
                     + recs
                         .iter()
-                        .map(|&(w, lm, lb)| w * (-(x * lm + y * lb)).exp())
+                        .map(|&(w, lm, lb, _)| w * (-(x * lm + y * lb)).exp())
                         .sum::<f64>())
                     / n as f64;
                 worst = worst.max((h.r - exact).abs() / h.se);
@@ -707,6 +815,37 @@ pub(crate) mod tests {
             }
         }
         eprintln!("worst cell error {worst:.4} σ");
+    }
+
+    /// The caches binned at several basal shares from one trace are the caches traced at each
+    /// share (the same photons), and the share moves the reflectance.
+    #[test]
+    fn one_trace_binned_at_each_share_is_each_share_s_cache() {
+        let a = Absorption::new(&ModelConfig::default()).unwrap();
+        let shares = [0.0, 0.5, 1.0];
+        let nodes =
+            PathCache::build_shares(&a, Geometry::Sphere, 400, 9, &shares, &|_| {}).unwrap();
+        let p = Params::forearm(0.05, 0.01, 0.7);
+        for (&s, node) in shares.iter().zip(&nodes) {
+            let own = PathCache::build(&a.with_basal_share(s).unwrap(), 400, 9).unwrap();
+            assert_eq!(node.key, own.key);
+            for b in [0, 40, 80] {
+                // The lengths agree to rounding but are stored as f32, where one ulp (6e-8
+                // relative) of an exponent x·L of order 1 may fall either way.
+                let (x, y) = (node.reflectance(&a, b, &p).r, own.reflectance(&a, b, &p).r);
+                assert!((x - y).abs() < 1e-7 * y, "share {s} bin {b}: {x} vs {y}");
+            }
+        }
+        let blue = |c: &PathCache| c.reflectance(&a, 0, &p).r;
+        assert!(
+            blue(&nodes[0]) < blue(&nodes[2]),
+            "melanin higher up absorbs more"
+        );
+        let mut cfg = ModelConfig::default();
+        let epi = cfg.layer.entry("living_epidermis".into()).or_default();
+        (epi.basal_thickness_mm, epi.melanin_basal_share) = (Some(0.0), Some(0.0));
+        let bandless = Absorption::new(&cfg).unwrap();
+        assert!(bandless.with_basal_share(0.5).is_err());
     }
 
     /// A cache file is used only when it is this stack's, whole and of this version.

@@ -1,6 +1,6 @@
 //! A fit's outputs: JSON, the plot of measured against fitted spectra with the residual, and
 //! the scene with the fitted chromophores.
-use super::absorption::{Absorption, N_PARAMS, PARAM_NAMES};
+use super::absorption::{Absorption, BASAL_SHARE, N_PARAMS, PARAM_NAMES, SCATTERING};
 use super::measured::Measured;
 use super::solve::Fit;
 use crate::error::{Error, Result};
@@ -8,10 +8,11 @@ use crate::spectrum::lambda_nm;
 
 /// What each parameter is, for people.
 pub const PARAM_MEANINGS: [&str; N_PARAMS] = [
-    "living epidermis, mean melanosome volume fraction (its basal share kept)",
+    "living epidermis, mean melanosome volume fraction",
     "dermis, thickness-weighted mean whole-blood volume fraction (every layer's blood scaled by one factor)",
     "oxygen saturation of the blood, one value in every layer",
     "scale of the four dermal layers' scattering coefficient (g kept), 1 = the model's",
+    "share of the living epidermis's melanin in its basal band (0 none, band thickness / epidermis thickness uniform, 1 all)",
 ];
 
 impl Fit {
@@ -20,7 +21,7 @@ impl Fit {
     /// convergence.
     pub fn json(&self, m: &Measured, a: &Absorption) -> serde_json::Value {
         let x = self.params.to_array();
-        let (lo, hi) = a.bounds();
+        let (lo, hi) = a.bounds_at(&self.params);
         let fitted: Vec<usize> = (0..N_PARAMS).filter(|&i| self.free[i]).collect();
         let params: serde_json::Map<String, serde_json::Value> = fitted
             .iter()
@@ -91,8 +92,11 @@ impl Fit {
             x[1],
             x[2]
         );
-        if self.free[3] {
-            title.push_str(&format!(", dermal scattering × {:.3}", x[3]));
+        if self.free[SCATTERING] {
+            title.push_str(&format!(", dermal scattering × {:.3}", x[SCATTERING]));
+        }
+        if self.free[BASAL_SHARE] {
+            title.push_str(&format!(", basal share {:.2}", x[BASAL_SHARE]));
         }
         let mut series = vec![
             Series {

@@ -1,7 +1,7 @@
 //! Weighted least squares of a measured spectrum against the forward model: Levenberg–Marquardt
 //! with the analytic Jacobian inside the composition's bounds, from a few starts; standard
 //! errors and correlations from the Jacobian at the optimum.
-use super::absorption::{Absorption, Params, N_PARAMS};
+use super::absorption::{Absorption, Params, BASAL_SHARE, N_PARAMS, SCATTERING};
 use super::measured::Measured;
 use super::paths::{PathCache, Reflectance};
 use crate::error::{Error, Result};
@@ -149,7 +149,6 @@ fn descend<F: Forward>(
     a: &Absorption,
     m: &Measured,
     start: Params,
-    (lo, hi): ([f64; N_PARAMS], [f64; N_PARAMS]),
     free: [bool; N_PARAMS],
 ) -> (Params, Eval, bool, usize, usize) {
     let mut x = start.to_array();
@@ -157,6 +156,8 @@ fn descend<F: Forward>(
     let mut evals = 1;
     let mut lambda = 1e-3;
     for it in 0..MAX_ITERATIONS {
+        // The box at this point (the melanin's limit depends on the basal share).
+        let (lo, hi) = a.bounds_at(&Params::from_array(x));
         let (jtj, g) = normal_equations(&e);
         // A gradient that vanishes (or points out of the box) at every free coordinate is a
         // stationary point of the bounded problem.
@@ -202,7 +203,7 @@ fn descend<F: Forward>(
             };
             // The step decreases Σr² for r = y − f: δ = (JᵀJ + λD)⁻¹ Jᵀ r with J = −∂f/∂θ
             // stored as ∂r/∂θ, so θ moves by −δ.
-            let y: [f64; N_PARAMS] = std::array::from_fn(|i| (x[i] - d[i]).clamp(lo[i], hi[i]));
+            let y = a.clamp(std::array::from_fn(|i| x[i] - d[i]));
             let ey = evaluate(cache, a, m, &Params::from_array(y));
             evals += 1;
             if ey.cost < e.cost {
@@ -253,35 +254,50 @@ pub const STARTS: [[f64; 3]; 4] = [
     [0.005, 0.002, 0.9],
 ];
 
-/// [`STARTS`] at each scattering scale of `scattering`.
-fn starts(a: &Absorption, scattering: &[f64]) -> Vec<Params> {
-    let (_, hi) = a.bounds();
-    scattering
-        .iter()
-        .flat_map(|&k| {
-            STARTS.map(|[m, b, s]| Params {
+/// [`STARTS`] at each dermal scattering scale of `scattering` and basal share of `shares`.
+fn starts(a: &Absorption, scattering: &[f64], shares: &[f64]) -> Vec<Params> {
+    let mut out = Vec::new();
+    for &k in scattering {
+        for &share in shares {
+            let (_, hi) = a.bounds_at(&Params {
+                basal_share: share,
+                ..a.params(0.0, 0.0, 0.0)
+            });
+            out.extend(STARTS.map(|[m, b, s]| Params {
                 scattering: k,
-                ..Params::chromophores(m.min(0.5 * hi[0]), b.min(0.5 * hi[1]), s.min(0.5 * hi[2]))
-            })
-        })
-        .collect()
+                basal_share: share,
+                ..a.params(m.min(0.5 * hi[0]), b.min(0.5 * hi[1]), s.min(0.5 * hi[2]))
+            }));
+        }
+    }
+    out
 }
 
 /// Fits the chromophores of `m` with the model `a` (its photons in `cache`, at the model's own
 /// scattering) from [`STARTS`].
 pub fn fit(cache: &PathCache, a: &Absorption, m: &Measured) -> Result<Fit> {
-    fit_from(cache, a, m, &starts(a, &[1.0]))
+    fit_from(
+        cache,
+        a,
+        m,
+        &starts(a, &[1.0], &[a.basal_share.unwrap_or(0.0)]),
+    )
 }
 
-/// Fits the chromophores and the dermal scattering scale of `m` with caches at several
-/// scattering scales, from [`STARTS`] at scales 0.7, 1 and 1.4.
-pub fn fit_with_scattering(
-    nodes: &super::scattering::ScatteringNodes,
-    a: &Absorption,
-    m: &Measured,
-) -> Result<Fit> {
-    check_fittable(m, N_PARAMS)?;
-    fit_masked(nodes, a, m, &starts(a, &[0.7, 1.0, 1.4]), [true; N_PARAMS])
+/// Fits the chromophores of `m` and whatever else the grid `nodes` spans (the dermal
+/// scattering scale, the basal share) from [`STARTS`] at scales 0.7, 1 and 1.4 and shares
+/// 0.2 and 0.6 where those are free.
+pub fn fit_nodes(nodes: &super::nodes::Nodes, a: &Absorption, m: &Measured) -> Result<Fit> {
+    let free = nodes.free();
+    check_fittable(m, free.iter().filter(|&&f| f).count())?;
+    let own = [a.basal_share.unwrap_or(0.0)];
+    let scales: &[f64] = if free[SCATTERING] {
+        &[0.7, 1.0, 1.4]
+    } else {
+        &[1.0]
+    };
+    let shares: &[f64] = if free[BASAL_SHARE] { &[0.2, 0.6] } else { &own };
+    fit_masked(nodes, a, m, &starts(a, scales, shares), free)
 }
 
 /// Fits the chromophores of `m` with the forward model `model` of `a` (the scattering held at
@@ -293,7 +309,7 @@ pub fn fit_from<F: Forward>(
     starts: &[Params],
 ) -> Result<Fit> {
     check_fittable(m, super::absorption::CHROMOPHORES)?;
-    fit_masked(model, a, m, starts, [true, true, true, false])
+    fit_masked(model, a, m, starts, [true, true, true, false, false])
 }
 
 /// [`fit_from`] with only the parameters marked in `free` fitted (the others stay at their
@@ -313,12 +329,11 @@ pub fn fit_masked<F: Forward>(
             m.source
         )));
     }
-    let (lo, hi) = a.bounds();
     let mut best: Option<(Params, Eval, bool, usize)> = None;
     let mut evaluations = 0;
     for &s in starts {
-        let s = Params::from_array(std::array::from_fn(|i| s.to_array()[i].clamp(lo[i], hi[i])));
-        let (p, e, conv, it, ev) = descend(model, a, m, s, (lo, hi), free);
+        let s = Params::from_array(a.clamp(s.to_array()));
+        let (p, e, conv, it, ev) = descend(model, a, m, s, free);
         evaluations += ev;
         if best.as_ref().map_or(true, |b| e.cost < b.1.cost) {
             best = Some((p, e, conv, it));
@@ -340,6 +355,7 @@ pub fn fit_masked<F: Forward>(
     }
     let s2 = if weighted { 1.0 } else { e.cost / dof as f64 };
     let x = params.to_array();
+    let (lo, hi) = a.bounds_at(&params);
     let at_bound: [bool; N_PARAMS] =
         std::array::from_fn(|i| free[i] && (x[i] <= lo[i] || x[i] >= hi[i]));
     let mut cov = [[f64::NAN; N_PARAMS]; N_PARAMS];

@@ -195,6 +195,7 @@ impl Forward for Table {
                 ex * fy,
                 p.blood * (a.oxy[b] - a.deoxy[b]) * fy,
                 0.0,
+                0.0,
             ],
         }
     }

@@ -341,6 +341,69 @@ fn run_original(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str
 /// The inverse fit: the path cache's build rate (photons per second in the forearm stack without
 /// its fitted absorption), one forward spectrum with its Jacobian, and one fit of a spectrum of
 /// the model itself (`a.photons / 100` photons per bin, at least 1000).
+/// The cost of a fit over a grid of path caches.
+struct NodeFit {
+    caches: usize,
+    build: f64,
+    forward: f64,
+    fit: f64,
+    evaluations: usize,
+}
+
+/// Builds the grid with the dermal scattering (`scattering`) or the basal share free, and
+/// times a forward spectrum and the fit of the grid's own spectrum at `q`.
+fn node_fit(
+    a: &BenchOptions,
+    absorption: &crate::fit::Absorption,
+    scattering: bool,
+    q: crate::fit::Params,
+    photons: u64,
+) -> Result<NodeFit> {
+    use crate::fit::{Forward, Measured, Nodes};
+    let t = Instant::now();
+    let nodes = Nodes::build(
+        absorption,
+        Default::default(),
+        photons,
+        1,
+        scattering,
+        !scattering,
+    )?;
+    let build = t.elapsed().as_secs_f64();
+    let all: Vec<usize> = (0..crate::spectrum::N_BINS).collect();
+    let (mut forward, mut fits) = (Vec::new(), Vec::new());
+    let mut evaluations = 0;
+    for _ in 0..a.repeat {
+        let t = Instant::now();
+        let reps = 20;
+        for _ in 0..reps {
+            std::hint::black_box(nodes.reflectances(absorption, &all, std::hint::black_box(&q)));
+        }
+        forward.push(t.elapsed().as_secs_f64() / reps as f64);
+        let m = Measured {
+            source: "the model".into(),
+            bins: all.clone(),
+            r: nodes
+                .reflectances(absorption, &all, &q)
+                .iter()
+                .map(|f| f.r)
+                .collect(),
+            sd: Some(vec![0.002; crate::spectrum::N_BINS]),
+            notes: vec![],
+        };
+        let t = Instant::now();
+        evaluations = crate::fit::fit_nodes(&nodes, absorption, &m)?.evaluations;
+        fits.push(t.elapsed().as_secs_f64());
+    }
+    Ok(NodeFit {
+        caches: nodes.len(),
+        build,
+        forward: median(forward),
+        fit: median(fits),
+        evaluations,
+    })
+}
+
 fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     use crate::fit::{Absorption, Measured, Params, PathCache};
     let absorption = Absorption::new(&ModelConfig {
@@ -351,7 +414,7 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     let t = Instant::now();
     let cache = PathCache::build(&absorption, photons, 1)?;
     let build = t.elapsed().as_secs_f64();
-    let p = Params::chromophores(0.03, 0.01, 0.7);
+    let p = Params::forearm(0.03, 0.01, 0.7);
     let mut forward = Vec::new();
     let mut fits = Vec::new();
     let mut evaluations = 0;
@@ -377,44 +440,28 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     }
     let rate = photons as f64 * crate::spectrum::N_BINS as f64 / build;
     let (fwd, fit) = (median(forward), median(fits));
-    // The fit with the dermal scattering free: caches at every scale, a forward spectrum
-    // between nodes, and the fit of a spectrum the nodes make at that scale.
-    use crate::fit::scattering::{ScatteringNodes, SCALES};
-    let t = Instant::now();
-    let nodes = ScatteringNodes::build(&absorption, Default::default(), photons, 1)?;
-    let nodes_build = t.elapsed().as_secs_f64();
-    let q = Params {
-        scattering: 1.3,
-        ..p
-    };
-    let (mut nodes_forward, mut nodes_fits) = (Vec::new(), Vec::new());
-    let mut nodes_evaluations = 0;
-    for _ in 0..a.repeat {
-        let t = Instant::now();
-        let reps = 20;
-        for _ in 0..reps {
-            std::hint::black_box(nodes.reflectances(
-                &absorption,
-                &(0..crate::spectrum::N_BINS).collect::<Vec<_>>(),
-                std::hint::black_box(&q),
-            ));
-        }
-        nodes_forward.push(t.elapsed().as_secs_f64() / reps as f64);
-        let m = Measured {
-            source: "the model".into(),
-            bins: (0..crate::spectrum::N_BINS).collect(),
-            r: (0..crate::spectrum::N_BINS)
-                .map(|b| nodes.reflectance(&absorption, b, &q).r)
-                .collect(),
-            sd: Some(vec![0.002; crate::spectrum::N_BINS]),
-            notes: vec![],
-        };
-        let t = Instant::now();
-        let f = crate::fit::fit_with_scattering(&nodes, &absorption, &m)?;
-        nodes_fits.push(t.elapsed().as_secs_f64());
-        nodes_evaluations = f.evaluations;
-    }
-    let (nodes_fwd, nodes_fit) = (median(nodes_forward), median(nodes_fits));
+    // The fits with the dermal scattering or the basal share free: the nodes' caches, a
+    // forward spectrum between nodes, and the fit of a spectrum the nodes make there.
+    let scattering = node_fit(
+        a,
+        &absorption,
+        true,
+        Params {
+            scattering: 1.3,
+            ..p
+        },
+        photons,
+    )?;
+    let share = node_fit(
+        a,
+        &absorption,
+        false,
+        Params {
+            basal_share: 0.3,
+            ..p
+        },
+        photons,
+    )?;
     // The image fit: the table, its forward spectrum, and a 64×64 image of its own diffuse
     // spectra at parameters spread over the range, with noise of 0.003 in every bin.
     use crate::fit::{image, Forward, Table};
@@ -436,7 +483,7 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         height: side,
         r: (0..side * side)
             .map(|_| {
-                let q = Params::chromophores(
+                let q = Params::forearm(
                     0.005 + 0.15 * rng.uniform(),
                     0.002 + 0.03 * rng.uniform(),
                     0.4 + 0.6 * rng.uniform(),
@@ -488,13 +535,19 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
         "fit of a model spectrum: {:.1} ms ({evaluations} evaluations)",
         fit * 1e3
     ));
-    out(&format!(
-        "with the dermal scattering ({} caches, {:.1} s to build): forward spectrum + Jacobian {:.3} ms, fit of a model spectrum {:.1} ms ({nodes_evaluations} evaluations)",
-        SCALES.len(),
-        nodes_build,
-        nodes_fwd * 1e3,
-        nodes_fit * 1e3
-    ));
+    for (what, n) in [
+        ("the dermal scattering", &scattering),
+        ("the basal share", &share),
+    ] {
+        out(&format!(
+            "with {what} ({} caches, {:.1} s to build): forward spectrum + Jacobian {:.3} ms, fit of a model spectrum {:.1} ms ({} evaluations)",
+            n.caches,
+            n.build,
+            n.forward * 1e3,
+            n.fit * 1e3,
+            n.evaluations
+        ));
+    }
     out(&format!(
         "image fit: table {:.2} s to build, forward spectrum + Jacobian {:.1} µs; {side}×{side} pixels in {image_secs:.3} s = {px_rate:.0} pixels/s on {} threads",
         table_build,
@@ -513,10 +566,14 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
             "forward_seconds": fwd,
             "fit_seconds": fit,
             "fit_evaluations": evaluations,
-            "scattering_caches_build_seconds": nodes_build,
-            "scattering_forward_seconds": nodes_fwd,
-            "scattering_fit_seconds": nodes_fit,
-            "scattering_fit_evaluations": nodes_evaluations,
+            "scattering_caches_build_seconds": scattering.build,
+            "scattering_forward_seconds": scattering.forward,
+            "scattering_fit_seconds": scattering.fit,
+            "scattering_fit_evaluations": scattering.evaluations,
+            "basal_share_caches_build_seconds": share.build,
+            "basal_share_forward_seconds": share.forward,
+            "basal_share_fit_seconds": share.fit,
+            "basal_share_fit_evaluations": share.evaluations,
             "table_build_seconds": table_build,
             "table_forward_seconds": table_fwd,
             "image_pixels": side * side,

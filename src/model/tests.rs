@@ -66,7 +66,11 @@ fn overrides_apply_and_unknown_layers_fail() {
     );
     let m = SkinModel::build(&c, Path::new(".")).unwrap();
     assert_eq!(m.layers[1].melanin, 0.2);
-    assert!(m.basal_medium[1].is_none());
+    // A share of 0 is a band without melanin, the rest of the layer holding it all.
+    let band = m.basal_medium[1].expect("the band is kept at share 0");
+    let (bulk, band) = (&m.media[2], &m.media[band as usize]);
+    assert_eq!(bulk.name, "living_epidermis");
+    assert!(band.optics.mu_a[0] < bulk.optics.mu_a[0]);
     c.layer.insert("epidermis".into(), Default::default());
     assert!(SkinModel::build(&c, Path::new("."))
         .unwrap_err()

@@ -173,11 +173,13 @@ impl LayerSpec {
     }
 
     /// Melanin fractions (basal band, rest of the layer) that keep the layer's mean at
-    /// `melanin` with `melanin_basal_share` of it in the band.
+    /// `melanin` with `melanin_basal_share` of it in the band: continuous in the share, so 0
+    /// is a band without melanin and `basal_thickness_mm / thickness_mm` a uniform layer
+    /// (the fit moves the share through both). No band (`basal_thickness_mm` 0): uniform.
     pub fn melanin_fractions(&self) -> (f64, f64) {
         let t = self.thickness_mm;
         let hb = self.basal_thickness_mm;
-        if self.melanin_basal_share <= 0.0 || hb <= 0.0 {
+        if hb <= 0.0 {
             return (self.melanin, self.melanin);
         }
         let basal = self.melanin_basal_share * self.melanin * t / hb;
@@ -191,7 +193,7 @@ impl LayerSpec {
 
     /// Whether the layer has a distinct basal sub-medium.
     pub fn has_basal_band(&self) -> bool {
-        self.melanin > 0.0 && self.melanin_basal_share > 0.0 && self.basal_thickness_mm > 0.0
+        self.melanin > 0.0 && self.basal_thickness_mm > 0.0
     }
 
     /// Optics with melanin fraction `m`:
