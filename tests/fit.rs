@@ -960,4 +960,19 @@ fn the_command_line_fits_the_basal_share_into_the_scene() {
             "share {share}: {status}"
         );
     }
+    // With the scattering too, every node of the grid has a file of its own: a second run
+    // reads all 42.
+    let both = [
+        "--basal-share",
+        "--scattering",
+        "--photons",
+        "300",
+        "--cache",
+        "g.bin",
+    ];
+    fit_csv(d.path(), &csv, &both);
+    let (_, j) = fit_csv(d.path(), &csv, &both);
+    let s = statuses(&j);
+    assert_eq!(s.len(), fit::nodes::SCALES.len() * shares.len());
+    assert!(s.iter().all(|s| s.starts_with("read")), "{s:?}");
 }

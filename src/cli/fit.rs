@@ -157,7 +157,7 @@ fn load_share_caches(
     absorption: &Absorption,
     cfg: &crate::model::ModelConfig,
     a: &CacheArgs,
-    shares: &[f64],
+    (scale, shares): (f64, &[f64]),
     label: &str,
 ) -> anyhow::Result<Vec<Loaded>> {
     let t = Instant::now();
@@ -172,7 +172,7 @@ fn load_share_caches(
         );
         files.push(match (&a.cache, a.no_cache) {
             (_, true) => None,
-            (Some(p), _) => Some(node_cache_path(p, 1.0, Some(s))),
+            (Some(p), _) => Some(node_cache_path(p, scale, Some(s))),
             (None, _) => default_cache(key, cfg.site.name()),
         });
     }
@@ -316,7 +316,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
                 &ak,
                 &cfg,
                 &a.cache_args(),
-                shares,
+                (k, shares),
                 &label,
             )?);
         } else {
