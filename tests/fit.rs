@@ -325,37 +325,40 @@ fn forearm_nodes() -> &'static fit::Nodes {
     })
 }
 
+/// A grid's spline against direct simulations at `points` (seeds from `seed`), and the
+/// parameters it frees recovered from those spectra.
+fn spline_agrees_and_recovers(nodes: &fit::Nodes, points: &[Params], seed: u64) {
+    let (a, _) = forearm();
+    for (i, p) in points.iter().enumerate() {
+        let d = direct(a, p, seed + i as u64);
+        let spline: Vec<_> = (0..N_BINS)
+            .map(|b| fit::Forward::reflectance(nodes, a, b, p))
+            .collect();
+        agrees_with_direct("spline", &spline, &d, p);
+        let m = as_measured(format!("direct simulation {i}"), &d);
+        let f = fit::fit_nodes(nodes, a, &m).unwrap();
+        assert_eq!(f.free, nodes.free());
+        recovered(&f, p);
+    }
+}
+
 /// The scattering spline between caches against direct simulations at scales between its
 /// nodes (the dermis's μs in the scene, not in the caches), and the four parameters recovered
 /// from those spectra. At these photon counts the scale's stated error can understate its
 /// spread over node seeds (two minima along a valley, docs/fit.md); the seeds are fixed.
 #[test]
 fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
-    let (a, _) = forearm();
     let nodes = forearm_nodes();
-    for (i, p) in [
-        Params {
-            scattering: 1.3,
-            ..Params::forearm(0.03, 0.012, 0.75)
-        },
-        Params {
-            scattering: 2.4,
-            ..Params::forearm(0.012, 0.006, 0.9)
-        },
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let d = direct(a, &p, 2000 + i as u64);
-        let spline: Vec<_> = (0..N_BINS)
-            .map(|b| fit::Forward::reflectance(nodes, a, b, &p))
-            .collect();
-        agrees_with_direct("spline", &spline, &d, &p);
-        let m = as_measured(format!("direct simulation {i}"), &d);
-        let f = fit::fit_nodes(nodes, a, &m).unwrap();
-        assert_eq!(f.free, [true, true, true, true, false]);
-        recovered(&f, &p);
-    }
+    assert_eq!(nodes.free(), [true, true, true, true, false]);
+    let at = |k: f64, m: f64, b: f64, s: f64| Params {
+        scattering: k,
+        ..Params::forearm(m, b, s)
+    };
+    spline_agrees_and_recovers(
+        nodes,
+        &[at(1.3, 0.03, 0.012, 0.75), at(2.4, 0.012, 0.006, 0.9)],
+        2000,
+    );
 }
 
 /// The basal share's spline between the same photons binned at six shares against direct
@@ -364,38 +367,32 @@ fn the_scattering_spline_matches_direct_simulation_and_recovers_the_scale() {
 #[test]
 fn the_basal_share_spline_matches_direct_simulation_and_recovers_the_share() {
     let (a, _) = forearm();
-    let nodes = fit::Nodes::build(
-        a,
-        fit::paths::Geometry::Sphere,
-        CACHE_PHOTONS,
-        5,
-        false,
-        true,
-    )
-    .unwrap();
-    for (i, p) in [
-        Params {
-            basal_share: 0.1,
-            ..Params::forearm(0.06, 0.01, 0.7)
-        },
-        Params {
-            basal_share: 0.7,
-            ..Params::forearm(0.03, 0.006, 0.85)
-        },
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let d = direct(a, &p, 3000 + i as u64);
-        let spline: Vec<_> = (0..N_BINS)
-            .map(|b| fit::Forward::reflectance(&nodes, a, b, &p))
-            .collect();
-        agrees_with_direct("share spline", &spline, &d, &p);
-        let m = as_measured(format!("direct simulation {i}"), &d);
-        let f = fit::fit_nodes(&nodes, a, &m).unwrap();
-        assert_eq!(f.free, [true, true, true, false, true]);
-        recovered(&f, &p);
+    let sphere = fit::paths::Geometry::Sphere;
+    let nodes = fit::Nodes::build(a, sphere, CACHE_PHOTONS, 5, false, true).unwrap();
+    assert_eq!(nodes.free(), [true, true, true, false, true]);
+    let at = |share: f64, m: f64, b: f64, s: f64| Params {
+        basal_share: share,
+        ..Params::forearm(m, b, s)
+    };
+    spline_agrees_and_recovers(
+        &nodes,
+        &[at(0.1, 0.06, 0.01, 0.7), at(0.7, 0.03, 0.006, 0.85)],
+        3000,
+    );
+}
+
+/// The spectrum of `model` at `p` as a CSV with an SD column of 0.002.
+fn spectrum_csv(model: &impl fit::Forward, a: &Absorption, p: &Params) -> String {
+    let mut csv = String::from("wavelength_nm,R,sd\n");
+    for b in 0..N_BINS {
+        let r = model.reflectance(a, b, p);
+        csv.push_str(&format!(
+            "{},{},0.002\n",
+            derma::spectrum::lambda_nm(b),
+            r.r
+        ));
     }
+    csv
 }
 
 /// `derma fit --scattering` end to end: the caches beside `--cache` (written here, so the
@@ -424,15 +421,7 @@ fn the_command_line_fits_the_scattering_into_the_scene() {
         scattering: 1.6,
         ..Params::forearm(0.02, 0.008, 0.8)
     };
-    let mut csv = String::from("wavelength_nm,R,sd\n");
-    for b in 0..N_BINS {
-        let r = fit::Forward::reflectance(&nodes, &a, b, &p);
-        csv.push_str(&format!(
-            "{},{},0.002\n",
-            derma::spectrum::lambda_nm(b),
-            r.r
-        ));
-    }
+    let csv = spectrum_csv(&nodes, &a, &p);
     let (_, j) = fit_csv(
         d.path(),
         &csv,
@@ -916,15 +905,7 @@ fn the_command_line_fits_the_basal_share_into_the_scene() {
         basal_share: 0.33,
         ..Params::forearm(0.04, 0.008, 0.8)
     };
-    let mut csv = String::from("wavelength_nm,R,sd\n");
-    for b in 0..N_BINS {
-        let r = fit::Forward::reflectance(&nodes, &a, b, &p);
-        csv.push_str(&format!(
-            "{},{},0.002\n",
-            derma::spectrum::lambda_nm(b),
-            r.r
-        ));
-    }
+    let csv = spectrum_csv(&nodes, &a, &p);
     let args = ["--basal-share", "--photons", "2000", "--cache", "c.bin"];
     let (_, j) = fit_csv(d.path(), &csv, &args);
     let statuses = |j: &serde_json::Value| -> Vec<String> {
