@@ -355,14 +355,14 @@ impl Absorption {
     /// The same stack with its melanin weights at basal share `share` (what a path cache at
     /// that share bins); an error where the epidermis has no band.
     pub fn with_basal_share(&self, share: f64) -> Result<Absorption> {
-        let Some(s0) = self.basal_share else {
+        if self.basal_share.is_none() {
             return Err(Error::Invalid(format!(
                 "{MELANIN_LAYER} has no basal band (basal_thickness_mm = 0): there is no basal share to fit"
             )));
-        };
+        }
         let mut a = self.clone();
-        for l in &mut a.layers {
-            l.melanin_per_unit += l.melanin_per_share * (share - s0);
+        for (l, layer) in a.layers.iter_mut().enumerate() {
+            layer.melanin_per_unit = self.melanin_per_unit(l, share);
         }
         a.basal_share = Some(share);
         a.melanin_max = a.melanin_max_at(share);
