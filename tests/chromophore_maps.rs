@@ -134,6 +134,58 @@ fn a_striped_map_walked_exactly_agrees_with_its_voxels() {
     );
 }
 
+/// Over the curved forearm, a map whose cells absorb less than the layers' own media (melanin
+/// × 0.2, blood × 0.3) is walked the same, bit for bit, whether the walk spares Embree what it
+/// can prove (skipped queries, rays ended at the flight's reach from the layer's least
+/// extinction) or asks it every flight's full question.
+#[test]
+fn the_walk_over_a_map_is_the_same_without_the_embree_shortcuts() {
+    use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
+    use derma::scene::{Scene, SceneConfig};
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "m.txt",
+        "0.2 1
+",
+    );
+    write(
+        d.path(),
+        "b.txt",
+        "1
+0.3
+",
+    );
+    let text = format!(
+        "{CURVED}[model.maps]\nmelanin = {{ path = \"m.txt\" }}\nblood = {{ path = \"b.txt\" }}\n"
+    );
+    let cfg = SceneConfig::parse("maps", &text).unwrap();
+    let scene = Scene::build(cfg.clone(), d.path()).unwrap();
+    let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
+    let run = |skin: &derma::transport::Skin| {
+        let never = std::sync::atomic::AtomicBool::new(false);
+        trace_pass(
+            skin,
+            &scene.light,
+            &bins,
+            3,
+            0,
+            20_000,
+            u64::MAX,
+            0.5,
+            &never,
+        )
+        .photons
+    };
+    let fast = run(&scene.skin);
+    let model = derma::model::SkinModel::build(&cfg.model, d.path()).unwrap();
+    let mut o = cfg.skin_options(model.modelled_layers(), derma::transport::Capture::Analog);
+    o.walk.skip_embree = false;
+    let slow = run(&derma::transport::Skin::new(&model, &o).unwrap());
+    assert!(fast.len() > 10_000, "{} photons stored", fast.len());
+    assert_eq!(fast, slow);
+}
+
 /// Columns and rows land where the scene says: the map's left column is the patch's −x side
 /// and its top row the +y side (as a height map's), seen by a camera looking down with +y up.
 #[test]

@@ -43,8 +43,9 @@ pub struct WalkOptions {
     pub capture: Capture,
     /// Collisions after which a photon is stopped and counted as capped.
     pub max_interactions: u32,
-    /// Skip the Embree query for a free flight that provably ends before any interface (mesh
-    /// mode; the walk is bit-identical either way, which a test checks by turning it off).
+    /// Spare Embree what the walk can prove (mesh mode): skip the query for a free flight that
+    /// provably ends before any interface, and end the others' rays at the flight's reach. The
+    /// walk is bit-identical either way, which a test checks by turning it off.
     pub skip_embree: bool,
 }
 

@@ -19,6 +19,7 @@ use crate::medium::{MediaTable, SkinMedium};
 use crate::model::maps::LateralMap;
 use crate::model::{HeightField, SkinModel};
 use crate::rng::Sampler;
+use crate::spectrum::N_BINS;
 use glam::DVec3;
 
 /// The boundaries as the walk meets them.
@@ -52,6 +53,8 @@ pub struct Skin {
     periodic: bool,
     surface_alpha: f64,
     walk: WalkOptions,
+    /// Per layer and bin, the smallest σt of the layer's media [1/mm].
+    sigma_t_floor: Vec<[f32; N_BINS]>,
 }
 
 impl Skin {
@@ -135,7 +138,18 @@ impl Skin {
                 bound: interface_bound(&i.field, &i.mesh),
             })
             .collect();
+        let sigma_t_floor = (0..layers)
+            .map(|l| {
+                std::array::from_fn(|b| {
+                    (0..table.sigma_t.len())
+                        .filter(|&i| table.layer[i] == l)
+                        .map(|i| table.sigma_t[i][b])
+                        .fold(f32::INFINITY, f32::min)
+                })
+            })
+            .collect();
         Ok(Skin {
+            sigma_t_floor,
             boundaries,
             geometry,
             table,
@@ -187,6 +201,13 @@ impl Skin {
     #[inline]
     pub fn table(&self) -> &MediaTable {
         &self.table
+    }
+
+    /// The farthest a photon in `layer` flies before its optical depth `tau` runs out, whatever
+    /// media it crosses on the way [mm]: τ over the layer's smallest σt in bin `bin`.
+    #[inline]
+    pub fn flight_reach(&self, layer: usize, bin: usize, tau: f64) -> f64 {
+        tau / self.sigma_t_floor[layer][bin] as f64
     }
 
     /// The interfaces, top to bottom.

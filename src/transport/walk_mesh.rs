@@ -6,6 +6,9 @@ use crate::geometry::{Ray, RayQuery};
 use crate::model::bulk_medium;
 use crate::rng::Sampler;
 
+/// How far past a flight's reach the walk looks (its rounding, and the f32 ray's).
+const REACH_MARGIN: f64 = 1.0 + 1e-6;
+
 #[inline]
 fn ray(p: &Photon) -> Ray {
     Ray {
@@ -105,7 +108,17 @@ pub(super) fn trace(
             }
         }
         room = 0.0;
-        let hit = g.accel.intersect(&ray(p), 0.0, f32::INFINITY);
+        // Inside the skin the flight ends within τ over the layer's smallest σt unless an
+        // interface comes first, so Embree need not look past that: a short ray visits few nodes
+        // of the hierarchy (the margin covers the f32 ray's rounding). The first hit, if any,
+        // is the same, so the walk is too.
+        let t_far = match layer {
+            Some(l) if skin.walk().skip_embree => {
+                (skin.flight_reach(l, p.bin, tau) * REACH_MARGIN) as f32
+            }
+            _ => f32::INFINITY,
+        };
+        let hit = g.accel.intersect(&ray(p), 0.0, t_far);
         let t_hit = hit.map_or(f64::INFINITY, |h| h.t as f64);
         let Some(l) = layer else {
             // Above the skin: the only way in is through the surface. Over a periodic relief
@@ -152,7 +165,9 @@ pub(super) fn trace(
             continue;
         };
         let (t_side, axis, sign) = skin.lateral_exit(p.pos, p.dir);
-        let t_lim = t_hit.min(t_side);
+        // Capped at the reach too: a layer's pieces are walked only as far as they can matter
+        // (the collision comes before it, since every piece's σt is at least the floor's).
+        let t_lim = t_hit.min(t_side).min(t_far as f64);
         if let Some((s, id)) = free_flight(skin, p, l, tau, t_lim, v) {
             p.pos += p.dir * s;
             if !collide(skin, p, id, l, rng, v) {
