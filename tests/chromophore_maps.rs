@@ -140,8 +140,7 @@ fn a_striped_map_walked_exactly_agrees_with_its_voxels() {
 /// extinction) or asks it every flight's full question.
 #[test]
 fn the_walk_over_a_map_is_the_same_without_the_embree_shortcuts() {
-    use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
-    use derma::scene::{Scene, SceneConfig};
+    use derma::scene::SceneConfig;
     let d = tempfile::tempdir().unwrap();
     write(
         d.path(),
@@ -160,28 +159,7 @@ fn the_walk_over_a_map_is_the_same_without_the_embree_shortcuts() {
         "{CURVED}[model.maps]\nmelanin = {{ path = \"m.txt\" }}\nblood = {{ path = \"b.txt\" }}\n"
     );
     let cfg = SceneConfig::parse("maps", &text).unwrap();
-    let scene = Scene::build(cfg.clone(), d.path()).unwrap();
-    let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
-    let run = |skin: &derma::transport::Skin| {
-        let never = std::sync::atomic::AtomicBool::new(false);
-        trace_pass(
-            skin,
-            &scene.light,
-            &bins,
-            3,
-            0,
-            20_000,
-            u64::MAX,
-            0.5,
-            &never,
-        )
-        .photons
-    };
-    let fast = run(&scene.skin);
-    let model = derma::model::SkinModel::build(&cfg.model, d.path()).unwrap();
-    let mut o = cfg.skin_options(model.modelled_layers(), derma::transport::Capture::Analog);
-    o.walk.skip_embree = false;
-    let slow = run(&derma::transport::Skin::new(&model, &o).unwrap());
+    let (fast, slow) = common::photons_with_and_without_embree_shortcuts(&cfg, d.path(), 3, 20_000);
     assert!(fast.len() > 10_000, "{} photons stored", fast.len());
     assert_eq!(fast, slow);
 }

@@ -160,31 +160,11 @@ fn hero_wavelengths_converge_to_the_single_wavelength_image() {
 /// photons are bit for bit those of the walk that asks Embree every time.
 #[test]
 fn embree_skip_is_exact() {
-    use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
     let cfg = SceneConfig::parse("test", &scene_text()).unwrap();
     let scene = Scene::build(cfg.clone(), Path::new(".")).unwrap();
     assert!(scene.skin.interfaces().iter().all(|i| i.bound.is_some()));
-    let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
-    let run = |skin: &derma::transport::Skin| {
-        let never = std::sync::atomic::AtomicBool::new(false);
-        trace_pass(
-            skin,
-            &scene.light,
-            &bins,
-            5,
-            0,
-            40_000,
-            u64::MAX,
-            0.5,
-            &never,
-        )
-        .photons
-    };
-    let fast = run(&scene.skin);
-    let model = derma::model::SkinModel::build(&cfg.model, Path::new(".")).unwrap();
-    let mut o = cfg.skin_options(model.modelled_layers(), derma::transport::Capture::Analog);
-    o.walk.skip_embree = false;
-    let slow = run(&derma::transport::Skin::new(&model, &o).unwrap());
+    let (fast, slow) =
+        common::photons_with_and_without_embree_shortcuts(&cfg, Path::new("."), 5, 40_000);
     assert!(fast.len() > 10_000);
     assert_eq!(fast, slow);
 }

@@ -136,7 +136,8 @@ impl BandWalk<'_> {
     }
 
     /// The ray from `self.t` towards `limit` over the field's triangles, cell by cell, as far as
-    /// its track stays on the grid.
+    /// its track stays on the grid. Each crossing is solved on its whole triangle piece, so it
+    /// does not depend on `limit` (a walk asked to look farther finds the same numbers).
     fn exact(&self, limit: f64) -> Exact {
         let f = &self.band.field;
         let k = f.inv_dx();
@@ -161,7 +162,10 @@ impl BandWalk<'_> {
                 reach(ax, bx, i as f64, (i + 1) as f64),
                 reach(ay, by, j as f64, (j + 1) as f64),
             );
-            let tb = tx.min(ty).min(end).max(ta);
+            // A vertical ray never leaves its cell: its gap is linear all along, so solving it up
+            // to `end` is the same.
+            let tb = tx.min(ty).min(edge);
+            let tb = if tb.is_finite() { tb } else { end }.max(ta);
             let (u0, v0) = (ax - i as f64, ay - j as f64);
             let c = f.cell(i, j).map(|v| v as f64);
             // The gap z − (height + thickness), linear in t on each of the cell's triangles.
@@ -191,8 +195,10 @@ impl BandWalk<'_> {
             } else {
                 sub(ta, tb)
             };
-            if let Some(t) = hit {
-                return Exact::Crossing(t);
+            match hit {
+                Some(t) if t <= limit => return Exact::Crossing(t),
+                Some(_) => return Exact::Clear(end),
+                None => {}
             }
             if tb >= end {
                 return Exact::Clear(end);

@@ -26,6 +26,43 @@ height = {height}
     )
 }
 
+/// The photons one pass (seed `seed`, `emitted` photons, store probability 0.5) stores through
+/// the scene's skin, and through the same model walked with `skip_embree` off (every flight
+/// asks Embree its full question): (with the shortcuts, without).
+pub fn photons_with_and_without_embree_shortcuts(
+    cfg: &derma::scene::SceneConfig,
+    base: &std::path::Path,
+    seed: u64,
+    emitted: u64,
+) -> (
+    Vec<derma::photon::StoredPhoton>,
+    Vec<derma::photon::StoredPhoton>,
+) {
+    use derma::photon::{trace_pass, BinSampler, WavelengthSampling};
+    let scene = derma::scene::Scene::build(cfg.clone(), base).unwrap();
+    let bins = BinSampler::with_heroes(&scene.light, WavelengthSampling::Importance, 4);
+    let run = |skin: &derma::transport::Skin| {
+        let never = std::sync::atomic::AtomicBool::new(false);
+        trace_pass(
+            skin,
+            &scene.light,
+            &bins,
+            seed,
+            0,
+            emitted,
+            u64::MAX,
+            0.5,
+            &never,
+        )
+        .photons
+    };
+    let model = derma::model::SkinModel::build(&cfg.model, base).unwrap();
+    let mut o = cfg.skin_options(model.modelled_layers(), derma::transport::Capture::Analog);
+    o.walk.skip_embree = false;
+    let slow = run(&derma::transport::Skin::new(&model, &o).unwrap());
+    (run(&scene.skin), slow)
+}
+
 /// Runs the `derma` binary: (success, stderr).
 pub fn derma(args: &[&str]) -> (bool, String) {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_derma"))
