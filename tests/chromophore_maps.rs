@@ -142,19 +142,8 @@ fn a_striped_map_walked_exactly_agrees_with_its_voxels() {
 fn the_walk_over_a_map_is_the_same_without_the_embree_shortcuts() {
     use derma::scene::SceneConfig;
     let d = tempfile::tempdir().unwrap();
-    write(
-        d.path(),
-        "m.txt",
-        "0.2 1
-",
-    );
-    write(
-        d.path(),
-        "b.txt",
-        "1
-0.3
-",
-    );
+    write(d.path(), "m.txt", "0.2 1\n");
+    write(d.path(), "b.txt", "1\n0.3\n");
     let text = format!(
         "{CURVED}[model.maps]\nmelanin = {{ path = \"m.txt\" }}\nblood = {{ path = \"b.txt\" }}\n"
     );
