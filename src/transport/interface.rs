@@ -75,3 +75,29 @@ pub(super) fn interface_bound(
     let flat = f.z.iter().all(|&z| z == f.z[0]).then_some(f.z[0] as f64);
     Some(InterfaceBound::new(f.slope_max(), flat))
 }
+
+/// A region bounded by flat interfaces only (a flat stack's layers, and the air above a flat
+/// surface): the first interface a ray meets there is a plane, found without Embree.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlatRegion {
+    /// The plane above (height [mm], geometry id), `None` above the skin.
+    pub above: Option<(f64, u32)>,
+    /// The plane below.
+    pub below: (f64, u32),
+}
+
+impl FlatRegion {
+    /// The distance [mm] along unit `d` from `o` to the plane it flies towards and that
+    /// plane's id (`None` flying level, or up out of the air above the skin).
+    #[inline]
+    pub fn hit(&self, o: glam::DVec3, d: glam::DVec3) -> Option<(f64, u32)> {
+        let (z, id) = if d.z < 0.0 {
+            self.below
+        } else if d.z > 0.0 {
+            self.above?
+        } else {
+            return None;
+        };
+        Some((((z - o.z) / d.z).max(0.0), id))
+    }
+}

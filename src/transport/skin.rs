@@ -8,7 +8,7 @@
 //! [`bulk_medium`](crate::model::bulk_medium)`(l)`, then sub-media such as the basal band.
 use super::band::BasalBand;
 use super::boundary::{cross_boundary, facing_normals, fresnel_split, Boundary, Outer};
-use super::interface::{interface_bound, Clearance, Interface, InterfaceBound};
+use super::interface::{interface_bound, Clearance, FlatRegion, Interface, InterfaceBound};
 use super::options::{valid_surface_alpha, Capture, SkinOptions, Voxels, WalkOptions};
 use super::pieces::Pieces;
 use super::{walk_mesh, walk_voxel, Exit, Fate, GeometryMode, Photon, Visitor};
@@ -55,6 +55,9 @@ pub struct Skin {
     walk: WalkOptions,
     /// Per layer and bin, the smallest σt of the layer's media [1/mm].
     sigma_t_floor: Vec<[f32; N_BINS]>,
+    /// Per region (the air above, then each layer), its bounding planes when every interface
+    /// bounding it is flat.
+    flat: Vec<Option<FlatRegion>>,
 }
 
 impl Skin {
@@ -137,7 +140,8 @@ impl Skin {
                 field: i.field.clone(),
                 bound: interface_bound(&i.field, &i.mesh),
             })
-            .collect();
+            .collect::<Vec<Interface>>();
+        let flat = flat_regions(&interfaces, model.bottom_z, layers);
         let sigma_t_floor = (0..layers)
             .map(|l| {
                 std::array::from_fn(|b| {
@@ -150,6 +154,7 @@ impl Skin {
             .collect();
         Ok(Skin {
             sigma_t_floor,
+            flat,
             boundaries,
             geometry,
             table,
@@ -338,6 +343,13 @@ impl Skin {
             along: a.along.min(b.along),
             around: a.around.min(b.around),
         }
+    }
+
+    /// The bounding planes of `region` (`None` the air above, `Some(l)` layer l) when they are
+    /// all flat (mesh mode): its rays' first hit is then found without Embree.
+    #[inline]
+    pub(crate) fn flat_region(&self, region: Option<usize>) -> Option<&FlatRegion> {
+        self.flat[region.map_or(0, |l| l + 1)].as_ref()
     }
 
     /// Whether a straight ray inside `layer` may change medium (a basal band, or a chromophore
@@ -608,4 +620,24 @@ pub(crate) fn basal_band_of(model: &SkinModel, l: usize) -> Option<BasalBand> {
         model.layers[l].basal_thickness_mm,
         field,
     ))
+}
+
+/// Each region's bounding planes when the interfaces bounding it are flat: the air above (the
+/// surface below it), then layer l between interface l and interface l + 1 (the model's
+/// bottom, geometry id `interfaces.len()`, under the last).
+fn flat_regions(interfaces: &[Interface], bottom_z: f64, layers: usize) -> Vec<Option<FlatRegion>> {
+    let plane = |k: usize| -> Option<(f64, u32)> {
+        if k == interfaces.len() {
+            return Some((bottom_z, k as u32));
+        }
+        interfaces.get(k)?.bound?.flat.map(|z| (z, k as u32))
+    };
+    std::iter::once(plane(0).map(|below| FlatRegion { above: None, below }))
+        .chain((0..layers).map(|l| {
+            Some(FlatRegion {
+                above: Some(plane(l)?),
+                below: plane(l + 1)?,
+            })
+        }))
+        .collect()
 }

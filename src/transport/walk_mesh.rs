@@ -1,10 +1,13 @@
-//! The random walk with mesh boundaries: Embree gives the distance to the next interface, the
-//! layer's medium the free-flight distance; whichever is shorter decides the event.
+//! The random walk with mesh boundaries: Embree gives the distance to the next interface (the
+//! planes themselves where a region is bounded by flat interfaces only), the layer's medium the
+//! free-flight distance; whichever is shorter decides the event.
+use super::interface::FlatRegion;
 use super::{collide, sample_tau, Fate, Outer, Photon, Skin, Visitor, SURFACE_EPS};
 use crate::geometry::layered::LayeredGeometry;
-use crate::geometry::{Ray, RayQuery};
+use crate::geometry::{Hit, Ray, RayQuery};
 use crate::model::bulk_medium;
 use crate::rng::Sampler;
+use glam::Vec3;
 
 /// How far past a flight's reach the walk looks (its rounding, and the f32 ray's).
 const REACH_MARGIN: f64 = 1.0 + 1e-6;
@@ -63,6 +66,32 @@ fn free_flight(
     }
 }
 
+/// The first hit in a region bounded by planes, as Embree would report it on their meshes
+/// (normals up), with its distance in f64; from the air above, only inside the patch.
+#[inline]
+fn plane_hit(skin: &Skin, f: &FlatRegion, layer: Option<usize>, p: &Photon) -> (Option<Hit>, f64) {
+    let Some((t, id)) = f.hit(p.pos, p.dir) else {
+        return (None, f64::INFINITY);
+    };
+    if layer.is_none() {
+        let [x0, x1, y0, y1] = skin.extent();
+        let at = p.pos + p.dir * t;
+        if !(x0..=x1).contains(&at.x) || !(y0..=y1).contains(&at.y) {
+            return (None, f64::INFINITY);
+        }
+    }
+    let hit = Hit {
+        t: t as f32,
+        geom_id: id,
+        prim_id: 0,
+        u: 0.0,
+        v: 0.0,
+        ng: Vec3::Z,
+        ns: Vec3::Z,
+    };
+    (Some(hit), t)
+}
+
 pub(super) fn trace(
     skin: &Skin,
     g: &LayeredGeometry,
@@ -118,8 +147,15 @@ pub(super) fn trace(
             }
             _ => f32::INFINITY,
         };
-        let hit = g.accel.intersect(&ray(p), 0.0, t_far);
-        let t_hit = hit.map_or(f64::INFINITY, |h| h.t as f64);
+        // Between planes (a flat stack's layers, the air over a flat surface) the first hit
+        // is the nearer plane's, found without Embree.
+        let (hit, t_hit) = match skin.flat_region(layer) {
+            Some(f) => plane_hit(skin, f, layer, p),
+            _ => {
+                let hit = g.accel.intersect(&ray(p), 0.0, t_far);
+                (hit, hit.map_or(f64::INFINITY, |h| h.t as f64))
+            }
+        };
         let Some(l) = layer else {
             // Above the skin: the only way in is through the surface. Over a periodic relief
             // a photon may meet the surface of the next tile (one that left a furrow, or comes
@@ -232,5 +268,94 @@ pub(super) fn trace(
             Some(t) if t >= skin.layers() => return Fate::ExitBottom,
             Some(t) => layer = Some(t),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::SkinModel;
+    use crate::optics::LayerOptics;
+    use crate::spectrum::Spectrum;
+    use crate::transport::{GeometryMode, SkinOptions, Voxels};
+    use glam::DVec3;
+    use rand::{Rng, SeedableRng};
+
+    /// Over a flat three-layer stack the planes give the hit Embree finds on the meshes, from
+    /// the air above (inside and outside the patch) and from inside every layer.
+    #[test]
+    fn planes_hit_where_embree_does() {
+        let optics = |n: f64| LayerOptics {
+            n,
+            mu_a: Spectrum::constant(1.0),
+            mu_s: Spectrum::constant(10.0),
+            g: Spectrum::constant(0.8),
+        };
+        let stack: Vec<_> = [(0.02, 1.5), (0.1, 1.4), (0.5, 1.37)]
+            .iter()
+            .enumerate()
+            .map(|(i, &(t, n))| (format!("layer{i}"), t, optics(n)))
+            .collect();
+        let model = SkinModel::flat_stack(&stack, 2.0).unwrap();
+        let skin = Skin::new(
+            &model,
+            &SkinOptions::new(GeometryMode::Mesh, Voxels::Cubes(0.01), false),
+        )
+        .unwrap();
+        let [x0, x1, y0, y1] = skin.extent();
+        let depth = 0.62;
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+        let mut checked = [0usize; 4];
+        for i in 0..20_000 {
+            let d = DVec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize();
+            let pos = DVec3::new(
+                rng.random_range(x0 - 0.5..x1 + 0.5),
+                rng.random_range(y0 - 0.5..y1 + 0.5),
+                0.0,
+            );
+            // Each region in turn, its z strictly inside it.
+            let r = i % 4;
+            let (lo, hi) = [(0.0, 0.3), (-0.02, 0.0), (-0.12, -0.02), (-depth, -0.12)][r];
+            let pos = DVec3::new(pos.x, pos.y, lo + (hi - lo) * rng.random_range(1e-3..1.0));
+            let layer = r.checked_sub(1);
+            if layer.is_some() && skin.lateral_room(pos) < 0.0 {
+                continue;
+            }
+            let p = Photon::new(pos, d, 0);
+            let f = skin
+                .flat_region(layer)
+                .expect("every region of a flat stack is flat");
+            let (hit, t) = plane_hit(&skin, f, layer, &p);
+            let mut want = skin
+                .geometry()
+                .accel
+                .intersect(&ray(&p), 0.0, f32::INFINITY);
+            if layer.is_none() && want.is_some_and(|w| w.geom_id != 0) {
+                // From above, the walk knows only the surface: anything else is a miss.
+                want = None;
+            }
+            let at = pos + d * t;
+            if layer.is_some() && skin.lateral_room(at) < 0.0 {
+                // Beyond the patch the walk meets the lateral side first; the meshes end.
+                assert!(want.is_none(), "{pos} {d}: {want:?}");
+                continue;
+            }
+            match (hit, want) {
+                (None, None) => {}
+                (Some(h), Some(w)) => {
+                    assert_eq!(h.geom_id, w.geom_id, "{pos} {d}");
+                    assert!((t - w.t as f64).abs() < 1e-5 * (1.0 + t), "{t} vs {}", w.t);
+                    assert!((w.ng - h.ng).length() < 1e-6 && (w.ns - h.ns).length() < 1e-6);
+                }
+                (h, w) => panic!("{pos} {d}: planes {h:?}, Embree {w:?}"),
+            }
+            checked[layer.map_or(0, |l| l + 1)] += 1;
+        }
+        assert!(checked.iter().all(|&c| c > 1000), "{checked:?}");
     }
 }
