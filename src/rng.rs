@@ -33,13 +33,15 @@ pub fn stream(seed: u64, domain: u64, index: u64) -> Sampler {
     let s = ((b as u128) << 64) | mix64(b ^ 0xa076_1d64_78bd_642f) as u128;
     Sampler {
         pcg: Pcg64Mcg::new(s | 1),
-        lead: [0.0; NET_DIMS],
+        lead: [0; NET_DIMS],
+        low: [0; NET_DIMS.div_ceil(6)],
         next: NET_DIMS as u8,
     }
 }
 
-/// How many leading uniforms of a [`Net`]'s streams come from the net (three 4-D Sobol sets).
-pub const NET_DIMS: usize = 12;
+/// How many leading uniforms of a [`Net`]'s streams come from the net (six 4-D Sobol sets: about
+/// seven collisions' free paths and angles).
+pub const NET_DIMS: usize = 24;
 
 /// Items per net: items `k·NET_BLOCK .. (k+1)·NET_BLOCK` of a domain share one scrambled net.
 pub const NET_BLOCK: u64 = 4096;
@@ -145,11 +147,9 @@ impl Net {
             self.seek(k);
         }
         let mut s = stream(self.seed, self.domain, index);
-        let pad: [u64; NET_DIMS.div_ceil(6)] = std::array::from_fn(|_| s.pcg.random::<u64>());
+        s.low = std::array::from_fn(|_| s.pcg.random::<u64>());
         for d in 0..NET_DIMS {
-            let low = (pad[d / 6] >> (10 * (d % 6))) & 0x3ff;
-            let bits = ((self.state[d] ^ self.shift[d]) as u64) << 10 | low;
-            s.lead[d] = bits as i64 as f64 * (1.0 / (1u64 << 42) as f64);
+            s.lead[d] = self.state[d] ^ self.shift[d];
         }
         s.next = 0;
         s
@@ -159,7 +159,11 @@ impl Net {
 /// A stream of uniform numbers: optionally a few leading values (a net's point), then PCG.
 pub struct Sampler {
     pcg: Pcg64Mcg,
-    lead: [f64; NET_DIMS],
+    /// The leading values' top 32 bits (the net point, shifted); converted only when drawn, so
+    /// a photon that ends early pays for none of the rest.
+    lead: [u32; NET_DIMS],
+    /// Their 10 random low bits, six values per word.
+    low: [u64; NET_DIMS.div_ceil(6)],
     /// The next leading value to return; [`NET_DIMS`] once they are spent (or for a plain
     /// stream).
     next: u8,
@@ -170,9 +174,11 @@ impl Sampler {
     #[inline]
     pub fn uniform(&mut self) -> f64 {
         if self.next < NET_DIMS as u8 {
-            let v = self.lead[self.next as usize];
+            let d = self.next as usize;
             self.next += 1;
-            return v;
+            let low = (self.low[d / 6] >> (10 * (d % 6))) & 0x3ff;
+            let bits = (self.lead[d] as u64) << 10 | low;
+            return bits as i64 as f64 * (1.0 / (1u64 << 42) as f64);
         }
         self.pcg.random::<f64>()
     }
@@ -180,7 +186,8 @@ impl Sampler {
     pub fn seeded(seed: u64) -> Self {
         Sampler {
             pcg: Pcg64Mcg::seed_from_u64(seed),
-            lead: [0.0; NET_DIMS],
+            lead: [0; NET_DIMS],
+            low: [0; NET_DIMS.div_ceil(6)],
             next: NET_DIMS as u8,
         }
     }
@@ -235,7 +242,7 @@ mod tests {
 
     #[test]
     fn each_item_alone_is_uniform_and_its_dimensions_independent() {
-        // Item 5 of 20 000 blocks (each its own digital shift): dimensions 0, 3, 11 binned
+        // Item 5 of 20 000 blocks (each its own digital shift): dimensions 0, 3 and the last binned
         // 8 × 8 × 8, χ² over 512 cells (511 dof: mean 511, sd 32; 5σ bound).
         let n = 20_000u64;
         let mut cells = vec![0u32; 512];
@@ -244,7 +251,7 @@ mod tests {
             let u: Vec<f64> = (0..NET_DIMS).map(|_| s.uniform()).collect();
             assert!(u.iter().all(|&x| (0.0..1.0).contains(&x)));
             let bin = |x: f64| (x * 8.0) as usize;
-            cells[bin(u[0]) * 64 + bin(u[3]) * 8 + bin(u[11])] += 1;
+            cells[bin(u[0]) * 64 + bin(u[3]) * 8 + bin(u[NET_DIMS - 1])] += 1;
         }
         let e = n as f64 / 512.0;
         let chi2: f64 = cells.iter().map(|&c| (c as f64 - e).powi(2) / e).sum();
