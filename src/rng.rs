@@ -87,6 +87,7 @@ pub struct Net {
     /// The block whose shift `shift` is.
     block: u64,
     shift: [u32; NET_DIMS],
+    /// The point of item `at`, shifted (the Gray-code steps commute with the shift's XOR).
     state: [u32; NET_DIMS],
     /// The in-block item whose point `state` holds.
     at: u64,
@@ -116,10 +117,10 @@ impl Net {
         self.seek(index % NET_BLOCK);
     }
 
-    /// Puts the point of in-block item `k` in `state`.
+    /// Puts the shifted point of in-block item `k` in `state`.
     fn seek(&mut self, k: u64) {
         let gray = k ^ (k >> 1);
-        self.state = [0; NET_DIMS];
+        self.state = self.shift;
         for (b, dir) in self.dirs.iter().enumerate() {
             if gray >> b & 1 == 1 {
                 for (s, v) in self.state.iter_mut().zip(dir) {
@@ -148,9 +149,7 @@ impl Net {
         }
         let mut s = stream(self.seed, self.domain, index);
         s.low = std::array::from_fn(|_| s.pcg.random::<u64>());
-        for d in 0..NET_DIMS {
-            s.lead[d] = self.state[d] ^ self.shift[d];
-        }
+        s.lead = self.state;
         s.next = 0;
         s
     }

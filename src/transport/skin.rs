@@ -141,7 +141,7 @@ impl Skin {
                 bound: interface_bound(&i.field, &i.mesh),
             })
             .collect::<Vec<Interface>>();
-        let flat = flat_regions(&interfaces, model.bottom_z, layers);
+        let flat = flat_regions(&interfaces, (model.bottom_z, geometry.interfaces), layers);
         let sigma_t_floor = (0..layers)
             .map(|l| {
                 std::array::from_fn(|b| {
@@ -624,11 +624,15 @@ pub(crate) fn basal_band_of(model: &SkinModel, l: usize) -> Option<BasalBand> {
 
 /// Each region's bounding planes when the interfaces bounding it are flat: the air above (the
 /// surface below it), then layer l between interface l and interface l + 1 (the model's
-/// bottom, geometry id `interfaces.len()`, under the last).
-fn flat_regions(interfaces: &[Interface], bottom_z: f64, layers: usize) -> Vec<Option<FlatRegion>> {
+/// bottom, height and geometry id `bottom`, under the last).
+fn flat_regions(
+    interfaces: &[Interface],
+    bottom: (f64, u32),
+    layers: usize,
+) -> Vec<Option<FlatRegion>> {
     let plane = |k: usize| -> Option<(f64, u32)> {
-        if k == interfaces.len() {
-            return Some((bottom_z, k as u32));
+        if k == bottom.1 as usize {
+            return Some(bottom);
         }
         interfaces.get(k)?.bound?.flat.map(|z| (z, k as u32))
     };

@@ -141,17 +141,18 @@ pub(super) fn trace(
         // interface comes first, so Embree need not look past that: a short ray visits few nodes
         // of the hierarchy (the margin covers the f32 ray's rounding). The first hit, if any,
         // is the same, so the walk is too.
+        // Between planes (a flat stack's layers, the air over a flat surface) the first hit
+        // is the nearer plane's, found without Embree, and no reach is needed.
+        let flat = skin.flat_region(layer);
         let t_far = match layer {
-            Some(l) if skin.walk().skip_embree => {
+            Some(l) if skin.walk().skip_embree && flat.is_none() => {
                 (skin.flight_reach(l, p.bin, tau) * REACH_MARGIN) as f32
             }
             _ => f32::INFINITY,
         };
-        // Between planes (a flat stack's layers, the air over a flat surface) the first hit
-        // is the nearer plane's, found without Embree.
-        let (hit, t_hit) = match skin.flat_region(layer) {
+        let (hit, t_hit) = match flat {
             Some(f) => plane_hit(skin, f, layer, p),
-            _ => {
+            None => {
                 let hit = g.accel.intersect(&ray(p), 0.0, t_far);
                 (hit, hit.map_or(f64::INFINITY, |h| h.t as f64))
             }
@@ -291,7 +292,8 @@ mod tests {
             mu_s: Spectrum::constant(10.0),
             g: Spectrum::constant(0.8),
         };
-        let stack: Vec<_> = [(0.02, 1.5), (0.1, 1.4), (0.5, 1.37)]
+        let layers = [(0.02, 1.5), (0.1, 1.4), (0.5, 1.37)];
+        let stack: Vec<_> = layers
             .iter()
             .enumerate()
             .map(|(i, &(t, n))| (format!("layer{i}"), t, optics(n)))
@@ -303,9 +305,15 @@ mod tests {
         )
         .unwrap();
         let [x0, x1, y0, y1] = skin.extent();
-        let depth = 0.62;
+        // The regions' z ranges: the air (up to 0.3 mm), then each layer under the surface at 0.
+        let mut ranges = vec![(0.0, 0.3)];
+        let mut top = 0.0;
+        for &(t, _) in &layers {
+            ranges.push((top - t, top));
+            top -= t;
+        }
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
-        let mut checked = [0usize; 4];
+        let mut checked = vec![0usize; ranges.len()];
         for i in 0..20_000 {
             let d = DVec3::new(
                 rng.random_range(-1.0..1.0),
@@ -319,8 +327,8 @@ mod tests {
                 0.0,
             );
             // Each region in turn, its z strictly inside it.
-            let r = i % 4;
-            let (lo, hi) = [(0.0, 0.3), (-0.02, 0.0), (-0.12, -0.02), (-depth, -0.12)][r];
+            let r = i % ranges.len();
+            let (lo, hi) = ranges[r];
             let pos = DVec3::new(pos.x, pos.y, lo + (hi - lo) * rng.random_range(1e-3..1.0));
             let layer = r.checked_sub(1);
             if layer.is_some() && skin.lateral_room(pos) < 0.0 {
