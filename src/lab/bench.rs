@@ -593,6 +593,25 @@ fn run_fit(a: &BenchOptions, out: &dyn Fn(&str)) -> Result<()> {
     Ok(())
 }
 
+/// The passes whose photon-pass time should match `target` [s], from the per-pass times `secs`
+/// of a render (as many passes as it has rows, whichever override set them); `None` when it is
+/// already within 5 % or the estimate does not move. Passes are priced at the later half's mean
+/// time: the first pass, which finds the first radii, costs most, and later ones are cheaper as
+/// the radii shrink.
+fn passes_for(secs: &[f64], target: f64) -> Option<u32> {
+    let total: f64 = secs.iter().sum();
+    let late = &secs[secs.len() / 2..];
+    if late.is_empty() || (total - target).abs() <= 0.05 * target {
+        return None;
+    }
+    let per_pass = late.iter().sum::<f64>() / late.len() as f64;
+    let passes = secs.len() as f64;
+    let k = (passes + (target - total) / per_pass.max(1e-9))
+        .round()
+        .clamp(1.0, 100.0 * passes) as u32;
+    (k != secs.len() as u32).then_some(k)
+}
+
 /// Per-pass wall times [s] from a render's pass log (`NAME.passes.csv`).
 fn pass_seconds(log: &Path) -> Result<Vec<f64>> {
     let text = std::fs::read_to_string(log).map_err(|e| Error::io(log, e))?;
@@ -672,7 +691,8 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
     let mut rows = Vec::new();
     for scene in &scenes {
         let text = crate::output::read_input_text(scene, 1 << 20, "scene file")?;
-        let cfg = crate::scene::SceneConfig::load_with(scene, &a.sets)?;
+        // A bad scene or override fails here, before any reference is made.
+        crate::scene::SceneConfig::load_with(scene, &a.sets)?;
         let stem = scene
             .file_stem()
             .and_then(|s| s.to_str())
@@ -737,7 +757,6 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
                 0 | 1 => format!("timed-{phase}"),
                 n => format!("timed-{phase}-candidate-{}", n - 1),
             };
-            let mut passes = cfg.ppm.passes;
             let mut r = renderer.render(&RenderJob {
                 scene,
                 sets: &sets,
@@ -746,22 +765,13 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
                 name: &name,
             })?;
             let mut secs = pass_seconds(&dir.join(format!("{name}.passes.csv")))?;
-            // Pass times shrink as the radii do, so the match is refined up to three times, until
-            // the photon-pass times agree within 5 %.
+            // The exact renders' passes are refined up to five times, until their photon-pass
+            // time matches delta–Eddington's within 5 % ([`passes_for`]).
             if let Some(target) = de_photon_seconds {
-                for _ in 0..3 {
-                    let total: f64 = secs.iter().sum();
-                    if (total - target).abs() <= 0.05 * target {
+                for _ in 0..5 {
+                    let Some(k) = passes_for(&secs, target) else {
                         break;
-                    }
-                    let per_pass = secs[1..].iter().sum::<f64>() / (secs.len().max(2) - 1) as f64;
-                    let k = (passes as f64 + (target - total) / per_pass.max(1e-9))
-                        .round()
-                        .max(1.0) as u32;
-                    if k == passes {
-                        break;
-                    }
-                    passes = k;
+                    };
                     let mut s2 = sets.clone();
                     s2.push(format!("ppm.passes={k}"));
                     r = renderer.render(&RenderJob {
@@ -774,6 +784,7 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
                     secs = pass_seconds(&dir.join(format!("{name}.passes.csv")))?;
                 }
             }
+            let passes = secs.len() as u32;
             let photon_seconds: f64 = secs.iter().sum();
             if de_photon_seconds.is_none() {
                 de_photon_seconds = Some(photon_seconds);
@@ -966,6 +977,18 @@ mod tests {
         }
         assert_eq!(mcml_run((1.0, 9.0, 0.75, 1.4, 0.2)), None);
         assert_eq!(mcml_run(PEER_SLABS[0]).unwrap().rd, 0.09730);
+    }
+
+    #[test]
+    fn passes_are_matched_from_the_passes_rendered() {
+        // A candidate that set its own 52 passes, 0.9 s each, against a 22.6 s target.
+        assert_eq!(passes_for(&[0.9; 52], 22.6), Some(25));
+        // One expensive pass: priced at itself, never at zero (which asked for 2³² − 1 passes).
+        assert_eq!(passes_for(&[2.0], 22.6), Some(11));
+        // Added passes cost what the later ones do, not the first one's radius search.
+        assert_eq!(passes_for(&[5.0, 1.0, 1.0, 1.0], 10.0), Some(6));
+        assert_eq!(passes_for(&[1.0; 20], 20.5), None);
+        assert_eq!(passes_for(&[], 20.0), None);
     }
 
     #[test]
