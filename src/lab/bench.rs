@@ -985,8 +985,8 @@ mod tests {
         assert_eq!(passes_for(&[0.9; 52], 22.6), Some(25));
         // One expensive pass: priced at itself, never at zero (which asked for 2³² − 1 passes).
         assert_eq!(passes_for(&[2.0], 22.6), Some(11));
-        // Added passes cost what the later ones do, not the first one's radius search.
-        assert_eq!(passes_for(&[5.0, 1.0, 1.0, 1.0], 10.0), Some(6));
+        // Added passes cost what the later ones do, not the first ones' radius search.
+        assert_eq!(passes_for(&[6.0, 3.0, 1.0, 1.0], 15.0), Some(8));
         assert_eq!(passes_for(&[1.0; 20], 20.5), None);
         assert_eq!(passes_for(&[], 20.0), None);
     }
