@@ -691,8 +691,14 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
     let mut rows = Vec::new();
     for scene in &scenes {
         let text = crate::output::read_input_text(scene, 1 << 20, "scene file")?;
-        // A bad scene or override fails here, before any reference is made.
-        crate::scene::SceneConfig::load_with(scene, &a.sets)?;
+        // A bad scene or override, a candidate's own included, fails here, before any of the
+        // references (tens of minutes) is made.
+        for (phase, own, _) in &candidates {
+            let mut sets = a.sets.clone();
+            sets.push(format!("render.phase=\"{phase}\""));
+            sets.extend(own.iter().cloned());
+            crate::scene::SceneConfig::load_with(scene, &sets)?;
+        }
         let stem = scene
             .file_stem()
             .and_then(|s| s.to_str())
