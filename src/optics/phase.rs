@@ -140,6 +140,60 @@ pub fn hg_sample(d: DVec3, g: f64, rng: &mut Sampler) -> DVec3 {
     rotate_by(d, cos_theta, cos_phi, sin_phi)
 }
 
+/// Scatterings between two rebuilds of a carried [`Frame`] from its direction: each turn adds
+/// rounding of order 1e-16 to the frame's orthonormality, so 64 turns stay near 1e-15.
+pub const FRAME_REBUILD: u32 = 64;
+
+/// An orthonormal frame (t, b, d) around a photon's direction d, carried from one scattering to
+/// the next and turned with it: the next direction then needs no basis built from d (whose
+/// division, and the renormalisation after it, are the walk's loop-carried chain). The azimuth
+/// is uniform, so which frame around d it is measured from does not change the distribution.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame {
+    t: DVec3,
+    b: DVec3,
+    d: DVec3,
+}
+
+impl Frame {
+    /// No frame: the next turn builds one.
+    pub const NONE: Frame = Frame {
+        t: DVec3::NAN,
+        b: DVec3::NAN,
+        d: DVec3::NAN,
+    };
+
+    /// The direction at angle θ from unit `dir` with azimuth φ, the frame turned with it. The
+    /// frame is rebuilt from `dir` when it was made for another direction (a boundary turned the
+    /// photon; NaN never compares equal) or when `rebuild` asks (every [`FRAME_REBUILD`]
+    /// scatterings).
+    #[inline]
+    pub fn turn(
+        &mut self,
+        dir: DVec3,
+        cos_theta: f64,
+        cos_phi: f64,
+        sin_phi: f64,
+        rebuild: bool,
+    ) -> DVec3 {
+        if rebuild || dir != self.d {
+            let d = super::renormalise(dir);
+            let (t, b) = basis(d);
+            *self = Frame { t, b, d };
+        }
+        let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
+        let Frame { t, b, d } = *self;
+        // u: the unit vector at azimuth φ in the plane ⟂ d; (u, d) turn by θ in their plane,
+        // and b' = the vector at φ + 90°, so (t', b', d') stays right-handed and orthonormal.
+        let u = t * cos_phi + b * sin_phi;
+        let d2 = u * sin_theta + d * cos_theta;
+        self.t = u * cos_theta - d * sin_theta;
+        self.b = b * cos_phi - t * sin_phi;
+        self.d = d2;
+        d2
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -315,5 +369,42 @@ mod tests {
             let w = rotate_by(d, 0.3, cp, sp);
             assert!((w.dot(d) - 0.3).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn a_carried_frame_turns_exactly_and_stays_orthonormal() {
+        let mut s = Sampler::seeded(5);
+        let mut f = Frame::NONE;
+        let mut d = DVec3::new(0.3, -0.4, 0.5).normalize();
+        let mut worst = 0.0f64;
+        for k in 1..=200_000u32 {
+            let c = 2.0 * s.uniform() - 1.0;
+            let (cp, sp) = azimuth(&mut s);
+            if k % 1000 == 0 {
+                // A boundary turned the photon: the frame must follow the new direction.
+                d = DVec3::new(d.y, -d.x, d.z);
+            }
+            let w = f.turn(d, c, cp, sp, k % FRAME_REBUILD == 0);
+            assert!(
+                (w.dot(d) - c).abs() < 1e-12,
+                "turn {k}: {} vs {c}",
+                w.dot(d)
+            );
+            let Frame { t, b, d: fd } = f;
+            assert_eq!(fd, w);
+            for e in [
+                t.length() - 1.0,
+                b.length() - 1.0,
+                w.length() - 1.0,
+                t.dot(b),
+                t.dot(w),
+                b.dot(w),
+                (t.cross(b) - w).length(),
+            ] {
+                worst = worst.max(e.abs());
+            }
+            d = w;
+        }
+        assert!(worst < 1e-14, "orthonormality off by {worst}");
     }
 }

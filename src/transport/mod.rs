@@ -97,11 +97,12 @@ pub(crate) fn collide(
     }
     v.scatter(p, layer);
     let g0 = t.g[i][p.bin] as f64;
-    let old = p.dir;
-    p.dir = crate::optics::phase::hg_sample(p.dir, g0, rng);
+    let cos = crate::optics::phase::hg_sample_cos(g0, rng.uniform());
+    let (cos_phi, sin_phi) = crate::optics::phase::azimuth(rng);
+    let rebuild = p.interactions % crate::optics::phase::FRAME_REBUILD == 0;
+    p.dir = p.frame.turn(p.dir, cos, cos_phi, sin_phi, rebuild);
     if p.heroes > 1 {
         // The direction's density under each bin's own anisotropy, relative to the hero's.
-        let cos = old.dot(p.dir);
         let h0 = crate::optics::phase::hg_eval(g0, cos);
         let mut f = [0.0; MAX_HEROES];
         for j in 0..p.heroes {

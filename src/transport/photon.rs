@@ -31,6 +31,9 @@ pub struct Photon {
     /// Photon weight under implicit capture ([`Capture::Implicit`](super::Capture::Implicit)): the fraction of the
     /// launched power still travelling. Always 1 in an analog walk.
     pub w: f64,
+    /// The frame of the last scattering, turned with the direction
+    /// ([`Frame`](crate::optics::phase::Frame)); rebuilt when `dir` is no longer its own.
+    pub(crate) frame: crate::optics::phase::Frame,
 }
 
 impl Photon {
@@ -48,6 +51,7 @@ impl Photon {
             wrap: DVec2::ZERO,
             interactions: 0,
             w: 1.0,
+            frame: crate::optics::phase::Frame::NONE,
         }
     }
 
