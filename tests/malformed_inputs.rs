@@ -487,3 +487,33 @@ fn a_light_that_misses_the_skin_is_an_error_not_a_hang() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// `derma bench phase` checks every candidate's overrides before it writes anything or makes a
+/// reference (which takes tens of minutes): one error line, and no `target/bench-phase` left in
+/// the working directory.
+#[test]
+fn a_bad_bench_candidate_fails_before_anything_is_written() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        base().replace("[pm]", "[render]\nmethod = \"ppm\"\n[pm]"),
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_derma"))
+        .current_dir(d.path())
+        .args(["bench", "phase", "--scene", scene.to_str().unwrap()])
+        .args(["--exact-candidate", "ppm.angular_kernel_deg=200"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(lines[0].contains("angular_kernel_deg"), "{err}");
+    assert!(
+        !d.path().join("target").exists(),
+        "bench phase wrote before validating"
+    );
+}

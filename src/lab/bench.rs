@@ -662,17 +662,16 @@ fn y_chroma_rmse(
 /// The exact phase function against delta–Eddington at equal wall time, on the shipped scenes
 /// (or `--scene`): each phase renders against its own converged reference (two halves of
 /// `--passes` passes each at half the scene's Δx, made once and kept in
-/// `target/bench-phase/`, keyed by the scene, the overrides, the passes and the version), the
-/// delta–Eddington render with the scene's passes, the exact one with as many passes as fit in
-/// the same photon-pass time; prints each one's Y RMSE and chroma RMSE and the references' own
-/// noise (the halves' RMS difference / 2).
+/// `target/bench-phase/`, keyed by the scene's settings, the overrides, the passes and the
+/// version, [`reference_key`]), the delta–Eddington render with the scene's passes, the exact
+/// one with as many passes as fit in the same photon-pass time; prints each one's Y RMSE and
+/// chroma RMSE and the references' own noise (the halves' RMS difference / 2).
 fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) -> Result<()> {
     let scenes: Vec<PathBuf> = match &a.scene {
         Some(s) => vec![s.clone()],
         None => vec!["scenes/forearm.toml".into(), "scenes/cheek.toml".into()],
     };
     let root = PathBuf::from("target/bench-phase");
-    std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
     // (phase, the render's own overrides, label); each timed against its phase's reference.
     let mut candidates: Vec<(&str, Vec<String>, String)> = vec![
         ("delta_eddington", vec![], "delta–Eddington".to_string()),
@@ -687,18 +686,20 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
         }
         candidates.push(("hg", own, format!("exact HG, {c}")));
     }
-    out("| scene | phase | passes | photon-pass s | Y RMSE | chroma RMSE (ΔE*ab of a*, b*) | reference: halves × passes, Y noise, chroma noise | Y, chroma RMSE without the reference's noise |\n|---|---|---|---|---|---|---|---|");
-    let mut rows = Vec::new();
+    // A bad scene or override, a candidate's own included, fails here, before anything is
+    // written or any of the references (tens of minutes) is made.
     for scene in &scenes {
-        let text = crate::output::read_input_text(scene, 1 << 20, "scene file")?;
-        // A bad scene or override, a candidate's own included, fails here, before any of the
-        // references (tens of minutes) is made.
         for (phase, own, _) in &candidates {
             let mut sets = a.sets.clone();
             sets.push(format!("render.phase=\"{phase}\""));
             sets.extend(own.iter().cloned());
             crate::scene::SceneConfig::load_with(scene, &sets)?;
         }
+    }
+    out("| scene | phase | passes | photon-pass s | Y RMSE | chroma RMSE (ΔE*ab of a*, b*) | reference: halves × passes, Y noise, chroma noise | Y, chroma RMSE without the reference's noise |\n|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for scene in &scenes {
+        let text = crate::output::read_input_text(scene, 1 << 20, "scene file")?;
         let stem = scene
             .file_stem()
             .and_then(|s| s.to_str())
@@ -715,16 +716,7 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
             };
             let mut sets = a.sets.clone();
             sets.push(format!("render.phase=\"{phase}\""));
-            // The reference, made once per scene text, overrides, passes and version.
-            let key = crate::integrator::checkpoint::fnv1a(
-                format!(
-                    "{text}\n{:?}\n{}\n{}",
-                    sets,
-                    ref_passes,
-                    env!("CARGO_PKG_VERSION")
-                )
-                .as_bytes(),
-            );
+            let key = reference_key(&text, &sets, ref_passes);
             let ref_dir = dir.join(format!("reference-{phase}-{key:016x}"));
             let ref_json = ref_dir.join("reference.json");
             if !ref_json.exists() {
@@ -970,6 +962,20 @@ pub fn run(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) ->
     Ok(())
 }
 
+/// The key a `bench phase` reference is kept under: the scene's settings (its TOML re-written,
+/// so comments and layout do not count), the overrides, the passes and the version.
+fn reference_key(text: &str, sets: &[String], passes: u32) -> u64 {
+    let settings =
+        toml::from_str::<toml::Table>(text).map_or_else(|_| text.to_string(), |t| t.to_string());
+    crate::integrator::checkpoint::fnv1a(
+        format!(
+            "{settings}\n{sets:?}\n{passes}\n{}",
+            env!("CARGO_PKG_VERSION")
+        )
+        .as_bytes(),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -995,6 +1001,18 @@ mod tests {
         assert_eq!(passes_for(&[6.0, 3.0, 1.0, 1.0], 15.0), Some(8));
         assert_eq!(passes_for(&[1.0; 20], 20.5), None);
         assert_eq!(passes_for(&[], 20.0), None);
+    }
+
+    #[test]
+    fn references_are_kept_per_setting_not_per_comment() {
+        let a = "# a comment\n[ppm]\npasses = 16 # sixteen\nalpha = 0.7\n";
+        let b = "[ppm]\n\n# reworded\npasses   = 16\nalpha = 0.7\n";
+        let sets = vec!["render.phase=\"hg\"".to_string()];
+        assert_eq!(reference_key(a, &sets, 64), reference_key(b, &sets, 64));
+        let c = "[ppm]\npasses = 17\nalpha = 0.7\n";
+        assert_ne!(reference_key(a, &sets, 64), reference_key(c, &sets, 64));
+        assert_ne!(reference_key(a, &sets, 64), reference_key(a, &sets, 128));
+        assert_ne!(reference_key(a, &sets, 64), reference_key(a, &[], 64));
     }
 
     #[test]
