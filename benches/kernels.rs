@@ -7,7 +7,7 @@ use derma::integrator::ppm::{
     gather_pass, pass_map, phase_tables, PointWeights, Progressive, WEIGHT_CACHE_BYTES,
 };
 use derma::integrator::volume::in_layer_ratio;
-use derma::optics::phase::hg_sample;
+use derma::optics::phase::Frame;
 use derma::photon::{trace_pass, BinSampler};
 use derma::scene::{Scene, SceneConfig};
 use glam::DVec3;
@@ -125,10 +125,10 @@ fn phase_and_film(c: &mut Criterion) {
     g.throughput(Throughput::Elements(n));
     g.bench_function("hg_sample_g0.9", |b| {
         b.iter(|| {
-            let mut d = DVec3::Z;
+            let (mut d, mut f) = (DVec3::Z, Frame::NONE);
             let mut rng = derma::rng::Sampler::seeded(1);
             for _ in 0..n {
-                d = hg_sample(d, 0.9, &mut rng);
+                d = f.hg_sample(d, 0.9, &mut rng).0;
             }
             black_box(d)
         })

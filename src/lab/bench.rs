@@ -686,12 +686,17 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
         }
         candidates.push(("hg", own, format!("exact HG, {c}")));
     }
+    // The overrides of a phase's reference: the user's, then the phase.
+    let reference_sets = |phase: &str| {
+        let mut sets = a.sets.clone();
+        sets.push(format!("render.phase=\"{phase}\""));
+        sets
+    };
     // A bad scene or override, a candidate's own included, fails here, before anything is
     // written or any of the references (tens of minutes) is made.
     for scene in &scenes {
         for (phase, own, _) in &candidates {
-            let mut sets = a.sets.clone();
-            sets.push(format!("render.phase=\"{phase}\""));
+            let mut sets = reference_sets(phase);
             sets.extend(own.iter().cloned());
             crate::scene::SceneConfig::load_with(scene, &sets)?;
         }
@@ -714,8 +719,7 @@ fn run_phase(a: &BenchOptions, renderer: &mut dyn Renderer, out: &dyn Fn(&str)) 
                 ("hg", p) if p > 0 => p,
                 _ => a.passes,
             };
-            let mut sets = a.sets.clone();
-            sets.push(format!("render.phase=\"{phase}\""));
+            let mut sets = reference_sets(phase);
             let key = reference_key(&text, &sets, ref_passes);
             let ref_dir = dir.join(format!("reference-{phase}-{key:016x}"));
             let ref_json = ref_dir.join("reference.json");

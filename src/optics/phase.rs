@@ -71,15 +71,6 @@ pub fn basis(n: DVec3) -> (DVec3, DVec3) {
     )
 }
 
-/// The direction at angle θ from unit `d` with azimuth φ given by its cosine and sine,
-/// renormalised ([`renormalise`](super::renormalise)).
-#[inline]
-pub fn rotate_by(d: DVec3, cos_theta: f64, cos_phi: f64, sin_phi: f64) -> DVec3 {
-    let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
-    let (t, b) = basis(d);
-    super::renormalise(t * (sin_theta * cos_phi) + b * (sin_theta * sin_phi) + d * cos_theta)
-}
-
 /// (cos φ, sin φ) of an azimuth φ = 2πu uniform on [0, 2π), from one uniform: one number per
 /// scattering, so a photon's stratified leading uniforms stay in step with its collisions.
 #[inline]
@@ -132,14 +123,6 @@ pub fn cos_sin_turn(u: f64) -> (f64, f64) {
     (cos * ck - sin * sk, sin * ck + cos * sk)
 }
 
-/// A new direction after Henyey–Greenstein scattering of unit `d`.
-#[inline]
-pub fn hg_sample(d: DVec3, g: f64, rng: &mut Sampler) -> DVec3 {
-    let cos_theta = hg_sample_cos(g, rng.uniform());
-    let (cos_phi, sin_phi) = azimuth(rng);
-    rotate_by(d, cos_theta, cos_phi, sin_phi)
-}
-
 /// Scatterings between two rebuilds of a carried [`Frame`] from its direction: each turn adds
 /// rounding of order 1e-16 to the frame's orthonormality, so 64 turns stay near 1e-15.
 pub const FRAME_REBUILD: u32 = 64;
@@ -153,6 +136,8 @@ pub struct Frame {
     t: DVec3,
     b: DVec3,
     d: DVec3,
+    /// Turns since it was built.
+    turns: u32,
 }
 
 impl Frame {
@@ -161,28 +146,32 @@ impl Frame {
         t: DVec3::NAN,
         b: DVec3::NAN,
         d: DVec3::NAN,
+        turns: 0,
     };
+
+    /// Henyey–Greenstein scattering of unit `dir` with anisotropy `g`: cos θ by
+    /// [`hg_sample_cos`], φ by [`azimuth`], the frame turned by them ([`Frame::turn`]). Returns
+    /// the new direction and cos θ.
+    #[inline]
+    pub fn hg_sample(&mut self, dir: DVec3, g: f64, rng: &mut Sampler) -> (DVec3, f64) {
+        let cos_theta = hg_sample_cos(g, rng.uniform());
+        let (cos_phi, sin_phi) = azimuth(rng);
+        (self.turn(dir, cos_theta, cos_phi, sin_phi), cos_theta)
+    }
 
     /// The direction at angle θ from unit `dir` with azimuth φ, the frame turned with it. The
     /// frame is rebuilt from `dir` when it was made for another direction (a boundary turned the
-    /// photon; NaN never compares equal) or when `rebuild` asks (every [`FRAME_REBUILD`]
-    /// scatterings).
+    /// photon; NaN never compares equal) and after [`FRAME_REBUILD`] turns.
     #[inline]
-    pub fn turn(
-        &mut self,
-        dir: DVec3,
-        cos_theta: f64,
-        cos_phi: f64,
-        sin_phi: f64,
-        rebuild: bool,
-    ) -> DVec3 {
-        if rebuild || dir != self.d {
+    pub fn turn(&mut self, dir: DVec3, cos_theta: f64, cos_phi: f64, sin_phi: f64) -> DVec3 {
+        if dir != self.d || self.turns >= FRAME_REBUILD {
             let d = super::renormalise(dir);
             let (t, b) = basis(d);
-            *self = Frame { t, b, d };
+            *self = Frame { t, b, d, turns: 0 };
         }
+        self.turns += 1;
         let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
-        let Frame { t, b, d } = *self;
+        let Frame { t, b, d, .. } = *self;
         // u: the unit vector at azimuth φ in the plane ⟂ d; (u, d) turn by θ in their plane,
         // and b' = the vector at φ + 90°, so (t', b', d') stays right-handed and orthonormal.
         let u = t * cos_phi + b * sin_phi;
@@ -339,11 +328,12 @@ mod tests {
     #[test]
     fn repeated_scattering_stays_unit_and_keeps_the_mean_cosine() {
         let mut s = Sampler::seeded(4);
+        let mut f = Frame::NONE;
         let mut d = DVec3::new(0.3, -0.2, 0.9).normalize();
         let (mut sum, mut sum2, n) = (0.0, 0.0, 1_000_000);
         for _ in 0..n {
-            let w = hg_sample(d, 0.9, &mut s);
-            let c = w.dot(d);
+            let (w, c) = f.hg_sample(d, 0.9, &mut s);
+            assert!((w.dot(d) - c).abs() < 1e-12);
             sum += c;
             sum2 += c * c;
             d = w;
@@ -352,23 +342,6 @@ mod tests {
         let mean = sum / n as f64;
         let se = ((sum2 / n as f64 - mean * mean) / n as f64).sqrt();
         assert!((mean - 0.9).abs() < 4.0 * se, "mean cosine {mean} ± {se}");
-    }
-
-    #[test]
-    fn rotation_is_exact() {
-        let mut s = Sampler::seeded(2);
-        for _ in 0..10_000 {
-            let d = DVec3::new(s.uniform() - 0.5, s.uniform() - 0.5, s.uniform() - 0.5).normalize();
-            let c = 2.0 * s.uniform() - 1.0;
-            let (cp, sp) = azimuth(&mut s);
-            let w = rotate_by(d, c, cp, sp);
-            assert!((w.length() - 1.0).abs() < 1e-12 && (w.dot(d) - c).abs() < 1e-9);
-        }
-        for d in [DVec3::Z, DVec3::NEG_Z] {
-            let (sp, cp) = 0.7f64.sin_cos();
-            let w = rotate_by(d, 0.3, cp, sp);
-            assert!((w.dot(d) - 0.3).abs() < 1e-12);
-        }
     }
 
     #[test]
@@ -384,13 +357,13 @@ mod tests {
                 // A boundary turned the photon: the frame must follow the new direction.
                 d = DVec3::new(d.y, -d.x, d.z);
             }
-            let w = f.turn(d, c, cp, sp, k % FRAME_REBUILD == 0);
+            let w = f.turn(d, c, cp, sp);
             assert!(
                 (w.dot(d) - c).abs() < 1e-12,
                 "turn {k}: {} vs {c}",
                 w.dot(d)
             );
-            let Frame { t, b, d: fd } = f;
+            let Frame { t, b, d: fd, .. } = f;
             assert_eq!(fd, w);
             for e in [
                 t.length() - 1.0,
@@ -406,5 +379,12 @@ mod tests {
             d = w;
         }
         assert!(worst < 1e-14, "orthonormality off by {worst}");
+        // Frames built at the poles, where a basis from d is most often special-cased.
+        for d in [DVec3::Z, DVec3::NEG_Z] {
+            let (sp, cp) = 0.7f64.sin_cos();
+            let mut pole = Frame::NONE;
+            let w = pole.turn(d, 0.3, cp, sp);
+            assert!((w.dot(d) - 0.3).abs() < 1e-12 && (w.length() - 1.0).abs() < 1e-15);
+        }
     }
 }

@@ -97,10 +97,8 @@ pub(crate) fn collide(
     }
     v.scatter(p, layer);
     let g0 = t.g[i][p.bin] as f64;
-    let cos = crate::optics::phase::hg_sample_cos(g0, rng.uniform());
-    let (cos_phi, sin_phi) = crate::optics::phase::azimuth(rng);
-    let rebuild = p.interactions % crate::optics::phase::FRAME_REBUILD == 0;
-    p.dir = p.frame.turn(p.dir, cos, cos_phi, sin_phi, rebuild);
+    let (dir, cos) = p.frame.hg_sample(p.dir, g0, rng);
+    p.dir = dir;
     if p.heroes > 1 {
         // The direction's density under each bin's own anisotropy, relative to the hero's.
         let h0 = crate::optics::phase::hg_eval(g0, cos);
